@@ -1,0 +1,47 @@
+//! Build script: compiles the trace format in `schemas/*.proto` with protox (a protobuf compiler
+//! written in Rust, so no `protoc` binary is needed), generates the Rust types with prost-build,
+//! and writes the binary FileDescriptorSet that trace files embed as their MCAP schema data
+//! (`$OUT_DIR/autotelic_trace_descriptor.bin`, included by `src/trace/schema.rs`).
+
+use std::{env, error::Error, fs, path::PathBuf};
+
+use protox::prost::Message as _;
+
+/// Directory of the `.proto` files, relative to the package root (the build script's working
+/// directory). Relative on purpose: file names inside the descriptor stay machine-independent.
+const SCHEMA_DIR: &str = "schemas";
+
+fn main() -> Result<(), Box<dyn Error>> {
+    println!("cargo:rerun-if-changed={SCHEMA_DIR}");
+
+    let mut protos: Vec<PathBuf> = fs::read_dir(SCHEMA_DIR)?
+        .map(|entry| entry.map(|e| e.path()))
+        .collect::<Result<_, _>>()?;
+    protos.retain(|p| p.extension().is_some_and(|ext| ext == "proto"));
+    // A fixed order keeps the descriptor bytes, and so every trace file, deterministic.
+    protos.sort();
+    if protos.is_empty() {
+        return Err(format!("no .proto files in {SCHEMA_DIR}/").into());
+    }
+
+    let mut compiler = protox::Compiler::new([SCHEMA_DIR])?;
+    compiler.include_imports(true).include_source_info(true);
+    compiler.open_files(&protos)?;
+    // With source info: prost-build turns the .proto comments into rustdoc.
+    let documented = compiler.file_descriptor_set();
+
+    // Without source info (comments and source spans): all a reader needs to decode, and it is
+    // stored in every trace file, so keep it compact.
+    let mut compact = documented.clone();
+    for file in &mut compact.file {
+        file.source_code_info = None;
+    }
+    let out_dir = PathBuf::from(env::var_os("OUT_DIR").ok_or("OUT_DIR is not set")?);
+    fs::write(
+        out_dir.join("autotelic_trace_descriptor.bin"),
+        compact.encode_to_vec(),
+    )?;
+
+    prost_build::Config::new().compile_fds(documented)?;
+    Ok(())
+}

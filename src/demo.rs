@@ -1,0 +1,684 @@
+//! The scripted builder: a pick-and-place controller that builds a semantic goal through the
+//! same 4-D action interface an agent has. It proves that every evaluation class is physically
+//! reachable, and its top-first strategy produces the canonical greedy failure (a carried stack
+//! of three collapses on S4).
+//!
+//! Two stages: [`plan`] turns a goal and the current block positions into target positions (a
+//! layout whose predicates are exactly the goal, with margins) and an ordered list of moves;
+//! [`Builder`] executes the moves as a state machine, one action per control step.
+
+use crate::goals::{self, GoalLayout};
+use crate::rng::Rng;
+use crate::world::{World, BLOCK_HALF_M, BLOCK_REST_Z_M};
+
+/// How the builder orders a stack.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Strategy {
+    /// Every block placed on its final support, lowest first.
+    BottomUp,
+    /// A stack's upper part is built first, on its own lowest block, and then carried onto the
+    /// next block down, recursively: a on b, then (a, b) onto c, then (a, b, c) onto d.
+    TopFirst,
+}
+
+impl Strategy {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Strategy::BottomUp => "bottom-up",
+            Strategy::TopFirst => "top-first",
+        }
+    }
+
+    pub fn from_name(s: &str) -> Option<Strategy> {
+        match s {
+            "bottom-up" => Some(Strategy::BottomUp),
+            "top-first" => Some(Strategy::TopFirst),
+            _ => None,
+        }
+    }
+}
+
+/// Where a move puts its block down.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Target {
+    /// Centre at this position (m).
+    At([f32; 3]),
+    /// Directly on top of this block, wherever it stands when the move starts.
+    Onto(usize),
+}
+
+/// One pick-and-place: grasp `block` (and whatever stands on it) and put it down at `target`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Move {
+    pub block: usize,
+    pub target: Target,
+}
+
+/// Why no plan was found.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum PlanError {
+    #[error("goal has {found} entries, a {n_blocks}-block semantic goal has {expected}")]
+    GoalLength {
+        n_blocks: usize,
+        expected: usize,
+        found: usize,
+    },
+    #[error("goal is not physically consistent: {reason}")]
+    Inconsistent { reason: String },
+    #[error("no layout satisfying the goal was found in {attempts} attempts")]
+    NoLayout { attempts: usize },
+}
+
+/// Spacing of two blocks that must be close but not stacked (m): between 0.05 (touching) and
+/// the 0.09 threshold, with margin on both sides.
+const CLOSE_SPACING_M: f32 = 0.064;
+/// Spacing of a pyramid's two base blocks (m): the top block must be within 0.05 (xy) of both.
+const PYRAMID_BASE_SPACING_M: f32 = 0.056;
+/// Side-by-side neighbours closer than both of these (m) put a finger on each other.
+const FINGER_CLEAR_X_M: f32 = 0.049;
+const FINGER_CLEAR_Y_M: f32 = 0.072;
+/// Target area for new sites (m), inside the table with room for the fingers.
+const SITE_MIN: [f32; 2] = [1.13, 0.52];
+const SITE_MAX: [f32; 2] = [1.50, 0.98];
+
+/// The structures a semantic goal describes, read from its above and close entries.
+struct GoalGraph {
+    n: usize,
+    /// below[a] = the blocks a must be directly above.
+    below: Vec<Vec<usize>>,
+    /// close pairs (a < b) that are not implied by an above relation.
+    close_only: Vec<(usize, usize)>,
+    close: Vec<Vec<bool>>,
+}
+
+fn read_goal(layout: GoalLayout, goal: &[f32]) -> Result<GoalGraph, PlanError> {
+    let n = layout.n_blocks;
+    if goal.len() != layout.semantic_len() {
+        return Err(PlanError::GoalLength {
+            n_blocks: n,
+            expected: layout.semantic_len(),
+            found: goal.len(),
+        });
+    }
+    let mut below = vec![Vec::new(); n];
+    let mut close = vec![vec![false; n]; n];
+    for a in 0..n {
+        for b in 0..n {
+            if a != b && goal[layout.above_index(a, b)] > 0.0 {
+                below[a].push(b);
+            }
+            if a < b && goal[layout.close_index(a, b)] > 0.0 {
+                close[a][b] = true;
+                close[b][a] = true;
+            }
+        }
+    }
+    for a in 0..n {
+        for &b in &below[a] {
+            if !close[a][b] {
+                return Err(PlanError::Inconsistent {
+                    reason: format!("block {a} above {b} but not close to it"),
+                });
+            }
+            if below[b].contains(&a) {
+                return Err(PlanError::Inconsistent {
+                    reason: format!("blocks {a} and {b} above each other"),
+                });
+            }
+        }
+        if below[a].len() > 2 {
+            return Err(PlanError::Inconsistent {
+                reason: format!("block {a} above more than two blocks"),
+            });
+        }
+    }
+    let mut close_only = Vec::new();
+    for a in 0..n {
+        for b in a + 1..n {
+            if close[a][b] && !below[a].contains(&b) && !below[b].contains(&a) {
+                close_only.push((a, b));
+            }
+        }
+    }
+    Ok(GoalGraph {
+        n,
+        below,
+        close_only,
+        close,
+    })
+}
+
+/// Height level of every block (0 on the table), from the above relations.
+fn levels(g: &GoalGraph) -> Result<Vec<usize>, PlanError> {
+    let mut level = vec![usize::MAX; g.n];
+    for _ in 0..=g.n {
+        let mut changed = false;
+        for a in 0..g.n {
+            let l = if g.below[a].is_empty() {
+                Some(0)
+            } else if g.below[a].iter().all(|&b| level[b] != usize::MAX) {
+                Some(1 + g.below[a].iter().map(|&b| level[b]).max().unwrap_or(0))
+            } else {
+                None
+            };
+            if let Some(l) = l {
+                if level[a] != l {
+                    level[a] = l;
+                    changed = true;
+                }
+            }
+        }
+        if !changed {
+            break;
+        }
+    }
+    if level.contains(&usize::MAX) {
+        return Err(PlanError::Inconsistent {
+            reason: "above relations form a cycle".into(),
+        });
+    }
+    Ok(level)
+}
+
+/// Connected components of the relation graph (above or close), each sorted; in order of their
+/// smallest block.
+fn components(g: &GoalGraph) -> Vec<Vec<usize>> {
+    let mut comp = vec![usize::MAX; g.n];
+    let mut out: Vec<Vec<usize>> = Vec::new();
+    for s in 0..g.n {
+        if comp[s] != usize::MAX {
+            continue;
+        }
+        let id = out.len();
+        let mut members = vec![s];
+        comp[s] = id;
+        let mut i = 0;
+        while i < members.len() {
+            let a = members[i];
+            for b in 0..g.n {
+                if comp[b] == usize::MAX
+                    && (g.close[a][b] || g.below[a].contains(&b) || g.below[b].contains(&a))
+                {
+                    comp[b] = id;
+                    members.push(b);
+                }
+            }
+            i += 1;
+        }
+        members.sort_unstable();
+        out.push(members);
+    }
+    out
+}
+
+/// Relative layout of one component: offsets from its anchor (the first table-level block,
+/// which may stay where it is). Randomised over `rng` where the structure allows choices.
+fn component_layout(
+    g: &GoalGraph,
+    level: &[usize],
+    members: &[usize],
+    rng: &mut Rng,
+) -> Option<Vec<(usize, [f32; 3])>> {
+    let base: Vec<usize> = members.iter().copied().filter(|&m| level[m] == 0).collect();
+    let mut xy: Vec<Option<[f32; 2]>> = vec![None; g.n];
+    // Table-level blocks: breadth-first over close-only pairs and shared upper blocks
+    // (a pyramid's two bases), at fixed spacing and a random direction.
+    let anchor = *base.first()?;
+    xy[anchor] = Some([0.0, 0.0]);
+    let mut frontier = vec![anchor];
+    while let Some(a) = frontier.pop() {
+        for &b in &base {
+            if xy[b].is_some() {
+                continue;
+            }
+            let shares_top = members
+                .iter()
+                .any(|&c| g.below[c].contains(&a) && g.below[c].contains(&b));
+            if !(g.close[a][b] || shares_top) {
+                continue;
+            }
+            // Prefer directions along x: the fingers close along y and would brush a
+            // neighbour on the y side ([`layout_is_robust`] rejects such layouts).
+            let spacing = if shares_top {
+                PYRAMID_BASE_SPACING_M
+            } else {
+                rng.range_f32(CLOSE_SPACING_M, 0.08)
+            };
+            let t = if rng.bernoulli(0.5) {
+                rng.index(2) as f32 * std::f32::consts::PI + rng.range_f32(-0.15, 0.15)
+            } else {
+                rng.range_f32(0.0, std::f32::consts::TAU)
+            };
+            let [ax, ay] = xy[a]?;
+            xy[b] = Some([ax + spacing * t.cos(), ay + spacing * t.sin()]);
+            frontier.push(b);
+        }
+    }
+    if base.iter().any(|&b| xy[b].is_none()) {
+        // Two table-level blocks not connected through close pairs: not a single structure.
+        return None;
+    }
+    // Upper blocks: at the mean xy of what they rest on, one level up.
+    let mut order: Vec<usize> = members.to_vec();
+    order.sort_by_key(|&m| level[m]);
+    let mut out = Vec::with_capacity(members.len());
+    for &m in &order {
+        if level[m] > 0 {
+            let sup = &g.below[m];
+            let mut p = [0.0f32; 2];
+            for &s in sup {
+                let q = xy[s]?;
+                p[0] += q[0] / sup.len() as f32;
+                p[1] += q[1] / sup.len() as f32;
+            }
+            xy[m] = Some(p);
+        }
+        let [x, y] = xy[m]?;
+        out.push((
+            m,
+            [x, y, BLOCK_REST_Z_M + 2.0 * BLOCK_HALF_M * level[m] as f32],
+        ));
+    }
+    Some(out)
+}
+
+/// Whether the predicted final positions realise exactly `goal`, with margins so that the
+/// small errors of real placement cannot flip a predicate.
+fn layout_is_robust(layout: GoalLayout, goal: &[f32], pos: &[[f32; 3]], moved: &[bool]) -> bool {
+    if goals::semantic_achieved(layout, pos) != goal {
+        return false;
+    }
+    let n = layout.n_blocks;
+    for a in 0..n {
+        for b in 0..n {
+            if a == b {
+                continue;
+            }
+            let d = dist3(pos[a], pos[b]);
+            let close = goal[layout.close_index(a, b)] > 0.0;
+            if close && d > goals::CLOSE_DIST_M - 0.008 {
+                return false;
+            }
+            // Blocks that stay put are exactly where they are; placed ones err by a few mm.
+            let margin = if moved[a] || moved[b] { 0.007 } else { 0.0015 };
+            if !close && d < goals::CLOSE_DIST_M + margin {
+                return false;
+            }
+            // The second of two neighbours to be placed would have a finger land on the first
+            // when they stand side by side along y (the fingers' axis).
+            let table_pair = (pos[a][2] - pos[b][2]).abs() < 0.01;
+            if (moved[a] || moved[b])
+                && table_pair
+                && (pos[a][0] - pos[b][0]).abs() < FINGER_CLEAR_X_M
+                && (pos[a][1] - pos[b][1]).abs() < FINGER_CLEAR_Y_M
+            {
+                return false;
+            }
+        }
+    }
+    pos.iter().all(|p| {
+        (SITE_MIN[0] - 0.03..=SITE_MAX[0] + 0.03).contains(&p[0])
+            && (SITE_MIN[1] - 0.03..=SITE_MAX[1] + 0.03).contains(&p[1])
+    })
+}
+
+fn dist3(a: [f32; 3], b: [f32; 3]) -> f32 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+}
+
+fn dist_xy(a: [f32; 3], b: [f32; 3]) -> f32 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+}
+
+/// Target positions for every block and the ordered moves that reach them from `current`.
+/// Deterministic given `rng`'s state.
+pub fn plan(
+    layout: GoalLayout,
+    goal: &[f32],
+    current: &[[f32; 3]],
+    strategy: Strategy,
+    rng: &mut Rng,
+) -> Result<Vec<Move>, PlanError> {
+    let g = read_goal(layout, goal)?;
+    let level = levels(&g)?;
+    let comps = components(&g);
+    const ATTEMPTS: usize = 4000;
+    let mut best: Option<(f32, Vec<[f32; 3]>, Vec<bool>)> = None;
+    let mut found = 0;
+    for attempt in 0..ATTEMPTS {
+        let mut target = current.to_vec();
+        let mut moved = vec![false; g.n];
+        let mut ok = true;
+        for members in &comps {
+            let Some(rel) = component_layout(&g, &level, members, rng) else {
+                ok = false;
+                break;
+            };
+            // The anchor stays where it is in early attempts (fewer moves); later attempts
+            // move whole structures to random sites.
+            let anchor = rel[0].0;
+            let stay = attempt < ATTEMPTS / 4 && rng.bernoulli(0.8);
+            let origin = if stay {
+                [current[anchor][0], current[anchor][1]]
+            } else {
+                [
+                    rng.range_f32(SITE_MIN[0], SITE_MAX[0]),
+                    rng.range_f32(SITE_MIN[1], SITE_MAX[1]),
+                ]
+            };
+            for &(m, off) in &rel {
+                let t = [origin[0] + off[0], origin[1] + off[1], off[2]];
+                let needs_move = dist3(t, current[m]) > 0.004;
+                moved[m] = needs_move;
+                target[m] = if needs_move { t } else { current[m] };
+            }
+        }
+        if !ok || !layout_is_robust(layout, goal, &target, &moved) {
+            continue;
+        }
+        // Every moved block's target must be clear of the blocks that will still stand where
+        // they are when it is placed (those not moved), except its own supports.
+        let clear = (0..g.n).filter(|&m| moved[m]).all(|m| {
+            (0..g.n).all(|o| {
+                o == m
+                    || moved[o]
+                    || g.below[m].contains(&o)
+                    || is_support_chain(&g, m, o)
+                    || dist_xy(target[m], current[o]) > 0.085
+            })
+        });
+        // And no block that must move may start out under another block's target... (blocks
+        // resting at reset are never stacked, so a moved block's start is free once it leaves).
+        if !clear {
+            continue;
+        }
+        // Cost: the number of moves first, then the distance carried.
+        let n_moves = moved.iter().filter(|&&m| m).count();
+        let carried: f32 = (0..g.n)
+            .filter(|&m| moved[m])
+            .map(|m| dist_xy(target[m], current[m]))
+            .sum();
+        let cost = n_moves as f32 + carried;
+        if best.as_ref().is_none_or(|(c, _, _)| cost < *c) {
+            best = Some((cost, target, moved));
+        }
+        found += 1;
+        if found >= 40 {
+            break;
+        }
+    }
+    match best {
+        Some((_, target, moved)) => Ok(order_moves(&g, &level, &target, &moved, strategy)),
+        None => Err(PlanError::NoLayout { attempts: ATTEMPTS }),
+    }
+}
+
+/// Whether `o` is somewhere below `m` in the goal's support structure.
+fn is_support_chain(g: &GoalGraph, m: usize, o: usize) -> bool {
+    let mut stack = g.below[m].clone();
+    while let Some(b) = stack.pop() {
+        if b == o {
+            return true;
+        }
+        stack.extend(g.below[b].iter().copied());
+    }
+    false
+}
+
+fn order_moves(
+    g: &GoalGraph,
+    level: &[usize],
+    target: &[[f32; 3]],
+    moved: &[bool],
+    strategy: Strategy,
+) -> Vec<Move> {
+    let mut blocks: Vec<usize> = (0..g.n).filter(|&m| moved[m]).collect();
+    blocks.sort_by_key(|&m| (level[m], m));
+    let at = |m: usize| Move {
+        block: m,
+        target: Target::At(target[m]),
+    };
+    if strategy == Strategy::BottomUp {
+        return blocks.iter().map(|&m| at(m)).collect();
+    }
+    // Top-first: every single-support chain (a stack) of three or more is built from the top
+    // down: the top block onto the one under it where that one stands, then each growing upper
+    // part carried by its lowest block onto the next block down. Pyramids and flat structures
+    // keep the bottom-up order.
+    let mut out = Vec::new();
+    let mut done = vec![false; g.n];
+    for &m in &blocks {
+        if done[m] {
+            continue;
+        }
+        let chain = stack_chain_through(g, m); // chain[0] = base, last = top
+        if chain.len() >= 3 && chain.iter().all(|&c| g.below[c].len() <= 1) {
+            if moved[chain[0]] {
+                out.push(at(chain[0]));
+            }
+            for i in (0..chain.len() - 1).rev() {
+                out.push(Move {
+                    block: chain[i + 1],
+                    target: Target::Onto(chain[i]),
+                });
+            }
+            for &c in &chain {
+                done[c] = true;
+            }
+        } else {
+            out.push(at(m));
+            done[m] = true;
+        }
+    }
+    out
+}
+
+/// The single-support chain through `m`, from its base to its top.
+fn stack_chain_through(g: &GoalGraph, m: usize) -> Vec<usize> {
+    let mut base = m;
+    while g.below[base].len() == 1 {
+        base = g.below[base][0];
+    }
+    let mut chain = vec![base];
+    loop {
+        let last = *chain.last().unwrap();
+        let above: Vec<usize> = (0..g.n).filter(|&a| g.below[a] == [last]).collect();
+        if above.len() != 1 {
+            break;
+        }
+        chain.push(above[0]);
+    }
+    chain
+}
+
+/// Phases of one pick-and-place.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Phase {
+    /// Up to travel height, over the block, down to it with the fingers open.
+    Approach,
+    /// Squeeze.
+    Close,
+    /// Up, over the target, down until the block sits there.
+    Carry,
+    /// Open and leave.
+    Release,
+}
+
+/// Executes a plan one control step at a time.
+pub struct Builder {
+    moves: Vec<Move>,
+    current: usize,
+    phase: Phase,
+    phase_steps: u32,
+    /// Travel height of the grip point for the move in progress (m).
+    travel_z: f32,
+    /// Target of the move in progress, resolved when the block is grasped (m).
+    resolved_target: [f32; 3],
+}
+
+/// Opening used when approaching a block (m): wide enough for a 5 cm cube with room to spare,
+/// narrow enough to spare its neighbours.
+const APPROACH_OPENING_M: f32 = 0.032;
+/// Grip point height relative to a block's centre when grasping (m).
+const GRASP_DZ_M: f32 = -0.002;
+/// Clearance of a carried block's bottom above everything on the way (m).
+const TRAVEL_CLEARANCE_M: f32 = 0.03;
+
+impl Builder {
+    pub fn new(moves: Vec<Move>) -> Builder {
+        Builder {
+            moves,
+            current: 0,
+            phase: Phase::Approach,
+            phase_steps: 0,
+            travel_z: 0.0,
+            resolved_target: [0.0; 3],
+        }
+    }
+
+    /// Whether every move has been carried out.
+    pub fn finished(&self) -> bool {
+        self.current >= self.moves.len()
+    }
+
+    /// The action for the next control step, from the world as it is now.
+    pub fn act(&mut self, world: &World) -> [f32; 4] {
+        let Some(mv) = self.moves.get(self.current).cloned() else {
+            return [0.0, 0.0, 0.2, 1.0];
+        };
+        let grip = world.grip_position();
+        let blocks = world.block_positions();
+        let open = world.finger_openings();
+        let opening = 0.5 * (open[0] + open[1]);
+        let b = blocks[mv.block];
+        let highest = blocks.iter().map(|p| p[2]).fold(BLOCK_REST_Z_M, f32::max);
+        self.phase_steps += 1;
+        if std::env::var_os("DEMO_TRACE").is_some() {
+            eprintln!(
+                "{:?} mv={} grip=({:.3},{:.3},{:.3}) b=({:.3},{:.3},{:.3}) open={:.4}",
+                self.phase, self.current, grip[0], grip[1], grip[2], b[0], b[1], b[2], opening
+            );
+        }
+        // Actions move the hand's target, which the hand follows with a lag: steer the target,
+        // not the hand, or the accumulated commands overshoot.
+        let hand_target = world.hand_target();
+        let scale = world.config().action_scale_m;
+        let toward = |to: [f32; 3], gain: f32| -> [f32; 3] {
+            let mut a = [0.0; 3];
+            for i in 0..3 {
+                a[i] = ((to[i] - hand_target[i]) / scale * gain).clamp(-1.0, 1.0);
+            }
+            a
+        };
+        let near = |to: [f32; 3], tol: f32| dist3(to, grip) < tol;
+        let open_to = |w: f32| (w - opening).clamp(-1.0, 1.0);
+        // Horizontal motion waits until the hand is nearly at travel height.
+        let gate = |z_goal: f32| ((grip[2] - (z_goal - 0.035)) / 0.025).clamp(0.0, 1.0);
+        match self.phase {
+            Phase::Approach => {
+                self.travel_z =
+                    (highest + 2.0 * BLOCK_HALF_M + TRAVEL_CLEARANCE_M).max(b[2] + 0.06);
+                let xy_err = dist_xy(b, grip);
+                let grasp = [b[0], b[1], b[2] + GRASP_DZ_M];
+                let mut a = if xy_err < 0.008 {
+                    toward(grasp, 1.0)
+                } else {
+                    let mut a = toward([b[0], b[1], self.travel_z], 1.0);
+                    let g = gate(self.travel_z);
+                    a[0] *= g;
+                    a[1] *= g;
+                    a
+                };
+                if near(grasp, 0.005) || (xy_err < 0.008 && self.phase_steps > 60) {
+                    self.next(Phase::Close);
+                }
+                if xy_err < 0.008 && grip[2] - grasp[2] > 0.02 {
+                    a[2] = a[2].min(-0.2);
+                }
+                [a[0], a[1], a[2], open_to(APPROACH_OPENING_M)]
+            }
+            Phase::Close => {
+                let a = toward([b[0], b[1], b[2] + GRASP_DZ_M], 1.0);
+                if self.phase_steps >= 3 {
+                    self.resolved_target = self.resolve_target(&mv, &blocks);
+                    let top_of_target = self.resolved_target[2];
+                    self.travel_z = (highest + 2.0 * BLOCK_HALF_M + TRAVEL_CLEARANCE_M)
+                        .max(top_of_target + 0.03);
+                    // A carried stack is taller: clear its top too.
+                    let carried_above = stack_height_above(&blocks, mv.block);
+                    self.travel_z += 2.0 * BLOCK_HALF_M * carried_above as f32;
+                    self.next(Phase::Carry);
+                }
+                [a[0], a[1], a[2], -1.0]
+            }
+            Phase::Carry => {
+                let t = self.resolved_target;
+                // The block hangs slightly off the grip point: aim the block, not the hand.
+                let offset = [b[0] - grip[0], b[1] - grip[1], b[2] - grip[2]];
+                let xy_err = dist_xy(b, t);
+                let a = if xy_err < 0.005 && self.phase_steps > 2 {
+                    let to = [t[0] - offset[0], t[1] - offset[1], t[2] - offset[2] + 0.003];
+                    let slow = if b[2] - t[2] < 0.025 { 0.5 } else { 1.0 };
+                    toward(to, slow)
+                } else {
+                    let mut a = toward([t[0] - offset[0], t[1] - offset[1], self.travel_z], 1.0);
+                    let g = gate(self.travel_z);
+                    a[0] *= g;
+                    a[1] *= g;
+                    a
+                };
+                if ((b[2] - t[2]).abs() < 0.006 && xy_err < 0.006) || self.phase_steps > 70 {
+                    self.next(Phase::Release);
+                }
+                [a[0], a[1], a[2], -1.0]
+            }
+            Phase::Release => {
+                if self.phase_steps >= 2 {
+                    self.current += 1;
+                    self.next(Phase::Approach);
+                }
+                [
+                    0.0,
+                    0.0,
+                    if self.phase_steps >= 2 { 0.6 } else { 0.0 },
+                    open_to(APPROACH_OPENING_M + 0.004),
+                ]
+            }
+        }
+    }
+
+    fn next(&mut self, phase: Phase) {
+        self.phase = phase;
+        self.phase_steps = 0;
+    }
+
+    /// A move's target, with relative targets ("on top of block k, where it is now") resolved.
+    fn resolve_target(&self, mv: &Move, blocks: &[[f32; 3]]) -> [f32; 3] {
+        match mv.target {
+            Target::At(p) => p,
+            Target::Onto(k) => {
+                let onto = blocks[k];
+                [onto[0], onto[1], onto[2] + 2.0 * BLOCK_HALF_M]
+            }
+        }
+    }
+}
+
+/// How many blocks stand on `b`, one on another (a carried stack's extra height).
+fn stack_height_above(blocks: &[[f32; 3]], b: usize) -> usize {
+    let mut count = 0;
+    let mut cur = blocks[b];
+    loop {
+        let next = blocks.iter().find(|p| goals::above(**p, cur));
+        match next {
+            Some(p) => {
+                count += 1;
+                cur = *p;
+                if count > blocks.len() {
+                    return count;
+                }
+            }
+            None => return count,
+        }
+    }
+}

@@ -1,0 +1,8 @@
+//! autotelic: object-centred autotelic agents in a deterministic manipulation world, with
+//! bit-exact traces and a replay-and-analysis toolkit. See ARCHITECTURE.md for the map.
+
+pub mod demo;
+pub mod goals;
+pub mod rng;
+pub mod trace;
+pub mod world;
