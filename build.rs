@@ -43,5 +43,31 @@ fn main() -> Result<(), Box<dyn Error>> {
     )?;
 
     prost_build::Config::new().compile_fds(documented)?;
+    export_locked_versions();
     Ok(())
+}
+
+/// Exports `AUTOTELIC_LOCKED_VERSIONS` ("name=version,...") for the crates whose versions decide
+/// a trace's bits, read from Cargo.lock, so every run header can record them.
+fn export_locked_versions() {
+    const CRATES: [&str; 6] = ["rapier3d", "parry3d", "glamx", "mcap", "prost", "blake3"];
+    println!("cargo:rerun-if-changed=Cargo.lock");
+    let lock = fs::read_to_string("Cargo.lock").unwrap_or_default();
+    let mut found: Vec<String> = Vec::new();
+    let mut name: Option<&str> = None;
+    for line in lock.lines() {
+        if let Some(n) = line.strip_prefix("name = ") {
+            name = Some(n.trim_matches('"'));
+        } else if let (Some(v), Some(n)) = (line.strip_prefix("version = "), name) {
+            if CRATES.contains(&n) {
+                found.push(format!("{n}={}", v.trim_matches('"')));
+            }
+            name = None;
+        }
+    }
+    found.sort();
+    println!(
+        "cargo:rustc-env=AUTOTELIC_LOCKED_VERSIONS={}",
+        found.join(",")
+    );
 }

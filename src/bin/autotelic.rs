@@ -1,1 +1,248 @@
-fn main() {}
+//! `autotelic`: the world, the scripted builder and the benchmarks.
+//! `main` alone maps errors to exit codes: 0 success, 1 error, 2 usage.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use autotelic::app::{self, DemoOptions};
+use autotelic::demo::Strategy;
+use autotelic::goals::{classes_for, SemanticClass};
+use autotelic::trace::TraceWriter;
+use autotelic::world::WorldConfig;
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(
+    name = "autotelic",
+    version,
+    about = "Object-centred autotelic agents in a deterministic rapier3d block world.",
+    long_about = "Object-centred autotelic agents in a deterministic rapier3d block world.\n\n\
+    Every command is deterministic: the same seed and binary give the same bytes.\n\
+    Traces are MCAP files (protobuf messages, zstd chunks) that `autotelic-report` replays bit for bit.\n\n\
+    Examples:\n  autotelic demo --class S4 --episodes 24 --seed 7 --out demo.mcap\n  autotelic demo --class all --strategy top-first --out top-first.mcap\n  autotelic bench world\n  autotelic bench replay fixtures/s5-bottom-up.mcap\n\n\
+    Exit codes: 0 success, 1 error, 2 usage."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the scripted pick-and-place builder on sampled goals of evaluation classes and write a trace.
+    ///
+    /// The builder plans a layout that realises the goal with margins, then picks and places blocks
+    /// through the 4-D action interface an agent has. Prints per-class success (last step and any step).
+    Demo {
+        /// Evaluation class (C1, C2, C3, S2, S3, S2&S2, S2&S3, P3, P3&S2, S4, S5) or `all`.
+        #[arg(long, default_value = "all")]
+        class: String,
+        /// An explicit semantic goal instead: comma-separated +1/-1 entries (30 for 5 blocks).
+        #[arg(long, allow_hyphen_values = true)]
+        goal: Option<String>,
+        /// Episodes (sampled goals) per class.
+        #[arg(long, default_value_t = 24)]
+        episodes: usize,
+        /// Run seed: goals, resets and plans all derive from it.
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+        /// bottom-up (every block onto its final support) or top-first (stack tops built first, then carried).
+        #[arg(long, default_value = "bottom-up")]
+        strategy: String,
+        /// Number of blocks, 2..=6.
+        #[arg(long, default_value_t = 5)]
+        n_blocks: usize,
+        /// Output trace.
+        #[arg(long, default_value = "demo.mcap")]
+        out: PathBuf,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Measure throughput; the last line printed is `NAME VALUE UNIT`.
+    Bench {
+        #[command(subcommand)]
+        what: Bench,
+    },
+}
+
+#[derive(Subcommand)]
+enum Bench {
+    /// Control steps per second, 5 blocks, one thread, random actions, reset every 200 steps.
+    World {
+        #[arg(long, default_value_t = 100_000)]
+        steps: u64,
+        #[arg(long, default_value_t = 5)]
+        n_blocks: usize,
+        /// Repetitions; the median is reported.
+        #[arg(long, default_value_t = 3)]
+        repeat: usize,
+    },
+    /// Verified steps per second replaying a trace on one thread.
+    Replay { trace: PathBuf },
+}
+
+fn usage(msg: String) -> ExitCode {
+    eprintln!("autotelic: {msg}");
+    ExitCode::from(2)
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    match cli.command {
+        Command::Demo {
+            class,
+            goal,
+            episodes,
+            seed,
+            strategy,
+            n_blocks,
+            out,
+            quiet,
+        } => {
+            let Some(strategy) = Strategy::from_name(&strategy) else {
+                return usage(format!(
+                    "unknown strategy '{strategy}' (bottom-up or top-first)"
+                ));
+            };
+            let world = WorldConfig {
+                n_blocks,
+                ..WorldConfig::default()
+            };
+            if let Err(e) = world.validate() {
+                return usage(e.to_string());
+            }
+            let classes = if class == "all" {
+                classes_for(n_blocks)
+            } else {
+                match SemanticClass::from_name(&class) {
+                    Some(c) => vec![c],
+                    None => return usage(format!("unknown class '{class}'")),
+                }
+            };
+            let goal = match goal {
+                None => None,
+                Some(s) => match s
+                    .split(',')
+                    .map(|v| v.trim().parse::<f32>())
+                    .collect::<Result<Vec<_>, _>>()
+                {
+                    Ok(g) => Some(g),
+                    Err(e) => return usage(format!("--goal: {e}")),
+                },
+            };
+            let command = std::env::args().skip(1).collect::<Vec<_>>().join(" ");
+            let opts = DemoOptions {
+                classes,
+                goal,
+                episodes,
+                seed,
+                strategy,
+                world,
+                command: format!("autotelic {command}"),
+            };
+            let mut writer = match TraceWriter::create(&out) {
+                Ok(w) => w,
+                Err(e) => {
+                    eprintln!("autotelic: {e}");
+                    return ExitCode::from(1);
+                }
+            };
+            let bar = if quiet {
+                indicatif::ProgressBar::hidden()
+            } else {
+                indicatif::ProgressBar::new(0)
+            };
+            bar.set_style(
+                indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} episodes {elapsed}")
+                    .expect("template"),
+            );
+            let result = app::run_demo(&opts, &mut writer, |done, total| {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64);
+            });
+            bar.finish_and_clear();
+            let tallies = match result.and_then(|t| writer.finish().map(|_| t).map_err(Into::into))
+            {
+                Ok(t) => t,
+                Err(e) => {
+                    eprintln!("autotelic: {}: {e}", out.display());
+                    return ExitCode::from(1);
+                }
+            };
+            println!(
+                "{:8} {:>8} {:>10} {:>10} {:>6}",
+                "class", "episodes", "last-step", "ever", "plans"
+            );
+            for t in &tallies {
+                let sr = t.success_last_step as f64 / t.episodes.max(1) as f64;
+                let ever = t.success_ever as f64 / t.episodes.max(1) as f64;
+                println!(
+                    "{:8} {:>8} {:>10.3} {:>10.3} {:>6}",
+                    t.class,
+                    t.episodes,
+                    sr,
+                    ever,
+                    t.episodes - t.plan_failures
+                );
+            }
+            println!("wrote {}", out.display());
+            ExitCode::SUCCESS
+        }
+        Command::Bench {
+            what:
+                Bench::World {
+                    steps,
+                    n_blocks,
+                    repeat,
+                },
+        } => {
+            let config = WorldConfig {
+                n_blocks,
+                ..WorldConfig::default()
+            };
+            if let Err(e) = config.validate() {
+                return usage(e.to_string());
+            }
+            let mut runs = Vec::new();
+            for r in 0..repeat.max(1) {
+                match app::bench_world(&config, steps, r as u64) {
+                    Ok(v) => {
+                        println!("# run {r}: {v:.0} control steps/s");
+                        runs.push(v);
+                    }
+                    Err(e) => {
+                        eprintln!("autotelic: {e}");
+                        return ExitCode::from(1);
+                    }
+                }
+            }
+            runs.sort_by(f64::total_cmp);
+            println!(
+                "world_steps_per_sec {:.0} control_steps/s",
+                runs[runs.len() / 2]
+            );
+            ExitCode::SUCCESS
+        }
+        Command::Bench {
+            what: Bench::Replay { trace },
+        } => match app::bench_replay(&trace) {
+            Ok((v, steps)) => {
+                println!("# {steps} verified steps");
+                println!("replay_steps_per_sec {v:.0} verified_steps/s");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("autotelic: {}: {e}", trace.display());
+                ExitCode::from(1)
+            }
+        },
+    }
+}

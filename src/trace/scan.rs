@@ -291,9 +291,10 @@ impl<R: Read + Seek> Scanner<R> {
             });
         }
         let saved = le_u32(body, 16).unwrap_or(0);
+        // Only reached in the summary section (a footer in the data section is an error).
         let start = match self.section {
             Section::Summary { start } => start,
-            _ => offset,
+            Section::Data | Section::Done => offset,
         };
         // The summary CRC covers the summary section and the footer up to its CRC field.
         let mut hasher = self.summary_crc.clone();

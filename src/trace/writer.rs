@@ -53,8 +53,9 @@ impl Default for TraceWriterOptions {
 /// clock, the MCAP header's library string is fixed, and zstd runs single-threaded, so two runs
 /// with the same seed produce byte-identical files.
 ///
-/// Every [`end_episode`](Self::end_episode) closes the current chunk and flushes the output, so
-/// a process killed later loses at most the episodes in flight; the file up to there is read
+/// Every [`end_episode`](Self::end_episode) (and [`write_metrics`](Self::write_metrics)) closes
+/// the current chunk and flushes the output, so a process killed later loses at most the
+/// episodes in flight; the file up to there is read
 /// back by [`read_trace`](super::read_trace) with a [`DataLoss`](super::DataLoss). A writer
 /// dropped without [`finish`](Self::finish) still writes the summary, ignoring errors.
 pub struct TraceWriter<W: Write + Seek> {
@@ -227,10 +228,12 @@ impl<W: Write + Seek> TraceWriter<W> {
         self.flush()
     }
 
-    /// Writes the metrics of an epoch.
+    /// Writes the metrics of an epoch, then makes everything written so far durable, like
+    /// [`end_episode`](Self::end_episode).
     pub fn write_metrics(&mut self, metrics: &EpochMetrics) -> Result<(), TraceError> {
         self.require_header("write_metrics")?;
-        self.write(Topic::EpochMetrics, metrics)
+        self.write(Topic::EpochMetrics, metrics)?;
+        self.flush()
     }
 
     /// Closes the current chunk, flushes the output and, for files with

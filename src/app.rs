@@ -1,0 +1,288 @@
+//! Commands of the `autotelic` binary that are more than argument parsing: the scripted demo
+//! that writes a trace, and the world and replay benchmarks.
+
+use std::io::{Seek, Write};
+use std::path::Path;
+use std::time::Instant;
+
+use crate::demo::{plan, Builder, Strategy};
+use crate::goals::{self, GoalKind, GoalLayout, SemanticClass};
+use crate::replay::{replay_episode, world_config};
+use crate::rng::Rng;
+use crate::rollout::{goal_kind_to_pb, run_episode, EpisodeSpec, RecordSink, EPISODE_STEPS};
+use crate::trace::{self, pb, TraceError, TraceWriter};
+use crate::world::{ResetKind, World, WorldConfig};
+
+/// Crate versions that decide a trace's bits, read from Cargo.lock at build time.
+pub fn crate_versions() -> Vec<pb::NameVersion> {
+    let mut out = vec![pb::NameVersion {
+        name: "autotelic".into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+    }];
+    for line in env!("AUTOTELIC_LOCKED_VERSIONS")
+        .split(',')
+        .filter(|s| !s.is_empty())
+    {
+        if let Some((name, version)) = line.split_once('=') {
+            out.push(pb::NameVersion {
+                name: name.into(),
+                version: version.into(),
+            });
+        }
+    }
+    out
+}
+
+/// A run header for a trace recorded with `config`.
+pub fn run_header(
+    config: &WorldConfig,
+    goal_kind: GoalKind,
+    run_seed: u64,
+    seeds: Vec<pb::NamedSeed>,
+    config_json: String,
+    command: &str,
+) -> pb::RunHeader {
+    pb::RunHeader {
+        format_version: trace::FORMAT_VERSION,
+        program: "autotelic".into(),
+        crate_version: env!("CARGO_PKG_VERSION").into(),
+        crate_versions: crate_versions(),
+        run_seed,
+        seeds,
+        config_json,
+        n_blocks: config.n_blocks as u32,
+        goal_kind: goal_kind_to_pb(goal_kind) as i32,
+        world_config_json: serde_json::to_string(config).expect("world config serialises"),
+        matmul_kernel: String::new(),
+        created_by_command: command.into(),
+    }
+}
+
+/// Sends rollout records to a trace writer, keeping the first write error.
+pub struct WriterSink<'a, W: Write + Seek> {
+    pub writer: &'a mut TraceWriter<W>,
+    pub error: Option<TraceError>,
+}
+
+impl<W: Write + Seek> WriterSink<'_, W> {
+    fn keep(&mut self, r: Result<(), TraceError>) {
+        if let (Err(e), None) = (r, &self.error) {
+            self.error = Some(e);
+        }
+    }
+}
+
+impl<W: Write + Seek> RecordSink for WriterSink<'_, W> {
+    fn start(&mut self, start: &pb::EpisodeStart) {
+        let r = self.writer.start_episode(start);
+        self.keep(r);
+    }
+    fn step(&mut self, step: &pb::Step) {
+        let r = self.writer.step(step);
+        self.keep(r);
+    }
+    fn end(&mut self, end: &pb::EpisodeEnd) {
+        let r = self.writer.end_episode(end);
+        self.keep(r);
+    }
+}
+
+/// What `autotelic demo` runs.
+#[derive(Clone, Debug)]
+pub struct DemoOptions {
+    /// Classes to build; each gets `episodes` sampled goals.
+    pub classes: Vec<SemanticClass>,
+    /// An explicit goal instead of sampled ones.
+    pub goal: Option<Vec<f32>>,
+    pub episodes: usize,
+    pub seed: u64,
+    pub strategy: Strategy,
+    pub world: WorldConfig,
+    /// The command line, recorded in the run header.
+    pub command: String,
+}
+
+/// Success counts of one class in a demo.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ClassTally {
+    pub class: String,
+    pub episodes: usize,
+    pub success_last_step: usize,
+    pub success_ever: usize,
+    pub plan_failures: usize,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum AppError {
+    #[error("{0}")]
+    Trace(#[from] TraceError),
+    #[error("{0}")]
+    World(#[from] crate::world::WorldError),
+    #[error("{0}")]
+    Goal(#[from] crate::goals::GoalError),
+    #[error("{0}")]
+    Replay(#[from] crate::replay::ReplayError),
+    #[error("{0}")]
+    Usage(String),
+}
+
+/// Runs the scripted builder and writes every episode to `writer`.
+pub fn run_demo<W: Write + Seek>(
+    opts: &DemoOptions,
+    writer: &mut TraceWriter<W>,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<Vec<ClassTally>, AppError> {
+    let layout = GoalLayout::new(opts.world.n_blocks)?;
+    let seeds = vec![
+        pb::NamedSeed {
+            name: "run".into(),
+            seed: opts.seed,
+        },
+        pb::NamedSeed {
+            name: "goals".into(),
+            seed: Rng::derive_seed(opts.seed, "goals", 0),
+        },
+        pb::NamedSeed {
+            name: "reset".into(),
+            seed: Rng::derive_seed(opts.seed, "reset", 0),
+        },
+        pb::NamedSeed {
+            name: "plan".into(),
+            seed: Rng::derive_seed(opts.seed, "plan", 0),
+        },
+    ];
+    let config_json = serde_json::json!({
+        "command": "demo",
+        "strategy": opts.strategy.name(),
+        "episodes_per_class": opts.episodes,
+        "classes": opts.classes.iter().map(|c| c.name()).collect::<Vec<_>>(),
+        "goal": opts.goal,
+    })
+    .to_string();
+    writer.write_header(&run_header(
+        &opts.world,
+        GoalKind::Semantic,
+        opts.seed,
+        seeds,
+        config_json,
+        &opts.command,
+    ))?;
+    let mut jobs: Vec<(String, Vec<f32>)> = Vec::new();
+    if let Some(goal) = &opts.goal {
+        goals::validate_goal(GoalKind::Semantic, layout, goal)?;
+        let class = goals::classify_semantic(layout, goal)
+            .map(|c| c.name().to_string())
+            .unwrap_or_default();
+        for _ in 0..opts.episodes {
+            jobs.push((class.clone(), goal.clone()));
+        }
+    } else {
+        for &class in &opts.classes {
+            let mut rng = Rng::derive(opts.seed, "goals", class.index() as u64);
+            for g in goals::sample_class(layout, class, &mut rng, opts.episodes) {
+                jobs.push((class.name().to_string(), g));
+            }
+        }
+    }
+    let mut tallies: Vec<ClassTally> = Vec::new();
+    let total = jobs.len();
+    for (episode_id, (class, goal)) in jobs.into_iter().enumerate() {
+        let episode_id = episode_id as u64;
+        let spec = EpisodeSpec {
+            episode_id,
+            phase: pb::Phase::Demo,
+            goal_kind: GoalKind::Semantic,
+            goal_class: class.clone(),
+            desired_goal: goal.clone(),
+            reset_kind: ResetKind::Semantic,
+            reset_seed: Rng::derive_seed(opts.seed, "reset", episode_id),
+            policy: format!("scripted:{}", opts.strategy.name()),
+            epoch: 0,
+            steps: EPISODE_STEPS,
+        };
+        let mut plan_rng = Rng::derive(opts.seed, "plan", episode_id);
+        let mut builder: Option<Builder> = None;
+        let mut plan_failed = false;
+        let strategy = opts.strategy;
+        let mut policy = |world: &World| -> [f32; 4] {
+            if builder.is_none() && !plan_failed {
+                match plan(
+                    layout,
+                    &goal,
+                    &world.block_positions(),
+                    strategy,
+                    &mut plan_rng,
+                ) {
+                    Ok(moves) => builder = Some(Builder::new(moves)),
+                    Err(_) => plan_failed = true,
+                }
+            }
+            match builder.as_mut() {
+                Some(b) => b.act(world),
+                None => [0.0; 4],
+            }
+        };
+        let mut sink = WriterSink {
+            writer,
+            error: None,
+        };
+        let outcome = run_episode(&opts.world, &spec, &mut policy, &mut sink)?;
+        if let Some(e) = sink.error {
+            return Err(e.into());
+        }
+        let tally = match tallies.iter_mut().find(|t| t.class == class) {
+            Some(t) => t,
+            None => {
+                tallies.push(ClassTally {
+                    class: class.clone(),
+                    episodes: 0,
+                    success_last_step: 0,
+                    success_ever: 0,
+                    plan_failures: 0,
+                });
+                tallies.last_mut().expect("just pushed")
+            }
+        };
+        tally.episodes += 1;
+        tally.success_last_step += outcome.success_last_step as usize;
+        tally.success_ever += outcome.success_ever as usize;
+        tally.plan_failures += plan_failed as usize;
+        progress(episode_id as usize + 1, total);
+    }
+    Ok(tallies)
+}
+
+/// World throughput: control steps per second with random actions and a reset every 200 steps,
+/// on the calling thread.
+pub fn bench_world(config: &WorldConfig, steps: u64, seed: u64) -> Result<f64, AppError> {
+    let mut rng = Rng::new(seed);
+    let mut world = World::new(config, ResetKind::Semantic, rng.next_u64())?;
+    let start = Instant::now();
+    for i in 0..steps {
+        if i > 0 && i % EPISODE_STEPS as u64 == 0 {
+            world = World::new(config, ResetKind::Semantic, rng.next_u64())?;
+        }
+        let a = [
+            rng.range_f32(-1.0, 1.0),
+            rng.range_f32(-1.0, 1.0),
+            rng.range_f32(-1.0, 1.0),
+            rng.range_f32(-1.0, 1.0),
+        ];
+        world.step(a);
+        std::hint::black_box(world.observation());
+    }
+    Ok(steps as f64 / start.elapsed().as_secs_f64())
+}
+
+/// Replay throughput: verified steps per second over a whole trace, on the calling thread.
+pub fn bench_replay(path: &Path) -> Result<(f64, u64), AppError> {
+    let trace = trace::read_trace_file(path)?;
+    let config = world_config(&trace.header)?;
+    let start = Instant::now();
+    let mut steps = 0u64;
+    for ep in &trace.episodes {
+        let v = replay_episode(&config, ep);
+        steps += v.steps_verified as u64;
+    }
+    Ok((steps as f64 / start.elapsed().as_secs_f64(), steps))
+}

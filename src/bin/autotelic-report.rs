@@ -1,0 +1,132 @@
+//! `autotelic-report`: verifies a trace by re-simulating every episode bit for bit.
+//! `main` alone maps outcomes to exit codes: 0 all verified, 1 error, 2 usage, 3 divergence or
+//! data loss.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use autotelic::replay::{replay_episode, world_config};
+use autotelic::report::{render_text, summarise, write_report};
+use autotelic::trace::{read_trace_file, TraceError};
+use clap::Parser;
+use rayon::prelude::*;
+
+#[derive(Parser)]
+#[command(
+    name = "autotelic-report",
+    version,
+    about = "Verify an autotelic trace by re-simulating every episode bit for bit.",
+    long_about = "Verify an autotelic trace by re-simulating every episode bit for bit.\n\n\
+    Reads TRACE (an MCAP file written by `autotelic`), checks every chunk, data-section and summary CRC,\n\
+    rebuilds each episode's world from its start record, replays the recorded actions, and compares at\n\
+    every step the world-state hash, the observation bits, the recomputed achieved goal and the reward.\n\
+    Success per class is recomputed from the replayed states and set against the recorded one.\n\n\
+    Writes <OUT>/summary.json and <OUT>/episodes.csv (default OUT: reports/<trace stem>).\n\n\
+    Exit codes:\n  0  every episode verified bit-exact, nothing lost\n  1  error: the file is missing, unreadable, not an autotelic trace, or of an unknown format version\n  2  usage error\n  3  divergence or data loss: a replay parted from the recording, the file was cut short\n     (the episodes before the cut are still verified and reported), or a CRC failed"
+)]
+struct Cli {
+    /// The trace to verify.
+    trace: PathBuf,
+    /// Directory for summary.json and episodes.csv.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Episodes replayed in parallel (default: all cores). The result does not depend on it.
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn fail(path: &std::path::Path, msg: impl std::fmt::Display, code: u8) -> ExitCode {
+    eprintln!("autotelic-report: {}: {msg}", path.display());
+    ExitCode::from(code)
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    let path = &cli.trace;
+    match std::fs::metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return fail(path, "no such file", 1),
+        Err(e) => return fail(path, e, 1),
+        Ok(m) if m.is_dir() => return fail(path, "is a directory, not a trace file", 1),
+        Ok(_) => {}
+    }
+    let trace = match read_trace_file(path) {
+        Ok(t) => t,
+        Err(e @ TraceError::BadCrc { .. }) => return fail(path, e, 3),
+        Err(e) => return fail(path, e, 1),
+    };
+    let config = match world_config(&trace.header) {
+        Ok(c) => c,
+        Err(e) => return fail(path, e, 1),
+    };
+    let pool = match rayon::ThreadPoolBuilder::new()
+        .num_threads(cli.jobs.unwrap_or(0))
+        .build()
+    {
+        Ok(p) => p,
+        Err(e) => return fail(path, e, 1),
+    };
+    let bar = if cli.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(trace.episodes.len() as u64)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "replaying {bar:40} {pos}/{len} episodes {elapsed}",
+        )
+        .expect("template"),
+    );
+    let verdicts: Vec<_> = pool.install(|| {
+        trace
+            .episodes
+            .par_iter()
+            .map(|ep| {
+                let v = replay_episode(&config, ep);
+                bar.inc(1);
+                v
+            })
+            .collect()
+    });
+    bar.finish_and_clear();
+    let file_bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let summary = summarise(
+        &name,
+        file_bytes,
+        &trace.header,
+        &trace.integrity,
+        trace.loss.as_ref(),
+        &verdicts,
+    );
+    print!("{}", render_text(&summary));
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "trace".into());
+    let out = cli
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("reports").join(stem));
+    if let Err(e) = write_report(&out, &summary, &verdicts) {
+        return fail(&out, e, 1);
+    }
+    println!("wrote {}", out.join("summary.json").display());
+    if summary.all_verified {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(3)
+    }
+}

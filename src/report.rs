@@ -1,0 +1,278 @@
+//! The verification report of one trace: what was read, what replayed bit for bit, where
+//! anything parted, and success per class from the re-simulated states. A pure function of the
+//! trace and the replay verdicts; the writers below are its thin IO shell.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::replay::{Divergence, EpisodeVerdict};
+use crate::trace::{DataLoss, Integrity, RunHeader};
+
+/// Success of one class, replayed and recorded.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ClassSummary {
+    pub class: String,
+    pub phase: String,
+    pub episodes: usize,
+    /// From the replayed states.
+    pub success_last_step: f64,
+    pub success_ever: f64,
+    /// From the end records (complete episodes only).
+    pub recorded_success_last_step: f64,
+    /// Episodes whose recorded and replayed success disagree.
+    pub disagreements: usize,
+}
+
+/// The whole verification result of a trace.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    pub trace: String,
+    pub format_version: u32,
+    pub program: String,
+    pub crate_version: String,
+    pub crate_versions: Vec<(String, String)>,
+    pub run_seed: u64,
+    pub seeds: Vec<(String, u64)>,
+    pub n_blocks: u32,
+    pub created_by_command: String,
+    pub file_bytes: u64,
+    pub chunks: u64,
+    pub chunk_crcs_checked: u64,
+    pub data_section_crc_checked: bool,
+    pub summary_crc_checked: bool,
+    pub episodes: usize,
+    pub complete_episodes: usize,
+    pub steps: u64,
+    pub verified_episodes: usize,
+    pub verified_steps: u64,
+    pub divergences: Vec<Divergence>,
+    pub data_loss: Option<String>,
+    pub incomplete_episodes: Vec<u64>,
+    pub classes: Vec<ClassSummary>,
+    /// Everything replayed bit-exactly and nothing was lost.
+    pub all_verified: bool,
+}
+
+/// Builds the summary. `verdicts` in trace order.
+pub fn summarise(
+    trace_name: &str,
+    file_bytes: u64,
+    header: &RunHeader,
+    integrity: &Integrity,
+    loss: Option<&DataLoss>,
+    verdicts: &[EpisodeVerdict],
+) -> Summary {
+    let mut classes: BTreeMap<(String, String), Vec<&EpisodeVerdict>> = BTreeMap::new();
+    for v in verdicts.iter().filter(|v| v.complete) {
+        classes
+            .entry((v.phase.clone(), v.goal_class.clone()))
+            .or_default()
+            .push(v);
+    }
+    let classes = classes
+        .into_iter()
+        .map(|((phase, class), vs)| {
+            let n = vs.len() as f64;
+            let rate =
+                |f: &dyn Fn(&EpisodeVerdict) -> bool| vs.iter().filter(|v| f(v)).count() as f64 / n;
+            ClassSummary {
+                class,
+                phase,
+                episodes: vs.len(),
+                success_last_step: rate(&|v| v.success_last_step),
+                success_ever: rate(&|v| v.success_ever),
+                recorded_success_last_step: rate(&|v| v.recorded_success_last_step == Some(true)),
+                disagreements: vs
+                    .iter()
+                    .filter(|v| {
+                        v.recorded_success_last_step != Some(v.success_last_step)
+                            || v.recorded_success_ever != Some(v.success_ever)
+                    })
+                    .count(),
+            }
+        })
+        .collect();
+    let divergences: Vec<Divergence> = verdicts
+        .iter()
+        .filter_map(|v| v.divergence.clone())
+        .collect();
+    let incomplete: Vec<u64> = verdicts
+        .iter()
+        .filter(|v| !v.complete)
+        .map(|v| v.episode_id)
+        .collect();
+    let verified_episodes = verdicts.iter().filter(|v| v.verified()).count();
+    Summary {
+        trace: trace_name.to_string(),
+        format_version: header.format_version,
+        program: header.program.clone(),
+        crate_version: header.crate_version.clone(),
+        crate_versions: header
+            .crate_versions
+            .iter()
+            .map(|c| (c.name.clone(), c.version.clone()))
+            .collect(),
+        run_seed: header.run_seed,
+        seeds: header
+            .seeds
+            .iter()
+            .map(|s| (s.name.clone(), s.seed))
+            .collect(),
+        n_blocks: header.n_blocks,
+        created_by_command: header.created_by_command.clone(),
+        file_bytes,
+        chunks: integrity.chunks,
+        chunk_crcs_checked: integrity.chunk_crcs_checked,
+        data_section_crc_checked: integrity.data_section_crc_checked,
+        summary_crc_checked: integrity.summary_crc_checked,
+        episodes: verdicts.len(),
+        complete_episodes: verdicts.iter().filter(|v| v.complete).count(),
+        steps: verdicts.iter().map(|v| v.steps_recorded as u64).sum(),
+        verified_episodes,
+        verified_steps: verdicts.iter().map(|v| v.steps_verified as u64).sum(),
+        all_verified: divergences.is_empty() && loss.is_none() && incomplete.is_empty(),
+        divergences,
+        data_loss: loss.map(|l| {
+            format!(
+                "{} ({} of {} bytes readable)",
+                l.reason, l.valid_up_to, l.file_len
+            )
+        }),
+        incomplete_episodes: incomplete,
+        classes,
+    }
+}
+
+/// The human summary printed by `autotelic-report`.
+pub fn render_text(s: &Summary) -> String {
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "trace      {} ({} bytes, format v{}, {} {})",
+        s.trace, s.file_bytes, s.format_version, s.program, s.crate_version
+    );
+    let _ = writeln!(
+        out,
+        "integrity  {} chunks, {} chunk CRCs checked, data-section CRC {}, summary CRC {}",
+        s.chunks,
+        s.chunk_crcs_checked,
+        yes(s.data_section_crc_checked),
+        yes(s.summary_crc_checked)
+    );
+    let _ = writeln!(
+        out,
+        "episodes   {} ({} complete), {} steps",
+        s.episodes, s.complete_episodes, s.steps
+    );
+    let _ = writeln!(
+        out,
+        "verified   {} of {} episodes bit-exact, {} of {} steps",
+        s.verified_episodes, s.episodes, s.verified_steps, s.steps
+    );
+    let _ = writeln!(out, "mismatches {}", s.divergences.len());
+    for d in &s.divergences {
+        let _ = writeln!(out, "  diverged: {d}");
+    }
+    if let Some(loss) = &s.data_loss {
+        let _ = writeln!(out, "data loss  {loss}");
+    }
+    if !s.incomplete_episodes.is_empty() {
+        let _ = writeln!(out, "incomplete episodes {:?}", s.incomplete_episodes);
+    }
+    if !s.classes.is_empty() {
+        let _ = writeln!(
+            out,
+            "{:10} {:8} {:>8} {:>10} {:>8} {:>10} {:>9}",
+            "phase", "class", "episodes", "last-step", "ever", "recorded", "disagree"
+        );
+        for c in &s.classes {
+            let _ = writeln!(
+                out,
+                "{:10} {:8} {:>8} {:>10.3} {:>8.3} {:>10.3} {:>9}",
+                c.phase,
+                c.class,
+                c.episodes,
+                c.success_last_step,
+                c.success_ever,
+                c.recorded_success_last_step,
+                c.disagreements
+            );
+        }
+    }
+    let _ = writeln!(
+        out,
+        "result     {}",
+        if s.all_verified {
+            "all verified"
+        } else {
+            "NOT verified (exit 3)"
+        }
+    );
+    out
+}
+
+fn yes(b: bool) -> &'static str {
+    if b {
+        "ok"
+    } else {
+        "absent"
+    }
+}
+
+/// Per-episode CSV: one row per episode, in trace order.
+pub fn episodes_csv(verdicts: &[EpisodeVerdict]) -> String {
+    let mut out = String::from("episode_id,phase,goal_kind,goal_class,policy,epoch,steps_recorded,steps_verified,complete,verified,success_last_step,success_ever,recorded_success_last_step,recorded_success_ever,final_reward,divergence\n");
+    for v in verdicts {
+        let opt = |b: Option<bool>| b.map(|b| b.to_string()).unwrap_or_default();
+        let div = v
+            .divergence
+            .as_ref()
+            .map(|d| d.to_string().replace('"', "'"))
+            .unwrap_or_default();
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},\"{}\"",
+            v.episode_id,
+            v.phase,
+            v.goal_kind,
+            csv_field(&v.goal_class),
+            csv_field(&v.policy),
+            v.epoch,
+            v.steps_recorded,
+            v.steps_verified,
+            v.complete,
+            v.verified(),
+            v.success_last_step,
+            v.success_ever,
+            opt(v.recorded_success_last_step),
+            opt(v.recorded_success_ever),
+            v.final_reward,
+            div
+        );
+    }
+    out
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// Writes `summary.json` and `episodes.csv` into `dir` (created if needed).
+pub fn write_report(
+    dir: &Path,
+    summary: &Summary,
+    verdicts: &[EpisodeVerdict],
+) -> std::io::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let json = serde_json::to_string_pretty(summary).map_err(std::io::Error::other)?;
+    std::fs::write(dir.join("summary.json"), json + "\n")?;
+    std::fs::write(dir.join("episodes.csv"), episodes_csv(verdicts))?;
+    Ok(())
+}
