@@ -76,7 +76,7 @@ const CLOSE_SPACING_M: f32 = 0.064;
 const PYRAMID_BASE_SPACING_M: f32 = 0.056;
 /// Side-by-side neighbours closer than both of these (m) put a finger on each other.
 const FINGER_CLEAR_X_M: f32 = 0.049;
-const FINGER_CLEAR_Y_M: f32 = 0.072;
+const FINGER_CLEAR_Y_M: f32 = 0.075;
 /// Target area for new sites (m), inside the table with room for the fingers.
 const SITE_MIN: [f32; 2] = [1.13, 0.52];
 const SITE_MAX: [f32; 2] = [1.50, 0.98];
@@ -237,20 +237,24 @@ fn component_layout(
             if !(g.close[a][b] || shares_top) {
                 continue;
             }
-            // Prefer directions along x: the fingers close along y and would brush a
-            // neighbour on the y side ([`layout_is_robust`] rejects such layouts).
-            let spacing = if shares_top {
-                PYRAMID_BASE_SPACING_M
-            } else {
-                rng.range_f32(CLOSE_SPACING_M, 0.08)
-            };
-            let t = if rng.bernoulli(0.5) {
-                rng.index(2) as f32 * std::f32::consts::PI + rng.range_f32(-0.15, 0.15)
-            } else {
-                rng.range_f32(0.0, std::f32::consts::TAU)
-            };
+            // Neighbours side by side along x, or 7.7 cm apart along y (where the fingers
+            // close: nearer, a finger would land on the neighbour), or on the slant of a
+            // triangle. Pyramid bases along x, a little apart.
             let [ax, ay] = xy[a]?;
-            xy[b] = Some([ax + spacing * t.cos(), ay + spacing * t.sin()]);
+            let sign = if rng.bernoulli(0.5) { 1.0 } else { -1.0 };
+            let [dx, dy] = if shares_top {
+                [sign * PYRAMID_BASE_SPACING_M, 0.0]
+            } else {
+                match rng.index(3) {
+                    0 => [sign * rng.range_f32(CLOSE_SPACING_M, 0.068), 0.0],
+                    1 => [0.0, sign * rng.range_f32(0.076, 0.079)],
+                    _ => [
+                        sign * 0.031,
+                        if rng.bernoulli(0.5) { 0.0755 } else { -0.0755 },
+                    ],
+                }
+            };
+            xy[b] = Some([ax + dx, ay + dy]);
             frontier.push(b);
         }
     }
@@ -322,6 +326,14 @@ fn layout_is_robust(layout: GoalLayout, goal: &[f32], pos: &[[f32; 3]], moved: &
     })
 }
 
+/// Two blocks at the same height side by side along y, near enough that the fingers around one
+/// touch the other.
+fn finger_conflict(a: [f32; 3], b: [f32; 3]) -> bool {
+    (a[2] - b[2]).abs() < 0.01
+        && (a[0] - b[0]).abs() < FINGER_CLEAR_X_M
+        && (a[1] - b[1]).abs() < FINGER_CLEAR_Y_M
+}
+
 fn dist3(a: [f32; 3], b: [f32; 3]) -> f32 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
 }
@@ -381,14 +393,14 @@ pub fn plan(
         let clear = (0..g.n).filter(|&m| moved[m]).all(|m| {
             (0..g.n).all(|o| {
                 o == m
-                    || moved[o]
                     || g.below[m].contains(&o)
                     || is_support_chain(&g, m, o)
                     || dist_xy(target[m], current[o]) > 0.085
+            }) && (0..g.n).all(|o| {
+                // Picking m up where it stands must not put a finger on a placed block.
+                o == m || !moved[o] || !finger_conflict(current[m], target[o])
             })
         });
-        // And no block that must move may start out under another block's target... (blocks
-        // resting at reset are never stacked, so a moved block's start is free once it leaves).
         if !clear {
             continue;
         }
@@ -514,11 +526,18 @@ pub struct Builder {
     travel_z: f32,
     /// Target of the move in progress, resolved when the block is grasped (m).
     resolved_target: [f32; 3],
+    /// Set once the hand is over its goal and going down; cleared by the next phase. Keeps
+    /// the hand from bobbing up when the xy error flickers over the threshold.
+    descending: bool,
+    /// Grip point at the previous step (m): its change is the hand's speed.
+    last_grip: [f32; 3],
 }
 
 /// Opening used when approaching a block (m): wide enough for a 5 cm cube with room to spare,
 /// narrow enough to spare its neighbours.
 const APPROACH_OPENING_M: f32 = 0.032;
+/// Opening when letting go (m): just clear of the block's faces, to spare its neighbours.
+const RELEASE_OPENING_M: f32 = 0.031;
 /// Grip point height relative to a block's centre when grasping (m).
 const GRASP_DZ_M: f32 = -0.002;
 /// Clearance of a carried block's bottom above everything on the way (m).
@@ -533,6 +552,8 @@ impl Builder {
             phase_steps: 0,
             travel_z: 0.0,
             resolved_target: [0.0; 3],
+            descending: false,
+            last_grip: [0.0; 3],
         }
     }
 
@@ -543,13 +564,22 @@ impl Builder {
 
     /// The action for the next control step, from the world as it is now.
     pub fn act(&mut self, world: &World) -> [f32; 4] {
-        let Some(mv) = self.moves.get(self.current).cloned() else {
-            return [0.0, 0.0, 0.2, 1.0];
-        };
-        let grip = world.grip_position();
-        let blocks = world.block_positions();
         let open = world.finger_openings();
         let opening = 0.5 * (open[0] + open[1]);
+        let Some(mv) = self.moves.get(self.current).cloned() else {
+            // Done: straight up, fingers held just clear of the last block (opening them wide
+            // could shove a neighbour).
+            return [
+                0.0,
+                0.0,
+                0.5,
+                (RELEASE_OPENING_M - opening).clamp(-1.0, 1.0),
+            ];
+        };
+        let grip = world.grip_position();
+        let hand_step = dist3(grip, self.last_grip);
+        self.last_grip = grip;
+        let blocks = world.block_positions();
         let b = blocks[mv.block];
         let highest = blocks.iter().map(|p| p[2]).fold(BLOCK_REST_Z_M, f32::max);
         self.phase_steps += 1;
@@ -580,7 +610,11 @@ impl Builder {
                     (highest + 2.0 * BLOCK_HALF_M + TRAVEL_CLEARANCE_M).max(b[2] + 0.06);
                 let xy_err = dist_xy(b, grip);
                 let grasp = [b[0], b[1], b[2] + GRASP_DZ_M];
-                let mut a = if xy_err < 0.008 {
+                // Down only once the hand has caught up with its target: a hand still coasting
+                // would come down beside the block.
+                let settled = dist3(hand_target, grip) < 0.006 && hand_step < 0.004;
+                self.descending |= xy_err < 0.006 && settled;
+                let mut a = if self.descending {
                     toward(grasp, 1.0)
                 } else {
                     let mut a = toward([b[0], b[1], self.travel_z], 1.0);
@@ -592,7 +626,7 @@ impl Builder {
                 if near(grasp, 0.005) || (xy_err < 0.008 && self.phase_steps > 60) {
                     self.next(Phase::Close);
                 }
-                if xy_err < 0.008 && grip[2] - grasp[2] > 0.02 {
+                if self.descending && grip[2] - grasp[2] > 0.02 {
                     a[2] = a[2].min(-0.2);
                 }
                 [a[0], a[1], a[2], open_to(APPROACH_OPENING_M)]
@@ -616,10 +650,17 @@ impl Builder {
                 // The block hangs slightly off the grip point: aim the block, not the hand.
                 let offset = [b[0] - grip[0], b[1] - grip[1], b[2] - grip[2]];
                 let xy_err = dist_xy(b, t);
-                let a = if xy_err < 0.005 && self.phase_steps > 2 {
-                    let to = [t[0] - offset[0], t[1] - offset[1], t[2] - offset[2] + 0.003];
-                    let slow = if b[2] - t[2] < 0.025 { 0.5 } else { 1.0 };
-                    toward(to, slow)
+                let settled = dist3(hand_target, grip) < 0.004 && hand_step < 0.003;
+                self.descending |= xy_err < 0.004 && settled && self.phase_steps > 2;
+                let a = if self.descending {
+                    let to = [t[0] - offset[0], t[1] - offset[1], t[2] - offset[2] + 0.002];
+                    let mut a = toward(to, 1.0);
+                    // Gently at the end: a block that hits its support, or is pressed into it,
+                    // tips when let go.
+                    let left = b[2] - t[2];
+                    let cap = if left < 0.02 { 0.35 } else { 1.0 };
+                    a[2] = a[2].max(-cap);
+                    a
                 } else {
                     let mut a = toward([t[0] - offset[0], t[1] - offset[1], self.travel_z], 1.0);
                     let g = gate(self.travel_z);
@@ -627,7 +668,9 @@ impl Builder {
                     a[1] *= g;
                     a
                 };
-                if ((b[2] - t[2]).abs() < 0.006 && xy_err < 0.006) || self.phase_steps > 70 {
+                // Placed; or the block met something and is sliding up between the fingers.
+                let blocked = self.descending && b[2] - grip[2] > 0.012;
+                if (b[2] - t[2] < 0.004 && xy_err < 0.005) || blocked || self.phase_steps > 70 {
                     self.next(Phase::Release);
                 }
                 [a[0], a[1], a[2], -1.0]
@@ -649,6 +692,7 @@ impl Builder {
 
     fn next(&mut self, phase: Phase) {
         self.phase = phase;
+        self.descending = false;
         self.phase_steps = 0;
     }
 
