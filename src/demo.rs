@@ -75,7 +75,7 @@ const CLOSE_SPACING_M: f32 = 0.064;
 /// Spacing of a pyramid's two base blocks (m): the top block must be within 0.05 (xy) of both.
 const PYRAMID_BASE_SPACING_M: f32 = 0.056;
 /// Side-by-side neighbours closer than both of these (m) put a finger on each other.
-const FINGER_CLEAR_X_M: f32 = 0.049;
+const FINGER_CLEAR_X_M: f32 = 0.053;
 const FINGER_CLEAR_Y_M: f32 = 0.075;
 /// Target area for new sites (m), inside the table with room for the fingers.
 const SITE_MIN: [f32; 2] = [1.13, 0.52];
@@ -531,6 +531,13 @@ pub struct Builder {
     descending: bool,
     /// Grip point at the previous step (m): its change is the hand's speed.
     last_grip: [f32; 3],
+    /// Blocks standing on the carried one in the move in progress.
+    riders: usize,
+    /// Motion part of the previous action, for the carry's ramp.
+    last_a: [f32; 3],
+    /// How a stack is carried: largest horizontal action, and its largest change per step.
+    carry_max: f32,
+    carry_ramp: f32,
 }
 
 /// Opening used when approaching a block (m): wide enough for a 5 cm cube with room to spare,
@@ -538,6 +545,10 @@ pub struct Builder {
 const APPROACH_OPENING_M: f32 = 0.032;
 /// Opening when letting go (m): just clear of the block's faces, to spare its neighbours.
 const RELEASE_OPENING_M: f32 = 0.031;
+/// Carrying a stack: largest horizontal action (x 0.05 m per step) and its largest change per
+/// step.
+pub const CARRY_MAX_ACTION: f32 = 0.6;
+pub const CARRY_RAMP_PER_STEP: f32 = 0.1;
 /// Grip point height relative to a block's centre when grasping (m).
 const GRASP_DZ_M: f32 = -0.002;
 /// Clearance of a carried block's bottom above everything on the way (m).
@@ -554,7 +565,19 @@ impl Builder {
             resolved_target: [0.0; 3],
             descending: false,
             last_grip: [0.0; 3],
+            riders: 0,
+            last_a: [0.0; 3],
+            carry_max: CARRY_MAX_ACTION,
+            carry_ramp: CARRY_RAMP_PER_STEP,
         }
+    }
+
+    /// Sets how a stack is carried: the largest horizontal and vertical action and its largest
+    /// change per step (defaults [`CARRY_MAX_ACTION`], [`CARRY_RAMP_PER_STEP`]).
+    pub fn with_carry(mut self, max_action: f32, ramp_per_step: f32) -> Builder {
+        self.carry_max = max_action;
+        self.carry_ramp = ramp_per_step;
+        self
     }
 
     /// Whether every move has been carried out.
@@ -641,6 +664,8 @@ impl Builder {
                     // A carried stack is taller: clear its top too.
                     let carried_above = stack_height_above(&blocks, mv.block);
                     self.travel_z += 2.0 * BLOCK_HALF_M * carried_above as f32;
+                    self.riders = carried_above;
+                    self.last_a = [0.0; 3];
                     self.next(Phase::Carry);
                 }
                 [a[0], a[1], a[2], -1.0]
@@ -673,6 +698,7 @@ impl Builder {
                 if (b[2] - t[2] < 0.004 && xy_err < 0.005) || blocked || self.phase_steps > 70 {
                     self.next(Phase::Release);
                 }
+                let a = self.carry_limit(a);
                 [a[0], a[1], a[2], -1.0]
             }
             Phase::Release => {
@@ -688,6 +714,29 @@ impl Builder {
                 ]
             }
         }
+    }
+
+    /// Carrying a stack, horizontal motion is capped and ramped so a single rider stays on;
+    /// a taller load has a higher centre of mass and topples at a lower acceleration.
+    fn carry_limit(&mut self, mut a: [f32; 3]) -> [f32; 3] {
+        if self.riders > 0 {
+            let n = (a[0] * a[0] + a[1] * a[1]).sqrt();
+            if n > self.carry_max {
+                a[0] *= self.carry_max / n;
+                a[1] *= self.carry_max / n;
+            }
+            // Vertically too: braking harder than gravity at the top of the lift throws a
+            // rider off.
+            a[2] = a[2].clamp(-self.carry_max, self.carry_max);
+            for i in 0..3 {
+                a[i] = a[i].clamp(
+                    self.last_a[i] - self.carry_ramp,
+                    self.last_a[i] + self.carry_ramp,
+                );
+            }
+        }
+        self.last_a = a;
+        a
     }
 
     fn next(&mut self, phase: Phase) {

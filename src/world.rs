@@ -49,6 +49,9 @@ pub struct WorldConfig {
     pub substeps: u32,
     /// Rapier's internal solver substeps per engine step.
     pub solver_iterations: usize,
+    /// Rapier's Coulomb friction model (one friction constraint per contact point) instead of
+    /// its faster simplified one (one per manifold plus a twist constraint).
+    pub coulomb_friction: bool,
     /// Rapier's length unit (m): the typical object size, which scales its tolerances.
     pub length_unit_m: f32,
     /// Block mass (kg).
@@ -68,9 +71,11 @@ pub struct WorldConfig {
     pub action_scale_m: f32,
     /// Speed limit of the hand (m/s).
     pub hand_max_speed_mps: f32,
-    /// Acceleration limit of the hand (m/s^2): the hand brakes in time to stop at its target,
-    /// so a grasped block is never jerked harder than the fingers can hold.
+    /// Acceleration limit of the hand (m/s^2), so a grasped block is never jerked harder than
+    /// the fingers can hold.
     pub hand_max_accel_mps2: f32,
+    /// Time constant of the hand's servo towards its target (s).
+    pub hand_response_secs: f32,
     /// Grip point at reset (m).
     pub gripper_start_m: [f32; 3],
     /// Box the hand target is clamped to (m): keeps the fingers out of the table.
@@ -84,6 +89,7 @@ impl Default for WorldConfig {
             n_blocks: 5,
             substeps: 4,
             solver_iterations: 4,
+            coulomb_friction: false,
             length_unit_m: 0.05,
             block_mass_kg: 2.0,
             block_friction: 1.0,
@@ -95,6 +101,7 @@ impl Default for WorldConfig {
             action_scale_m: 0.05,
             hand_max_speed_mps: 1.5,
             hand_max_accel_mps2: 20.0,
+            hand_response_secs: 0.03,
             gripper_start_m: [1.34, 0.75, 0.53],
             workspace_min_m: [1.05, 0.40, 0.422],
             workspace_max_m: [1.55, 1.10, 0.75],
@@ -104,7 +111,7 @@ impl Default for WorldConfig {
 
 /// Half-extents of a finger pad (m): x across the pad, y its thickness, z its height. Shorter
 /// than a cube so its tips stay above the grasped cube's bottom face.
-const PAD_HALF_M: [f32; 3] = [0.012, 0.006, 0.016];
+const PAD_HALF_M: [f32; 3] = [0.02, 0.006, 0.016];
 const GROUP_FINGER: Group = Group::GROUP_2;
 
 /// Why a world could not be built or restored.
@@ -290,6 +297,10 @@ impl World {
         physics.integration_parameters.dt = CONTROL_DT_SECS / config.substeps as f32;
         physics.integration_parameters.num_solver_iterations = config.solver_iterations.max(1);
         physics.integration_parameters.length_unit = config.length_unit_m;
+        if config.coulomb_friction {
+            physics.integration_parameters.friction_model =
+                rapier3d::dynamics::FrictionModel::Coulomb;
+        }
 
         // Table and a floor far below it (a fallen block comes to rest instead of falling forever).
         let [tx, ty, tz] = TABLE_CENTRE_M;
@@ -405,6 +416,7 @@ impl World {
             target[i] = (st.hand_target[i] + a[i] * cfg.action_scale_m)
                 .clamp(cfg.workspace_min_m[i], cfg.workspace_max_m[i]);
         }
+        let previous_target = Vector::new(st.hand_target[0], st.hand_target[1], st.hand_target[2]);
         st.hand_target = target;
         let opening = finger_openings(st);
         let current = 0.5 * (opening[0] + opening[1]);
@@ -427,20 +439,19 @@ impl World {
             st.hand_velocity[1],
             st.hand_velocity[2],
         );
-        for _ in 0..cfg.substeps {
-            // Time-optimal approach under speed and acceleration limits: the desired velocity
-            // points at the target, no faster than allows braking to a stop there.
-            let err = target_v - pos;
-            let dist = err.length();
-            let desired = if dist > 1e-7 {
-                let speed = cfg
-                    .hand_max_speed_mps
-                    .min((2.0 * cfg.hand_max_accel_mps2 * dist).sqrt())
-                    .min(dist / dt);
-                err * (speed / dist)
-            } else {
-                Vector::ZERO
-            };
+        // The reference moves along a straight line from the previous target to the new one
+        // over the control step; the hand servoes onto it (a first-order lag of
+        // `hand_response_secs`: no overshoot), within the speed and acceleration limits. A
+        // steady stream of actions gives a steady hand, never a burst-and-brake within each
+        // control step (which would throw a block off a carried stack).
+        for k in 1..=cfg.substeps {
+            let reference =
+                previous_target + (target_v - previous_target) * (k as f32 / cfg.substeps as f32);
+            let mut desired = (reference - pos) * (1.0 / cfg.hand_response_secs);
+            let speed = desired.length();
+            if speed > cfg.hand_max_speed_mps {
+                desired *= cfg.hand_max_speed_mps / speed;
+            }
             let dv = desired - vel;
             let max_dv = cfg.hand_max_accel_mps2 * dt;
             let dv_len = dv.length();
@@ -636,4 +647,229 @@ pub fn quat_to_euler(q: [f32; 4]) -> [f32; 3] {
 /// Whether a block centre is below the table top: it has fallen off.
 pub fn is_fallen(p: [f32; 3]) -> bool {
     p[2] < TABLE_TOP_Z_M
+}
+
+#[cfg(test)]
+mod determinism_tests {
+    //! The world's determinism contracts: every trace's replay rests on them.
+
+    use super::*;
+
+    /// blake3 of the snapshot after [`golden_run`]. Any change to the world's physics, its
+    /// configuration defaults, the reset or the snapshot layout changes it; when that is
+    /// intended, set it to the hash printed by `golden_world_hash_is_unchanged`.
+    const GOLDEN_WORLD_HASH: &str =
+        "3592549046488e6e985dc7621fdbf188c98b280a53541e52ab021a27852ef8ad";
+
+    const STEPS: usize = 200;
+
+    fn random_action(rng: &mut Rng) -> [f32; 4] {
+        [
+            rng.range_f32(-1.0, 1.0),
+            rng.range_f32(-1.0, 1.0),
+            rng.range_f32(-1.0, 1.0),
+            rng.range_f32(-1.0, 1.0),
+        ]
+    }
+
+    fn actions(seed: u64, n: usize) -> Vec<[f32; 4]> {
+        let mut rng = Rng::new(seed);
+        (0..n).map(|_| random_action(&mut rng)).collect()
+    }
+
+    fn world(n_blocks: usize, reset_seed: u64) -> World {
+        let config = WorldConfig {
+            n_blocks,
+            ..WorldConfig::default()
+        };
+        World::new(&config, ResetKind::Semantic, reset_seed).expect("a valid world")
+    }
+
+    fn hex(bytes: &[u8]) -> String {
+        bytes.iter().map(|b| format!("{b:02x}")).collect()
+    }
+
+    /// The first step at which two snapshot sequences differ, for a readable failure.
+    fn first_difference(a: &[Vec<u8>], b: &[Vec<u8>]) -> Option<usize> {
+        a.iter().zip(b).position(|(x, y)| x != y)
+    }
+
+    #[test]
+    fn same_seed_and_actions_give_identical_snapshots_at_every_step() {
+        let acts = actions(11, STEPS);
+        let mut a = world(5, 42);
+        let mut b = world(5, 42);
+        assert!(a.snapshot() == b.snapshot(), "reset snapshots differ");
+        // Lockstep, so any state shared between worlds (a global, a cache) would show.
+        for (t, &action) in acts.iter().enumerate() {
+            a.step(action);
+            b.step(action);
+            assert!(
+                a.snapshot() == b.snapshot(),
+                "snapshots differ after step {t} (0-based) of identical worlds"
+            );
+            assert_eq!(a.steps(), t as u64 + 1);
+        }
+    }
+
+    #[test]
+    fn another_thread_gives_the_same_snapshots() {
+        let run = || {
+            let mut w = world(5, 42);
+            actions(11, STEPS)
+                .into_iter()
+                .map(|a| {
+                    w.step(a);
+                    w.snapshot()
+                })
+                .collect::<Vec<_>>()
+        };
+        let here = run();
+        let there = std::thread::spawn(run).join().expect("the thread ran");
+        assert_eq!(
+            first_difference(&here, &there),
+            None,
+            "first step whose snapshot differs between threads"
+        );
+    }
+
+    #[test]
+    fn restored_snapshot_steps_on_byte_identically() {
+        const K: usize = 60;
+        let acts = actions(5, STEPS);
+        let mut original = world(5, 9);
+        for &a in &acts[..K] {
+            original.step(a);
+        }
+        let saved = original.snapshot();
+        let mut restored = World::restore(&saved).expect("a snapshot restores");
+        assert!(
+            restored.snapshot() == saved,
+            "restore then snapshot is not the identity"
+        );
+        assert_eq!(restored.steps(), K as u64);
+        assert_eq!(restored.config(), original.config());
+        for (t, &a) in acts.iter().enumerate().skip(K) {
+            original.step(a);
+            restored.step(a);
+            assert!(
+                original.snapshot() == restored.snapshot(),
+                "restored world parts from the original after step {t} (snapshot at {K})"
+            );
+        }
+        assert_eq!(original.observation(), restored.observation());
+        assert_eq!(original.state_hash(), restored.state_hash());
+    }
+
+    #[test]
+    fn restore_of_garbage_or_truncated_snapshot_is_an_error() {
+        let mut w = world(3, 1);
+        for a in actions(2, 10) {
+            w.step(a);
+        }
+        let snapshot = w.snapshot();
+        let len = snapshot.len();
+
+        let mut rng = Rng::new(77);
+        let mut garbage: Vec<(String, Vec<u8>)> = vec![
+            ("empty".into(), Vec::new()),
+            ("three bytes".into(), vec![1, 0, 0]),
+            ("0xff x 64".into(), vec![0xff; 64]),
+            ("zeros".into(), vec![0; len]),
+        ];
+        for n in [4usize, 16, 100, 1000, len] {
+            let bytes: Vec<u8> = (0..n).map(|_| rng.next_u64() as u8).collect();
+            garbage.push((format!("{n} random bytes"), bytes.clone()));
+            // The right version, then noise: gets past the version check.
+            let mut versioned = SNAPSHOT_VERSION.to_le_bytes().to_vec();
+            versioned.extend_from_slice(&bytes);
+            garbage.push((format!("version then {n} random bytes"), versioned));
+        }
+        for (what, bytes) in &garbage {
+            assert!(
+                World::restore(bytes).is_err(),
+                "restore of {what} did not fail"
+            );
+        }
+
+        // Every prefix a cut could leave (sampled), down to nothing.
+        let mut cuts: Vec<usize> = (0..len).step_by((len / 200).max(1)).collect();
+        cuts.extend([len - 1, len - 4, len - 8, 4, 5]);
+        for cut in cuts {
+            assert!(
+                World::restore(&snapshot[..cut]).is_err(),
+                "restore of the first {cut} of {len} snapshot bytes did not fail"
+            );
+        }
+
+        // Another layout version is refused by name.
+        let mut other = snapshot.clone();
+        other[..4].copy_from_slice(&(SNAPSHOT_VERSION + 1).to_le_bytes());
+        assert!(matches!(
+            World::restore(&other),
+            Err(WorldError::SnapshotVersion { found, supported })
+                if found == SNAPSHOT_VERSION + 1 && supported == SNAPSHOT_VERSION
+        ));
+        // And the untouched snapshot still restores.
+        assert!(World::restore(&snapshot).is_ok());
+    }
+
+    #[test]
+    fn observation_is_10_plus_15n_finite_values() {
+        for n in 2..=6 {
+            let mut w = world(n, 100 + n as u64);
+            assert_eq!(w.observation().len(), 10 + 15 * n, "{n} blocks at reset");
+            assert_eq!(w.config().obs_len(), 10 + 15 * n);
+            for a in actions(n as u64, 50) {
+                w.step(a);
+            }
+            let obs = w.observation();
+            assert_eq!(obs.len(), 10 + 15 * n, "{n} blocks after 50 steps");
+            if let Some(i) = obs.iter().position(|v| !v.is_finite()) {
+                panic!("{n} blocks: observation[{i}] = {} after 50 steps", obs[i]);
+            }
+            let mut buf = vec![f32::NAN; w.config().obs_len()];
+            w.observation_into(&mut buf);
+            assert!(buf
+                .iter()
+                .zip(&obs)
+                .all(|(a, b)| a.to_bits() == b.to_bits()));
+        }
+    }
+
+    #[test]
+    fn non_finite_actions_count_as_zero() {
+        let mut a = world(4, 3);
+        let mut b = world(4, 3);
+        a.step([f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::NAN]);
+        b.step([0.0; 4]);
+        assert!(a.snapshot() == b.snapshot());
+    }
+
+    #[test]
+    fn state_hash_is_blake3_of_snapshot() {
+        let mut w = world(5, 8);
+        for a in actions(8, 20) {
+            w.step(a);
+            assert_eq!(w.state_hash(), *blake3::hash(&w.snapshot()).as_bytes());
+        }
+    }
+
+    /// 100 random steps of the default 5-block world from a fixed reset.
+    fn golden_run() -> World {
+        let mut w = world(5, 2024);
+        for a in actions(99, 100) {
+            w.step(a);
+        }
+        w
+    }
+
+    #[test]
+    fn golden_world_hash_is_unchanged() {
+        let got = hex(blake3::hash(&golden_run().snapshot()).as_bytes());
+        assert!(
+            got == GOLDEN_WORLD_HASH,
+            "the world's bits changed: if intended, set GOLDEN_WORLD_HASH in src/world.rs to {got}"
+        );
+    }
 }

@@ -22,7 +22,7 @@ use rayon::prelude::*;
     every step the world-state hash, the observation bits, the recomputed achieved goal and the reward.\n\
     Success per class is recomputed from the replayed states and set against the recorded one.\n\n\
     Writes <OUT>/summary.json and <OUT>/episodes.csv (default OUT: reports/<trace stem>).\n\n\
-    Exit codes:\n  0  every episode verified bit-exact, nothing lost\n  1  error: the file is missing, unreadable, not an autotelic trace, or of an unknown format version\n  2  usage error\n  3  divergence or data loss: a replay parted from the recording, the file was cut short\n     (the episodes before the cut are still verified and reported), or a CRC failed"
+    Exit codes:\n  0  every episode verified bit-exact, nothing lost\n  1  error: the file is missing, unreadable, not an autotelic trace, or of an unknown format version\n  2  usage error\n  3  divergence or data loss: a replay parted from the recording, the file was cut short\n     (the episodes before the cut are still verified and reported), a CRC failed, or a chunk\n     does not decompress (damaged bytes)"
 )]
 struct Cli {
     /// The trace to verify.
@@ -43,6 +43,17 @@ fn fail(path: &std::path::Path, msg: impl std::fmt::Display, code: u8) -> ExitCo
     ExitCode::from(code)
 }
 
+/// Damaged bytes in the data: a CRC mismatch, or a chunk that does not decompress (a flipped
+/// byte in zstd data often breaks the decompression before the chunk CRC can be checked). Both
+/// are data loss (exit 3), not a file of the wrong kind (exit 1).
+fn is_damage(e: &TraceError) -> bool {
+    match e {
+        TraceError::BadCrc { .. } => true,
+        TraceError::Mcap { what, .. } => what.starts_with("chunk at offset"),
+        _ => false,
+    }
+}
+
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(c) => c,
@@ -61,7 +72,7 @@ fn main() -> ExitCode {
     }
     let trace = match read_trace_file(path) {
         Ok(t) => t,
-        Err(e @ TraceError::BadCrc { .. }) => return fail(path, e, 3),
+        Err(e) if is_damage(&e) => return fail(path, e, 3),
         Err(e) => return fail(path, e, 1),
     };
     let config = match world_config(&trace.header) {

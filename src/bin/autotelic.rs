@@ -138,7 +138,13 @@ fn main() -> ExitCode {
                     Err(e) => return usage(format!("--goal: {e}")),
                 },
             };
-            let command = std::env::args().skip(1).collect::<Vec<_>>().join(" ");
+            // args_os: std::env::args panics on an argument that is not UTF-8 (an odd --out
+            // path); the recorded command line is for provenance, so lossy is fine.
+            let command = std::env::args_os()
+                .skip(1)
+                .map(|a| a.to_string_lossy().into_owned())
+                .collect::<Vec<_>>()
+                .join(" ");
             let opts = DemoOptions {
                 classes,
                 goal,
