@@ -86,8 +86,6 @@ struct GoalGraph {
     n: usize,
     /// below[a] = the blocks a must be directly above.
     below: Vec<Vec<usize>>,
-    /// close pairs (a < b) that are not implied by an above relation.
-    close_only: Vec<(usize, usize)>,
     close: Vec<Vec<bool>>,
 }
 
@@ -132,20 +130,7 @@ fn read_goal(layout: GoalLayout, goal: &[f32]) -> Result<GoalGraph, PlanError> {
             });
         }
     }
-    let mut close_only = Vec::new();
-    for a in 0..n {
-        for b in a + 1..n {
-            if close[a][b] && !below[a].contains(&b) && !below[b].contains(&a) {
-                close_only.push((a, b));
-            }
-        }
-    }
-    Ok(GoalGraph {
-        n,
-        below,
-        close_only,
-        close,
-    })
+    Ok(GoalGraph { n, below, close })
 }
 
 /// Height level of every block (0 on the table), from the above relations.
@@ -606,12 +591,6 @@ impl Builder {
         let b = blocks[mv.block];
         let highest = blocks.iter().map(|p| p[2]).fold(BLOCK_REST_Z_M, f32::max);
         self.phase_steps += 1;
-        if std::env::var_os("DEMO_TRACE").is_some() {
-            eprintln!(
-                "{:?} mv={} grip=({:.3},{:.3},{:.3}) b=({:.3},{:.3},{:.3}) open={:.4}",
-                self.phase, self.current, grip[0], grip[1], grip[2], b[0], b[1], b[2], opening
-            );
-        }
         // Actions move the hand's target, which the hand follows with a lag: steer the target,
         // not the hand, or the accumulated commands overshoot.
         let hand_target = world.hand_target();
@@ -773,5 +752,109 @@ fn stack_height_above(blocks: &[[f32; 3]], b: usize) -> usize {
             }
             None => return count,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::goals::{sample_class, semantic_achieved, SemanticClass};
+    use crate::world::{ResetKind, WorldConfig};
+
+    fn build(class: SemanticClass, strategy: Strategy, seed: u64) -> bool {
+        let config = WorldConfig::default();
+        let layout = GoalLayout::new(config.n_blocks).unwrap();
+        let goal = sample_class(layout, class, &mut Rng::new(seed), 1).remove(0);
+        let mut world = World::new(&config, ResetKind::Semantic, seed).unwrap();
+        let moves = plan(
+            layout,
+            &goal,
+            &world.block_positions(),
+            strategy,
+            &mut Rng::new(seed),
+        )
+        .unwrap();
+        let mut builder = Builder::new(moves);
+        for _ in 0..200 {
+            let a = builder.act(&world);
+            world.step(a);
+        }
+        semantic_achieved(layout, &world.block_positions()) == goal
+    }
+
+    #[test]
+    fn bottom_up_builds_a_pyramid_and_a_five_stack() {
+        assert!(build(SemanticClass::P3, Strategy::BottomUp, 1));
+        assert!(build(SemanticClass::S5, Strategy::BottomUp, 2));
+        assert!(build(SemanticClass::C3, Strategy::BottomUp, 3));
+    }
+
+    #[test]
+    fn plans_realise_the_goal_exactly_with_margins() {
+        let layout = GoalLayout::new(5).unwrap();
+        let config = WorldConfig::default();
+        for class in SemanticClass::ALL {
+            for seed in 0..4 {
+                let goal = sample_class(layout, class, &mut Rng::new(seed), 1).remove(0);
+                let world = World::new(&config, ResetKind::Semantic, 100 + seed).unwrap();
+                let start = world.block_positions();
+                let moves = plan(
+                    layout,
+                    &goal,
+                    &start,
+                    Strategy::BottomUp,
+                    &mut Rng::new(seed),
+                )
+                .unwrap();
+                let mut end = start.clone();
+                for m in &moves {
+                    let Target::At(p) = m.target else {
+                        panic!("bottom-up moves are absolute")
+                    };
+                    end[m.block] = p;
+                }
+                assert_eq!(
+                    semantic_achieved(layout, &end),
+                    goal,
+                    "{} seed {seed}",
+                    class.name()
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn top_first_orders_a_stack_from_the_top() {
+        let layout = GoalLayout::new(5).unwrap();
+        let goal = sample_class(layout, SemanticClass::S4, &mut Rng::new(5), 1).remove(0);
+        let world = World::new(&WorldConfig::default(), ResetKind::Semantic, 5).unwrap();
+        let moves = plan(
+            layout,
+            &goal,
+            &world.block_positions(),
+            Strategy::TopFirst,
+            &mut Rng::new(5),
+        )
+        .unwrap();
+        // a onto b, then (a, b) onto c, then (a, b, c) onto d: three relative moves (after the
+        // base's own move, if it has to make room).
+        let onto: Vec<&Move> = moves.iter().filter(|m| matches!(m.target, Target::Onto(_))).collect();
+        assert_eq!(onto.len(), 3);
+        assert_eq!(moves.len() - onto.len(), usize::from(moves.len() == 4));
+    }
+
+    #[test]
+    fn inconsistent_goal_is_refused() {
+        let layout = GoalLayout::new(3).unwrap();
+        let mut goal = vec![-1.0; layout.semantic_len()];
+        goal[layout.above_index(0, 1)] = 1.0; // above without close
+        let err = plan(
+            layout,
+            &goal,
+            &[[1.2, 0.7, 0.425], [1.3, 0.7, 0.425], [1.4, 0.7, 0.425]],
+            Strategy::BottomUp,
+            &mut Rng::new(0),
+        );
+        assert!(matches!(err, Err(PlanError::Inconsistent { .. })));
     }
 }

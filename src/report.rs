@@ -8,6 +8,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use crate::goals::SemanticClass;
 use crate::replay::{Divergence, EpisodeVerdict};
 use crate::trace::{DataLoss, Integrity, RunHeader};
 
@@ -94,7 +95,10 @@ pub fn summarise(
                     .count(),
             }
         })
-        .collect();
+        .collect::<Vec<ClassSummary>>();
+    let mut classes = classes;
+    // The evaluation classes in their canonical order (C1 ... S5), anything else after them.
+    classes.sort_by_key(|c| (c.phase.clone(), class_rank(&c.class), c.class.clone()));
     let divergences: Vec<Divergence> = verdicts
         .iter()
         .filter_map(|v| v.divergence.clone())
@@ -144,6 +148,12 @@ pub fn summarise(
         incomplete_episodes: incomplete,
         classes,
     }
+}
+
+fn class_rank(name: &str) -> usize {
+    SemanticClass::from_name(name)
+        .map(|c| c.index())
+        .unwrap_or(usize::MAX)
 }
 
 /// The human summary printed by `autotelic-report`.

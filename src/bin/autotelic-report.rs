@@ -2,6 +2,14 @@
 //! `main` alone maps outcomes to exit codes: 0 all verified, 1 error, 2 usage, 3 divergence or
 //! data loss.
 
+/// Prints a line to stdout; a closed pipe (`| head`) is not an error worth a panic.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout().lock(), $($arg)*);
+    }};
+}
+
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -122,7 +130,7 @@ fn main() -> ExitCode {
         trace.loss.as_ref(),
         &verdicts,
     );
-    print!("{}", render_text(&summary));
+    say!("{}", render_text(&summary).trim_end());
     let stem = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
@@ -134,7 +142,7 @@ fn main() -> ExitCode {
     if let Err(e) = write_report(&out, &summary, &verdicts) {
         return fail(&out, e, 1);
     }
-    println!("wrote {}", out.join("summary.json").display());
+    say!("wrote {}", out.join("summary.json").display());
     if summary.all_verified {
         ExitCode::SUCCESS
     } else {

@@ -1,6 +1,14 @@
 //! `autotelic`: the world, the scripted builder and the benchmarks.
 //! `main` alone maps errors to exit codes: 0 success, 1 error, 2 usage.
 
+/// Prints a line to stdout; a closed pipe (`| head`) is not an error worth a panic.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout().lock(), $($arg)*);
+    }};
+}
+
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -183,14 +191,18 @@ fn main() -> ExitCode {
                     return ExitCode::from(1);
                 }
             };
-            println!(
+            say!(
                 "{:8} {:>8} {:>10} {:>10} {:>6}",
-                "class", "episodes", "last-step", "ever", "plans"
+                "class",
+                "episodes",
+                "last-step",
+                "ever",
+                "plans"
             );
             for t in &tallies {
                 let sr = t.success_last_step as f64 / t.episodes.max(1) as f64;
                 let ever = t.success_ever as f64 / t.episodes.max(1) as f64;
-                println!(
+                say!(
                     "{:8} {:>8} {:>10.3} {:>10.3} {:>6}",
                     t.class,
                     t.episodes,
@@ -199,7 +211,7 @@ fn main() -> ExitCode {
                     t.episodes - t.plan_failures
                 );
             }
-            println!("wrote {}", out.display());
+            say!("wrote {}", out.display());
             ExitCode::SUCCESS
         }
         Command::Bench {
@@ -221,7 +233,7 @@ fn main() -> ExitCode {
             for r in 0..repeat.max(1) {
                 match app::bench_world(&config, steps, r as u64) {
                     Ok(v) => {
-                        println!("# run {r}: {v:.0} control steps/s");
+                        say!("# run {r}: {v:.0} control steps/s");
                         runs.push(v);
                     }
                     Err(e) => {
@@ -231,7 +243,7 @@ fn main() -> ExitCode {
                 }
             }
             runs.sort_by(f64::total_cmp);
-            println!(
+            say!(
                 "world_steps_per_sec {:.0} control_steps/s",
                 runs[runs.len() / 2]
             );
@@ -241,8 +253,8 @@ fn main() -> ExitCode {
             what: Bench::Replay { trace },
         } => match app::bench_replay(&trace) {
             Ok((v, steps)) => {
-                println!("# {steps} verified steps");
-                println!("replay_steps_per_sec {v:.0} verified_steps/s");
+                say!("# {steps} verified steps");
+                say!("replay_steps_per_sec {v:.0} verified_steps/s");
                 ExitCode::SUCCESS
             }
             Err(e) => {
