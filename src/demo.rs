@@ -838,7 +838,10 @@ mod tests {
         .unwrap();
         // a onto b, then (a, b) onto c, then (a, b, c) onto d: three relative moves (after the
         // base's own move, if it has to make room).
-        let onto: Vec<&Move> = moves.iter().filter(|m| matches!(m.target, Target::Onto(_))).collect();
+        let onto: Vec<&Move> = moves
+            .iter()
+            .filter(|m| matches!(m.target, Target::Onto(_)))
+            .collect();
         assert_eq!(onto.len(), 3);
         assert_eq!(moves.len() - onto.len(), usize::from(moves.len() == 4));
     }

@@ -4,6 +4,7 @@
 pub mod app;
 pub mod demo;
 pub mod goals;
+pub mod nn;
 pub mod replay;
 pub mod report;
 pub mod rng;

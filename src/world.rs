@@ -119,8 +119,12 @@ const GROUP_FINGER: Group = Group::GROUP_2;
 pub enum WorldError {
     #[error("number of blocks {n_blocks} is outside 2..=6")]
     BlockCount { n_blocks: usize },
-    #[error("substeps must be at least 1, found {substeps}")]
+    #[error("substeps must be in 1..=64, found {substeps}")]
     Substeps { substeps: u32 },
+    #[error("solver iterations must be in 1..=64, found {iterations}")]
+    SolverIterations { iterations: usize },
+    #[error("world configuration field {field} = {value} is out of range")]
+    OutOfRange { field: &'static str, value: f32 },
     #[error("world snapshot does not decode: {reason}")]
     BadSnapshot { reason: String },
     #[error("world snapshot has layout version {found}, this build reads {supported}")]
@@ -659,7 +663,7 @@ mod determinism_tests {
     /// configuration defaults, the reset or the snapshot layout changes it; when that is
     /// intended, set it to the hash printed by `golden_world_hash_is_unchanged`.
     const GOLDEN_WORLD_HASH: &str =
-        "3592549046488e6e985dc7621fdbf188c98b280a53541e52ab021a27852ef8ad";
+        "ababba14b4558e82bbe083c14c269b372f07e4f88cba160ae5ba6a0af341a683";
 
     const STEPS: usize = 200;
 

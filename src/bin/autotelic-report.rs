@@ -57,7 +57,7 @@ fn fail(path: &std::path::Path, msg: impl std::fmt::Display, code: u8) -> ExitCo
 fn is_damage(e: &TraceError) -> bool {
     match e {
         TraceError::BadCrc { .. } => true,
-        TraceError::Mcap { what, .. } => what.starts_with("chunk at offset"),
+        TraceError::BadChunk { .. } | TraceError::Corrupt { .. } => true,
         _ => false,
     }
 }

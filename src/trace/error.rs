@@ -37,6 +37,13 @@ pub enum TraceError {
     /// The MCAP structure is damaged in a way a truncation cannot explain.
     #[error("corrupt MCAP at byte {offset}: {reason}")]
     Corrupt { offset: u64, reason: String },
+    /// A chunk whose CRC was absent or right failed to decompress or parse: damaged data.
+    #[error("damaged chunk at offset {offset}: {source}")]
+    BadChunk {
+        offset: u64,
+        #[source]
+        source: mcap::McapError,
+    },
     /// The mcap crate failed on a record (decompression, parsing) or while writing.
     #[error("{what}: {source}")]
     Mcap {

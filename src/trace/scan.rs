@@ -384,11 +384,8 @@ impl<R: Read + Seek> Scanner<R> {
                     reader.notify_read(0);
                 }
                 Ok(LinearReadEvent::Record { opcode, data }) => {
-                    let parsed =
-                        mcap::parse_record(opcode, data).map_err(|source| TraceError::Mcap {
-                            what: what(),
-                            source,
-                        })?;
+                    let parsed = mcap::parse_record(opcode, data)
+                        .map_err(|source| TraceError::BadChunk { offset, source })?;
                     self.inner_record(parsed, offset)?;
                 }
                 Err(McapError::BadChunkCrc { saved, calculated }) => {
@@ -398,12 +395,7 @@ impl<R: Read + Seek> Scanner<R> {
                         calculated,
                     });
                 }
-                Err(source) => {
-                    return Err(TraceError::Mcap {
-                        what: what(),
-                        source,
-                    })
-                }
+                Err(source) => return Err(TraceError::BadChunk { offset, source }),
             }
         }
         Ok(())

@@ -761,9 +761,10 @@ fn flipped_byte_in_a_chunk_is_a_bad_crc() {
     let mut damaged = bytes.clone();
     damaged[((start + end) / 2) as usize] ^= 0x20;
     match read_trace(&damaged) {
-        Err(TraceError::BadCrc { what, .. }) | Err(TraceError::Mcap { what, .. }) => {
+        Err(TraceError::BadCrc { what, .. }) => {
             assert_eq!(what, format!("chunk at offset {start}"))
         }
+        Err(TraceError::BadChunk { offset, .. }) => assert_eq!(offset, start),
         other => panic!("expected a chunk error, got {other:?}"),
     }
 }

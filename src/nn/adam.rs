@@ -1,0 +1,83 @@
+//! Adam (PyTorch semantics) and the Polyak average of target networks.
+
+use super::Real;
+
+/// Adam's settings; the defaults are PyTorch's with the reference's learning rate.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdamConfig {
+    pub lr: f64,
+    pub beta1: f64,
+    pub beta2: f64,
+    pub eps: f64,
+}
+
+impl Default for AdamConfig {
+    fn default() -> Self {
+        AdamConfig {
+            lr: 1e-3,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+        }
+    }
+}
+
+/// Adam over one flat parameter vector; no weight decay, no amsgrad.
+#[derive(Clone, Debug)]
+pub struct Adam<T> {
+    pub config: AdamConfig,
+    /// Steps taken so far.
+    pub t: u64,
+    m: Vec<T>,
+    v: Vec<T>,
+}
+
+impl<T: Real> Adam<T> {
+    pub fn new(len: usize, config: AdamConfig) -> Adam<T> {
+        Adam {
+            config,
+            t: 0,
+            m: vec![T::ZERO; len],
+            v: vec![T::ZERO; len],
+        }
+    }
+
+    /// One step, as `torch.optim.Adam` (single-tensor path):
+    /// `m = lerp(m, g, 1 - b1)`, `v = b2 v + (1 - b2) g^2`,
+    /// `p -= lr / (1 - b1^t) * m / (sqrt(v) / sqrt(1 - b2^t) + eps)`.
+    pub fn step(&mut self, params: &mut [T], grads: &[T]) {
+        assert_eq!(params.len(), self.m.len());
+        assert_eq!(grads.len(), self.m.len());
+        self.t += 1;
+        let c = self.config;
+        let t = self.t as i32;
+        // Bias corrections in double precision, as PyTorch computes them in Python floats.
+        let bc1 = 1.0 - c.beta1.powi(t);
+        let bc2_sqrt = (1.0 - c.beta2.powi(t)).sqrt();
+        let step_size = T::from_f64(c.lr / bc1);
+        let inv_bc2_sqrt = T::from_f64(1.0 / bc2_sqrt);
+        let (w1, b2, w2, eps) = (
+            T::from_f64(1.0 - c.beta1),
+            T::from_f64(c.beta2),
+            T::from_f64(1.0 - c.beta2),
+            T::from_f64(c.eps),
+        );
+        for i in 0..params.len() {
+            let g = grads[i];
+            let m = self.m[i];
+            self.m[i] = m + w1 * (g - m);
+            self.v[i] = self.v[i] * b2 + w2 * g * g;
+            // eps is added *after* the bias correction of sqrt(v) (PyTorch's order).
+            let denom = self.v[i].sqrt() * inv_bc2_sqrt + eps;
+            params[i] -= step_size * self.m[i] / denom;
+        }
+    }
+}
+
+/// `target = polyak * target + (1 - polyak) * online` (the reference's polyak is 0.95).
+pub fn polyak<T: Real>(target: &mut [T], online: &[T], polyak: f64) {
+    let (a, b) = (T::from_f64(polyak), T::from_f64(1.0 - polyak));
+    for (t, &p) in target.iter_mut().zip(online) {
+        *t = b * p + a * *t;
+    }
+}

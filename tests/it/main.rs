@@ -1,0 +1,11 @@
+//! End-to-end tests of the two binaries and the committed golden traces.
+//!
+//! One test binary (so the crate and its binaries are linked once): `bad_input` covers every way
+//! `autotelic-report` can be handed something that is not a good trace, `replay` the verification
+//! of good traces and its report files, `golden` the committed fixtures and cross-process
+//! determinism of `autotelic demo`.
+
+mod bad_input;
+mod golden;
+mod helpers;
+mod replay;
