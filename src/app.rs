@@ -97,6 +97,9 @@ pub struct DemoOptions {
     pub episodes: usize,
     pub seed: u64,
     pub strategy: Strategy,
+    /// How the builder carries a stack: largest action and its largest change per step.
+    pub carry_max_action: f32,
+    pub carry_ramp_per_step: f32,
     pub world: WorldConfig,
     /// The command line, recorded in the run header.
     pub command: String,
@@ -154,6 +157,8 @@ pub fn run_demo<W: Write + Seek>(
     let config_json = serde_json::json!({
         "command": "demo",
         "strategy": opts.strategy.name(),
+        "carry_max_action": opts.carry_max_action,
+        "carry_ramp_per_step": opts.carry_ramp_per_step,
         "episodes_per_class": opts.episodes,
         "classes": opts.classes.iter().map(|c| c.name()).collect::<Vec<_>>(),
         "goal": opts.goal,
@@ -213,7 +218,12 @@ pub fn run_demo<W: Write + Seek>(
                     strategy,
                     &mut plan_rng,
                 ) {
-                    Ok(moves) => builder = Some(Builder::new(moves)),
+                    Ok(moves) => {
+                        builder = Some(
+                            Builder::new(moves)
+                                .with_carry(opts.carry_max_action, opts.carry_ramp_per_step),
+                        )
+                    }
                     Err(_) => plan_failed = true,
                 }
             }

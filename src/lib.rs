@@ -1,6 +1,7 @@
 //! autotelic: object-centred autotelic agents in a deterministic manipulation world, with
 //! bit-exact traces and a replay-and-analysis toolkit. See ARCHITECTURE.md for the map.
 
+pub mod agent;
 pub mod app;
 pub mod demo;
 pub mod goals;

@@ -60,6 +60,12 @@ enum Command {
         /// Number of blocks, 2..=6.
         #[arg(long, default_value_t = 5)]
         n_blocks: usize,
+        /// Carrying a stack: the largest action (x 0.05 m per step).
+        #[arg(long, default_value_t = autotelic::demo::CARRY_MAX_ACTION)]
+        carry_max: f32,
+        /// Carrying a stack: the largest change of the action per step (the acceleration).
+        #[arg(long, default_value_t = autotelic::demo::CARRY_RAMP_PER_STEP)]
+        carry_ramp: f32,
         /// Output trace.
         #[arg(long, default_value = "demo.mcap")]
         out: PathBuf,
@@ -112,9 +118,18 @@ fn main() -> ExitCode {
             seed,
             strategy,
             n_blocks,
+            carry_max,
+            carry_ramp,
             out,
             quiet,
         } => {
+            if !(carry_max.is_finite()
+                && carry_max > 0.0
+                && carry_ramp.is_finite()
+                && carry_ramp > 0.0)
+            {
+                return usage(format!("--carry-max and --carry-ramp must be positive, found {carry_max} and {carry_ramp}"));
+            }
             let Some(strategy) = Strategy::from_name(&strategy) else {
                 return usage(format!(
                     "unknown strategy '{strategy}' (bottom-up or top-first)"
@@ -159,6 +174,8 @@ fn main() -> ExitCode {
                 episodes,
                 seed,
                 strategy,
+                carry_max_action: carry_max,
+                carry_ramp_per_step: carry_ramp,
                 world,
                 command: format!("autotelic {command}"),
             };

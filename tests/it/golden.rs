@@ -17,15 +17,15 @@ use crate::helpers::{autotelic, report, TempDir};
 const GOLDEN: &[(&str, &str)] = &[
     (
         "s2-bottom-up",
-        "23ae16ffd8fc8ccb19d8693a806f3d7f6950e46e3b2e6476c837a3163f8c0b6e",
+        "9914a9a8bc9fc145d8b1cc8b0194f26e4ff0dfaa3eb8ec6ac354ffaf2cb9ab4d",
     ),
     (
         "s5-bottom-up",
-        "2fc960b9475b9a7c3407e139add615df930d3d9be3d11ccc1ec053b93297764e",
+        "4105ebd81454de7110a6e714d8c6282c4bc87fe2ceb0c9d94795c461a3304e50",
     ),
     (
         "s4-top-first",
-        "006af0f70fbaf5016f1a55091b3579eabec246e7095ab5900280367769825422",
+        "c23e0e957a3f90c525cf1cc925569cfcffc55dae5c59e78daed8576415d6332e",
     ),
 ];
 
@@ -124,6 +124,8 @@ impl Fixture {
             episodes: 2,
             seed: self.seed,
             strategy: self.strategy,
+            carry_max_action: autotelic::demo::CARRY_MAX_ACTION,
+            carry_ramp_per_step: autotelic::demo::CARRY_RAMP_PER_STEP,
             world: WorldConfig::default(),
             // As src/bin/autotelic.rs records it: "autotelic" and the arguments.
             command: format!("autotelic {}", self.args.join(" ")),

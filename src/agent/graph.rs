@@ -1,0 +1,159 @@
+//! The object graph (REFERENCE section 7) and the network inputs gathered from it.
+//!
+//! One node per block; directed edges (i, j), i != j, in ordered-pair order
+//! (0,1), (0,2), ..., (1,0), (1,2), ...; edge (i, j) is aggregated into node i, so node i's
+//! edges are rows `(n - 1) i .. (n - 1) (i + 1)` of the edge matrix. Edge (i, j) carries the
+//! goal entries relating i and j: `[close{i,j}, above(i,j)]` of `g - ag`.
+
+use super::{Dims, GoalObs, DIM_ACT, DIM_BODY, DIM_OBJ};
+
+/// Edge width of the graph inputs besides the globals: edge goal (2), pos_i (3), pos_j (3).
+pub const EDGE_LOCAL: usize = 2 + 3 + 3;
+
+/// Index tables of the fully connected graph on `n` blocks.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Graph {
+    pub dims: Dims,
+    /// (sender i, receiver j) of each edge.
+    pub edges: Vec<(usize, usize)>,
+    /// Goal indices `[close{i,j}, above(i,j)]` of each edge.
+    pub pred: Vec<[usize; 2]>,
+}
+
+/// Index of `close{a, b}` in the goal: unordered pairs in lexicographic order.
+pub fn close_index(n: usize, a: usize, b: usize) -> usize {
+    let (a, b) = if a < b { (a, b) } else { (b, a) };
+    // Pairs (a', b') with a' < a come first: (n - 1) + (n - 2) + ... + (n - a).
+    a * (2 * n - a - 1) / 2 + (b - a - 1)
+}
+
+/// Index of `above(a, b)` in the goal: after the close entries, ordered pairs in order.
+pub fn above_index(n: usize, a: usize, b: usize) -> usize {
+    assert_ne!(a, b);
+    n * (n - 1) / 2 + a * (n - 1) + if b < a { b } else { b - 1 }
+}
+
+impl Graph {
+    pub fn new(dims: Dims) -> Graph {
+        let n = dims.n_obj;
+        let mut edges = Vec::new();
+        let mut pred = Vec::new();
+        for i in 0..n {
+            for j in 0..n {
+                if i != j {
+                    edges.push((i, j));
+                    pred.push([close_index(n, i, j), above_index(n, i, j)]);
+                }
+            }
+        }
+        Graph { dims, edges, pred }
+    }
+
+    /// Edges per node (the size of each node's incoming set).
+    pub fn per_node(&self) -> usize {
+        self.dims.n_obj - 1
+    }
+
+    /// Edge input width: globals (body, plus the action for a critic) and [`EDGE_LOCAL`].
+    pub fn edge_width(&self, with_action: bool) -> usize {
+        DIM_BODY + if with_action { DIM_ACT } else { 0 } + EDGE_LOCAL
+    }
+
+    /// Edge inputs, (batch * edges) x width, row `b * edges + e`:
+    /// `[body, act (critic only), (g - ag)[close{i,j}], (g - ag)[above(i,j)], pos_i, pos_j]`.
+    pub fn edge_inputs(&self, x: &GoalObs, act: Option<&[f32]>, out: &mut [f32]) {
+        let (d_obs, d_goal, ne) = (self.dims.obs(), self.dims.goal(), self.edges.len());
+        let w = self.edge_width(act.is_some());
+        for b in 0..x.batch {
+            let obs = &x.obs[b * d_obs..(b + 1) * d_obs];
+            let (g, ag) = (
+                &x.g[b * d_goal..(b + 1) * d_goal],
+                &x.ag[b * d_goal..(b + 1) * d_goal],
+            );
+            for (e, (&(i, j), pr)) in self.edges.iter().zip(&self.pred).enumerate() {
+                let row = &mut out[(b * ne + e) * w..(b * ne + e + 1) * w];
+                let mut c = 0;
+                row[..DIM_BODY].copy_from_slice(&obs[..DIM_BODY]);
+                c += DIM_BODY;
+                // Edge input: the action comes right after the body (critic).
+                if let Some(a) = act {
+                    row[c..c + DIM_ACT].copy_from_slice(&a[b * DIM_ACT..(b + 1) * DIM_ACT]);
+                    c += DIM_ACT;
+                }
+                row[c] = g[pr[0]] - ag[pr[0]];
+                row[c + 1] = g[pr[1]] - ag[pr[1]];
+                c += 2;
+                row[c..c + 3].copy_from_slice(&obs[block(i)..block(i) + 3]);
+                row[c + 3..c + 6].copy_from_slice(&obs[block(j)..block(j) + 3]);
+            }
+        }
+    }
+
+    /// Node inputs, (batch * n) x width, row `b * n + i`: actor `[body, obj_i, agg_i]`, critic
+    /// `[act, body, obj_i, agg_i]` (the action comes *first* here, unlike the edge input);
+    /// `agg` is (batch * n) x `agg_w`.
+    pub fn node_inputs(
+        &self,
+        x: &GoalObs,
+        act: Option<&[f32]>,
+        agg: &[f32],
+        agg_w: usize,
+        out: &mut [f32],
+    ) {
+        let (d_obs, n) = (self.dims.obs(), self.dims.n_obj);
+        let lead = if act.is_some() { DIM_ACT } else { 0 };
+        let w = lead + DIM_BODY + DIM_OBJ + agg_w;
+        for b in 0..x.batch {
+            let obs = &x.obs[b * d_obs..(b + 1) * d_obs];
+            for i in 0..n {
+                let r = b * n + i;
+                let row = &mut out[r * w..(r + 1) * w];
+                if let Some(a) = act {
+                    row[..DIM_ACT].copy_from_slice(&a[b * DIM_ACT..(b + 1) * DIM_ACT]);
+                }
+                let mut c = lead;
+                row[c..c + DIM_BODY].copy_from_slice(&obs[..DIM_BODY]);
+                c += DIM_BODY;
+                row[c..c + DIM_OBJ].copy_from_slice(&obs[block(i)..block(i) + DIM_OBJ]);
+                c += DIM_OBJ;
+                row[c..].copy_from_slice(&agg[r * agg_w..(r + 1) * agg_w]);
+            }
+        }
+    }
+}
+
+/// Offset of block i's features in the observation.
+fn block(i: usize) -> usize {
+    DIM_BODY + DIM_OBJ * i
+}
+
+/// `d_act[b] (+)= sum over the `per` rows of sample b of columns `col .. col + 4` of `d_in``
+/// (rows of width `w`): the backward of broadcasting the action to every edge or node.
+pub fn sum_action_grad(
+    d_in: &[f32],
+    w: usize,
+    col: usize,
+    per: usize,
+    batch: usize,
+    d_act: &mut [f32],
+    accumulate: bool,
+) {
+    for b in 0..batch {
+        let da = &mut d_act[b * DIM_ACT..(b + 1) * DIM_ACT];
+        if !accumulate {
+            da.fill(0.0);
+        }
+        for r in b * per..(b + 1) * per {
+            for (d, &v) in da.iter_mut().zip(&d_in[r * w + col..r * w + col + DIM_ACT]) {
+                *d += v;
+            }
+        }
+    }
+}
+
+/// Copy columns `col .. col + width` of `src` (rows of width `w`) into the dense `dst`.
+pub fn take_cols(src: &[f32], w: usize, col: usize, width: usize, rows: usize, dst: &mut [f32]) {
+    for r in 0..rows {
+        dst[r * width..(r + 1) * width].copy_from_slice(&src[r * w + col..r * w + col + width]);
+    }
+}

@@ -1,0 +1,176 @@
+//! The learner: SAC with twin critics for the Flat, RN and GN actor-critics of REFERENCE
+//! sections 6 and 7 (semantic goals, block positions on the edges, node width 2x), on the
+//! hand-written layer in [`crate::nn`].
+//!
+//! The networks reproduce the PyTorch peer (`gnn_sac_update.py`, its "vec" style) exactly:
+//! same feature order, same parameter names and shapes (`state_dict`), so its weights load
+//! directly and the committed reference update (`fixtures/reference/`) can be replayed to float
+//! tolerance. [`Sac::update`] is one gradient step, readable top to bottom.
+//!
+//! | arch | actor | critic |
+//! | --- | --- | --- |
+//! | GN | 234,956 | 356,884 |
+//! | RN | 46,758 | 60,320 |
+//! | Flat | 97,544 | 193,538 |
+
+mod bench;
+mod flat;
+mod gn;
+pub mod graph;
+mod heads;
+mod rn;
+mod sac;
+
+pub use bench::{bench_sac_updates, random_batch, OwnedBatch};
+pub use flat::{FlatActor, FlatCritic};
+pub use gn::{GnActor, GnCritic};
+pub use heads::{ActorHead, ActorHeadTape};
+pub use rn::{RnActor, RnCritic};
+pub use sac::{AnySac, Batch, Sac, SacConfig, UpdateStats};
+
+use crate::nn::Layout;
+
+/// Body features at the start of the observation (grip point, fingers, their velocities).
+pub const DIM_BODY: usize = 10;
+/// Features per block in the observation; the first 3 are its position.
+pub const DIM_OBJ: usize = 15;
+/// Action size.
+pub const DIM_ACT: usize = 4;
+/// Hidden width of every MLP.
+pub const HIDDEN: usize = 256;
+
+/// Sizes that follow from the number of blocks (semantic goals).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Dims {
+    pub n_obj: usize,
+}
+
+impl Default for Dims {
+    fn default() -> Self {
+        Dims { n_obj: 5 }
+    }
+}
+
+impl Dims {
+    /// Observation size, 10 + 15 n (85 for 5 blocks).
+    pub fn obs(&self) -> usize {
+        DIM_BODY + DIM_OBJ * self.n_obj
+    }
+
+    /// Number of `close` entries, n (n - 1) / 2; they come first in the goal.
+    pub fn n_close(&self) -> usize {
+        self.n_obj * (self.n_obj - 1) / 2
+    }
+
+    /// Directed edges (ordered pairs), n (n - 1); also the number of `above` entries.
+    pub fn n_edges(&self) -> usize {
+        self.n_obj * (self.n_obj - 1)
+    }
+
+    /// Goal size, n (n - 1) / 2 + n (n - 1) (30 for 5 blocks).
+    pub fn goal(&self) -> usize {
+        self.n_close() + self.n_edges()
+    }
+}
+
+/// Which actor-critic.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Arch {
+    Flat,
+    Rn,
+    Gn,
+}
+
+impl Arch {
+    pub const ALL: [Arch; 3] = [Arch::Flat, Arch::Rn, Arch::Gn];
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            Arch::Flat => "flat",
+            Arch::Rn => "rn",
+            Arch::Gn => "gn",
+        }
+    }
+}
+
+impl std::str::FromStr for Arch {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Arch, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "flat" => Ok(Arch::Flat),
+            "rn" => Ok(Arch::Rn),
+            "gn" => Ok(Arch::Gn),
+            _ => Err(format!("unknown architecture {s:?} (flat, rn, gn)")),
+        }
+    }
+}
+
+/// A batch of network inputs: observations (batch x obs), achieved and desired goals
+/// (batch x goal). The networks see `g - ag`.
+#[derive(Clone, Copy, Debug)]
+pub struct GoalObs<'a> {
+    pub obs: &'a [f32],
+    pub ag: &'a [f32],
+    pub g: &'a [f32],
+    pub batch: usize,
+}
+
+/// A policy network: observation and goal to the mean and raw (unclamped) log-std of the
+/// Gaussian before the tanh.
+pub trait Actor {
+    /// Activations of one forward pass, kept for the backward pass.
+    type Tape: Default;
+    fn layout(&self) -> &Layout;
+    fn dims(&self) -> Dims;
+    fn forward(&self, p: &[f32], x: &GoalObs, tape: &mut Self::Tape);
+    /// (mean, raw log-std) of the last forward pass, batch x 4 each.
+    fn head<'t>(&self, tape: &'t Self::Tape, batch: usize) -> (&'t [f32], &'t [f32]);
+    /// Adds the parameter gradients of the last forward pass to `grad`, given the gradients of
+    /// its outputs.
+    fn backward(
+        &self,
+        p: &[f32],
+        grad: &mut [f32],
+        batch: usize,
+        tape: &mut Self::Tape,
+        d_mean: &[f32],
+        d_log_std: &[f32],
+    );
+}
+
+/// Twin Q networks in one module (they share parts in RN and GN).
+pub trait Critic {
+    type Tape: Default;
+    fn layout(&self) -> &Layout;
+    fn dims(&self) -> Dims;
+    fn forward(&self, p: &[f32], x: &GoalObs, act: &[f32], tape: &mut Self::Tape);
+    /// (q1, q2) of the last forward pass, batch values each.
+    fn q<'t>(&self, tape: &'t Self::Tape, batch: usize) -> (&'t [f32], &'t [f32]);
+    /// Backward of the last forward pass given dL/dq1 and dL/dq2: adds the parameter gradients
+    /// to `grad` when given, and writes dL/d(action) (batch x 4) to `d_act` when given.
+    #[allow(clippy::too_many_arguments)]
+    fn backward(
+        &self,
+        p: &[f32],
+        grad: Option<&mut [f32]>,
+        batch: usize,
+        tape: &mut Self::Tape,
+        dq1: &[f32],
+        dq2: &[f32],
+        d_act: Option<&mut [f32]>,
+    );
+}
+
+/// `Some(buf)` when `want`: an optional gradient output.
+fn maybe(buf: &mut [f32], want: bool) -> Option<&mut [f32]> {
+    if want {
+        Some(buf)
+    } else {
+        None
+    }
+}
+
+#[cfg(test)]
+mod reference;
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,346 @@
+//! The networks and the update against the PyTorch reference, parameter counts, and the
+//! permutation symmetry of the graph networks.
+
+use super::reference::Reference;
+use super::*;
+use crate::nn::{Adam, AdamConfig};
+use crate::rng::Rng;
+
+#[test]
+fn parameter_counts_match_the_peer() {
+    let d = Dims::default();
+    let counts = |a: Arch| AnySac::new(a, d, SacConfig::default(), 0).param_counts();
+    assert_eq!(counts(Arch::Gn), (234_956, 356_884));
+    assert_eq!(counts(Arch::Rn), (46_758, 60_320));
+    assert_eq!(counts(Arch::Flat), (97_544, 193_538));
+}
+
+#[test]
+fn graph_tables_follow_the_goal_layout() {
+    let g = graph::Graph::new(Dims::default());
+    assert_eq!(g.edges.len(), 20);
+    assert_eq!(g.edges[0], (0, 1));
+    assert_eq!(g.edges[4], (1, 0));
+    assert_eq!(g.pred[0], [0, 10]); // close(0,1), above(0,1)
+    assert_eq!(g.pred[4], [0, 14]); // close{1,0} = close(0,1), above(1,0)
+    assert_eq!(g.pred[19], [9, 29]); // (4,3): close(3,4), above(4,3)
+    // Node i's incoming edges are rows 4i .. 4i + 3.
+    for (e, &(i, _)) in g.edges.iter().enumerate() {
+        assert_eq!(e / 4, i);
+    }
+}
+
+/// Largest |ours - want| relative to the tensor's scale max |want| (or 1 if it is all zero).
+fn scaled_err(ours: &[f32], want: &[f32]) -> f64 {
+    assert_eq!(ours.len(), want.len());
+    let scale = want.iter().fold(0.0f64, |m, &v| m.max(v.abs() as f64));
+    let scale = if scale == 0.0 { 1.0 } else { scale };
+    ours.iter()
+        .zip(want)
+        .fold(0.0f64, |m, (&a, &b)| m.max((a as f64 - b as f64).abs()))
+        / scale
+}
+
+/// Tolerances of the reference comparison (f32, a different summation order than PyTorch's).
+const TOL_LOSS: f64 = 1e-5; // relative
+const TOL_Y: f64 = 1e-5; // relative to max |y|
+const TOL_GRAD: f64 = 1e-4; // per tensor, relative to the tensor's max |grad|
+/// Parameters after the Adam step: |ours - want| in units of lr. A fresh Adam moves each
+/// parameter by lr g / (|g| + 1e-8), so only gradients within a few 1e-8 of zero can differ.
+const TOL_STEP: f64 = 1e-3;
+/// ... except for at most this fraction of parameters, and then by at most 1 lr
+/// (gradients that are zero up to rounding, whose sign the summation order decides).
+const TOL_STEP_FRACTION: f64 = 1e-4;
+
+/// Load the reference weights, replay its update, compare everything; returns a report.
+fn replay_reference<A: Actor, C: Critic>(arch: &str, actor: A, critic: C) -> String {
+    let r = Reference::load(arch);
+    let mut sac = Sac::new(actor, critic, SacConfig::default(), 0);
+    // Same names and shapes as the PyTorch state_dicts.
+    for (prefix, layout) in [("actor", sac.actor.layout()), ("critic", sac.critic.layout())] {
+        let names: Vec<String> = layout.params.iter().map(|p| p.name.clone()).collect();
+        assert_eq!(names, r.under(prefix), "{arch} {prefix} parameter names");
+        for p in &layout.params {
+            assert_eq!(&p.shape[..], r.shape(&format!("{prefix}/{}", p.name)));
+        }
+    }
+    let actor_layout = sac.actor.layout().clone();
+    let critic_layout = sac.critic.layout().clone();
+    for p in &actor_layout.params {
+        let v = r.get(&format!("actor/{}", p.name));
+        actor_layout.set(&mut sac.actor_params, &p.name, v).unwrap();
+    }
+    for p in &critic_layout.params {
+        let v = r.get(&format!("critic/{}", p.name));
+        critic_layout
+            .set(&mut sac.critic_params, &p.name, v)
+            .unwrap();
+    }
+    sac.sync_target();
+    let init_actor = sac.actor_params.clone();
+    let init_critic = sac.critic_params.clone();
+    let batch = Batch {
+        obs: r.get("obs"),
+        ag: r.get("ag"),
+        g: r.get("g"),
+        obs_next: r.get("obs_next"),
+        ag_next: r.get("ag_next"),
+        actions: r.get("actions"),
+        rewards: r.get("rewards"),
+        batch: r.shape("obs")[0],
+    };
+    let stats = sac.update(&batch, r.get("eps_next"), r.get("eps_pi"));
+
+    let mut report = format!("{arch}:");
+    let losses = r.get("losses");
+    let rel = |a: f32, b: f32| ((a - b).abs() / b.abs().max(1e-6)) as f64;
+    let (lc, lp) = (
+        rel(stats.critic_loss, losses[0]),
+        rel(stats.policy_loss, losses[1]),
+    );
+    report += &format!(
+        "\n  critic loss {} (ref {}) rel err {lc:.1e}; policy loss {} (ref {}) rel err {lp:.1e}",
+        stats.critic_loss, losses[0], stats.policy_loss, losses[1]
+    );
+    assert!(lc < TOL_LOSS && lp < TOL_LOSS, "{report}");
+    let ey = scaled_err(sac.last_target(), r.get("y"));
+    report += &format!("\n  y: err {ey:.1e}");
+    assert!(ey < TOL_Y, "{report}");
+
+    let adam = AdamConfig::default();
+    let nets = [
+        (
+            "actor",
+            &actor_layout,
+            &sac.actor_grad,
+            &init_actor,
+            &sac.actor_params,
+        ),
+        (
+            "critic",
+            &critic_layout,
+            &sac.critic_grad,
+            &init_critic,
+            &sac.critic_params,
+        ),
+    ];
+    for (net, layout, grad, init, new) in nets {
+        let mut worst_grad = (0.0f64, String::new());
+        let (mut worst_step, mut off_steps, mut worst_off) = (0.0f64, 0usize, 0.0f64);
+        for p in &layout.params {
+            let gr = r.get(&format!("grad_{net}/{}", p.name));
+            let e = scaled_err(&grad[p.range()], gr);
+            if e > worst_grad.0 {
+                worst_grad = (e, p.name.clone());
+            }
+            let nr = r.get(&format!("new_{net}/{}", p.name));
+            for ((&ours, &want), &p0) in new[p.range()].iter().zip(nr).zip(&init[p.range()]) {
+                // Compare the moves, in units of lr.
+                let d = ((ours - p0) as f64 - (want - p0) as f64).abs() / adam.lr;
+                if d > TOL_STEP {
+                    off_steps += 1;
+                    worst_off = worst_off.max(d);
+                } else {
+                    worst_step = worst_step.max(d);
+                }
+            }
+        }
+        // Our Adam applied to PyTorch's own gradients gives PyTorch's parameters.
+        let mut p = init.clone();
+        let mut g = vec![0.0f32; p.len()];
+        for info in &layout.params {
+            g[info.range()].copy_from_slice(r.get(&format!("grad_{net}/{}", info.name)));
+        }
+        Adam::new(p.len(), adam).step(&mut p, &g);
+        let mut adam_err = 0.0f64;
+        for info in &layout.params {
+            let nr = r.get(&format!("new_{net}/{}", info.name));
+            for (&a, &b) in p[info.range()].iter().zip(nr) {
+                adam_err = adam_err.max((a as f64 - b as f64).abs() / adam.lr);
+            }
+        }
+        let frac = off_steps as f64 / init.len() as f64;
+        report += &format!(
+            "\n  {net}: grad err {:.1e} (worst {}); step err {worst_step:.1e} lr, {off_steps} of {} \
+             parameters off by more than {TOL_STEP} lr (at most {worst_off:.2} lr); \
+             Adam on the reference grads: err {adam_err:.1e} lr",
+            worst_grad.0,
+            worst_grad.1,
+            init.len()
+        );
+        assert!(worst_grad.0 < TOL_GRAD, "{report}");
+        assert!(adam_err < 1e-3, "{report}");
+        assert!(
+            frac <= TOL_STEP_FRACTION && worst_off <= 1.0 + 1e-3,
+            "{report}"
+        );
+    }
+    report
+}
+
+#[test]
+fn flat_update_reproduces_pytorch() {
+    let d = Dims::default();
+    let report = replay_reference("flat", FlatActor::new(d), FlatCritic::new(d));
+    println!("{report}");
+}
+
+#[test]
+fn rn_update_reproduces_pytorch() {
+    let d = Dims::default();
+    let report = replay_reference("rn", RnActor::new(d), RnCritic::new(d));
+    println!("{report}");
+}
+
+#[test]
+fn gn_update_reproduces_pytorch() {
+    let d = Dims::default();
+    let report = replay_reference("gn", GnActor::new(d), GnCritic::new(d));
+    println!("{report}");
+}
+
+#[test]
+fn target_critic_is_averaged_every_second_update() {
+    let d = Dims::default();
+    let mut rng = Rng::new(3);
+    let b = random_batch(d, 8, &mut rng);
+    let eps: Vec<f32> = (0..8 * DIM_ACT).map(|_| rng.normal_f32()).collect();
+    let mut sac = Sac::new(FlatActor::new(d), FlatCritic::new(d), SacConfig::default(), 1);
+    let t0 = sac.target_params.clone();
+    sac.update(&b.view(), &eps, &eps);
+    assert_eq!(sac.target_params, t0, "no average after the first update");
+    sac.update(&b.view(), &eps, &eps);
+    for ((&t, &t_old), &c) in sac.target_params.iter().zip(&t0).zip(&sac.critic_params) {
+        assert!((t - (0.95 * t_old + 0.05 * c)).abs() < 1e-6);
+    }
+}
+
+/// Relabel the blocks of `b` (rows of obs, ag, g): new block k is old block `perm[k]`; the goal
+/// entries move with the blocks.
+fn relabel(d: Dims, perm: &[usize], b: &OwnedBatch) -> OwnedBatch {
+    let (n, d_obs, d_goal) = (d.n_obj, d.obs(), d.goal());
+    let mut out = b.clone();
+    for r in 0..b.batch {
+        for k in 0..n {
+            let (dst, src) = (DIM_BODY + DIM_OBJ * k, DIM_BODY + DIM_OBJ * perm[k]);
+            for (o, i) in [(&mut out.obs, &b.obs), (&mut out.obs_next, &b.obs_next)] {
+                o[r * d_obs + dst..r * d_obs + dst + DIM_OBJ]
+                    .copy_from_slice(&i[r * d_obs + src..r * d_obs + src + DIM_OBJ]);
+            }
+        }
+        for a in 0..n {
+            for c in 0..n {
+                if a == c {
+                    continue;
+                }
+                let (pa, pc) = (perm[a], perm[c]);
+                let pairs = [
+                    (
+                        graph::close_index(n, a, c),
+                        graph::close_index(n, pa, pc),
+                    ),
+                    (
+                        graph::above_index(n, a, c),
+                        graph::above_index(n, pa, pc),
+                    ),
+                ];
+                for (dst, src) in pairs {
+                    for (o, i) in [(&mut out.g, &b.g), (&mut out.ag, &b.ag)] {
+                        o[r * d_goal + dst] = i[r * d_goal + src];
+                    }
+                }
+            }
+        }
+    }
+    out.ag_next = out.ag.clone();
+    out
+}
+
+/// Q and the action are unchanged when the blocks are relabelled (RN and GN).
+fn check_permutation_symmetry(arch: Arch) {
+    let d = Dims::default();
+    let mut rng = Rng::new(11);
+    let batch = 16;
+    let b = random_batch(d, batch, &mut rng);
+    let eps: Vec<f32> = (0..batch * DIM_ACT).map(|_| rng.normal_f32()).collect();
+    let mut sac = AnySac::new(arch, d, SacConfig::default(), 5);
+    let run = |sac: &mut AnySac, b: &OwnedBatch| {
+        let x = GoalObs {
+            obs: &b.obs,
+            ag: &b.ag,
+            g: &b.g,
+            batch,
+        };
+        let mut a = vec![0.0; batch * DIM_ACT];
+        let mut q = (vec![0.0; batch], vec![0.0; batch]);
+        sac.act(&x, Some(&eps), &mut a);
+        sac.q_values(&x, &b.actions, &mut q.0, &mut q.1);
+        (a, q.0, q.1)
+    };
+    let (a0, q10, q20) = run(&mut sac, &b);
+    // Sanity: the outputs depend on the blocks at all (a non-symmetric change moves them).
+    let mut moved = b.clone();
+    moved.obs[DIM_BODY] += 1.0;
+    let (_, q1m, _) = run(&mut sac, &moved);
+    assert!((q1m[0] - q10[0]).abs() > 1e-6);
+    for perm in [[1, 0, 2, 3, 4], [4, 2, 0, 1, 3], [1, 2, 3, 4, 0]] {
+        let p = relabel(d, &perm, &b);
+        assert_ne!(p.obs, b.obs);
+        let (a1, q11, q21) = run(&mut sac, &p);
+        let err = |x: &[f32], y: &[f32]| {
+            x.iter()
+                .zip(y)
+                .map(|(a, b)| (a - b).abs() / (1.0 + b.abs()))
+                .fold(0.0f32, f32::max)
+        };
+        let (ea, eq1, eq2) = (err(&a1, &a0), err(&q11, &q10), err(&q21, &q20));
+        assert!(
+            ea < 1e-5 && eq1 < 1e-5 && eq2 < 1e-5,
+            "{arch:?} {perm:?}: action {ea:.1e}, q1 {eq1:.1e}, q2 {eq2:.1e}"
+        );
+    }
+}
+
+#[test]
+fn rn_is_invariant_to_relabelling_blocks() {
+    check_permutation_symmetry(Arch::Rn);
+}
+
+#[test]
+fn gn_is_invariant_to_relabelling_blocks() {
+    check_permutation_symmetry(Arch::Gn);
+}
+
+#[test]
+fn flat_is_not_invariant_to_relabelling_blocks() {
+    // The control: the same relabelling changes the flat network's output.
+    let d = Dims::default();
+    let mut rng = Rng::new(11);
+    let b = random_batch(d, 4, &mut rng);
+    let p = relabel(d, &[1, 0, 2, 3, 4], &b);
+    let mut sac = AnySac::new(Arch::Flat, d, SacConfig::default(), 5);
+    let mut q = |b: &OwnedBatch| {
+        let x = GoalObs {
+            obs: &b.obs,
+            ag: &b.ag,
+            g: &b.g,
+            batch: 4,
+        };
+        let (mut q1, mut q2) = (vec![0.0; 4], vec![0.0; 4]);
+        sac.q_values(&x, &b.actions, &mut q1, &mut q2);
+        q1
+    };
+    let (q0, q1) = (q(&b), q(&p));
+    assert!(q0.iter().zip(&q1).any(|(a, b)| (a - b).abs() > 1e-4));
+}
+
+/// `cargo test --release --lib agent::tests::bench -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn bench_updates_per_second() {
+    println!("matmul kernel: {}", crate::nn::matmul_kernel());
+    for arch in Arch::ALL {
+        let ups = bench_sac_updates(arch, 5.0);
+        println!("sac_update_{} {ups:.1} updates/s", arch.name());
+    }
+}
