@@ -142,10 +142,52 @@ impl WorldConfig {
                 n_blocks: self.n_blocks,
             });
         }
-        if self.substeps == 0 {
+        // Bounded, so that a hand-made trace cannot make a replay spin for hours.
+        if !(1..=64).contains(&self.substeps) {
             return Err(WorldError::Substeps {
                 substeps: self.substeps,
             });
+        }
+        if !(1..=64).contains(&self.solver_iterations) {
+            return Err(WorldError::SolverIterations {
+                iterations: self.solver_iterations,
+            });
+        }
+        let positive = [
+            ("length_unit_m", self.length_unit_m),
+            ("block_mass_kg", self.block_mass_kg),
+            ("finger_mass_kg", self.finger_mass_kg),
+            ("finger_max_force_n", self.finger_max_force_n),
+            ("hand_max_speed_mps", self.hand_max_speed_mps),
+            ("hand_max_accel_mps2", self.hand_max_accel_mps2),
+            ("hand_response_secs", self.hand_response_secs),
+        ];
+        for (field, value) in positive {
+            if !(value.is_finite() && value > 0.0 && value < 1e6) {
+                return Err(WorldError::OutOfRange { field, value });
+            }
+        }
+        let non_negative = [
+            ("block_friction", self.block_friction),
+            ("pad_friction", self.pad_friction),
+            ("finger_stiffness", self.finger_stiffness),
+            ("finger_damping", self.finger_damping),
+            ("action_scale_m", self.action_scale_m),
+        ];
+        for (field, value) in non_negative {
+            if !(value.is_finite() && (0.0..1e6).contains(&value)) {
+                return Err(WorldError::OutOfRange { field, value });
+            }
+        }
+        let points = [
+            ("gripper_start_m", self.gripper_start_m),
+            ("workspace_min_m", self.workspace_min_m),
+            ("workspace_max_m", self.workspace_max_m),
+        ];
+        for (field, point) in points {
+            if let Some(&value) = point.iter().find(|v| !v.is_finite() || v.abs() > 100.0) {
+                return Err(WorldError::OutOfRange { field, value });
+            }
         }
         Ok(())
     }
@@ -875,5 +917,87 @@ mod determinism_tests {
             got == GOLDEN_WORLD_HASH,
             "the world's bits changed: if intended, set GOLDEN_WORLD_HASH in src/world.rs to {got}"
         );
+    }
+}
+
+#[cfg(test)]
+mod reset_tests {
+    use super::*;
+    use crate::goals::{self, GoalLayout};
+
+    #[test]
+    fn semantic_reset_is_never_stacked_and_keeps_the_minimum_distance() {
+        let config = WorldConfig::default();
+        for seed in 0..200 {
+            let p = reset_positions(&config, ResetKind::Semantic, &mut Rng::new(seed)).unwrap();
+            for (i, a) in p.iter().enumerate() {
+                assert_eq!(a[2], BLOCK_REST_Z_M);
+                for b in &p[i + 1..] {
+                    let d = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+                    assert!(d >= RESET_MIN_DIST_M, "seed {seed}: blocks {d} m apart");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn stacked_reset_stands_as_a_stack() {
+        let config = WorldConfig::default();
+        let layout = GoalLayout::new(5).unwrap();
+        for height in 2..=5 {
+            let mut world =
+                World::new(&config, ResetKind::Stacked { height }, 40 + height as u64).unwrap();
+            // Gripper idle and open for a second: the stack must stay up.
+            for _ in 0..25 {
+                world.step([0.0, 0.0, 0.0, 0.0]);
+            }
+            let achieved = goals::semantic_achieved(layout, &world.block_positions());
+            let above = achieved[layout.n_close()..]
+                .iter()
+                .filter(|&&v| v > 0.0)
+                .count();
+            assert_eq!(
+                above,
+                height - 1,
+                "a stack of {height} has {} above relations",
+                height - 1
+            );
+        }
+    }
+
+    #[test]
+    fn bad_stack_height_is_an_error() {
+        let config = WorldConfig {
+            n_blocks: 3,
+            ..WorldConfig::default()
+        };
+        assert!(matches!(
+            World::new(&config, ResetKind::Stacked { height: 4 }, 0),
+            Err(WorldError::StackHeight { .. })
+        ));
+        assert_eq!(
+            ResetKind::parse(&ResetKind::Stacked { height: 3 }.label()),
+            Some(ResetKind::Stacked { height: 3 })
+        );
+    }
+
+    #[test]
+    fn out_of_range_config_is_refused() {
+        let bad = WorldConfig {
+            substeps: 100_000,
+            ..WorldConfig::default()
+        };
+        assert!(matches!(bad.validate(), Err(WorldError::Substeps { .. })));
+        let bad = WorldConfig {
+            hand_response_secs: f32::NAN,
+            ..WorldConfig::default()
+        };
+        assert!(matches!(
+            bad.validate(),
+            Err(WorldError::OutOfRange {
+                field: "hand_response_secs",
+                ..
+            })
+        ));
     }
 }
