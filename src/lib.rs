@@ -11,4 +11,5 @@ pub mod report;
 pub mod rng;
 pub mod rollout;
 pub mod trace;
+pub mod train;
 pub mod world;
