@@ -1,7 +1,10 @@
-//! Training: the replay buffer, the input normalisers and multi-criteria hindsight relabelling.
-//! The training loop, workers, curriculum and checkpoints build on these.
+//! Training: the replay buffer, the input normalisers, multi-criteria hindsight relabelling,
+//! semantic goal discovery with the transfer scenarios' held-out filter, and the
+//! learning-progress curriculum. The training loop, workers and checkpoints build on these.
 
 pub mod buffer;
+pub mod curriculum;
+pub mod discovery;
 pub mod her;
 pub mod normalizer;
 
