@@ -73,6 +73,44 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Train a SAC + MC-HER agent on semantic goals and write its trace.
+    ///
+    /// Writes OUT/trace.mcap (run header, every evaluation episode in full, a sample of training
+    /// episodes, per-epoch metrics), OUT/config.toml (the configuration used) and
+    /// OUT/metrics.csv (per-epoch success rates). Every evaluation episode replays bit-exactly
+    /// in `autotelic-report OUT/trace.mcap`.
+    Train {
+        /// TOML configuration (see configs/); defaults to the paper's schedule for RN.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Run seed: every random stream derives from it.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output directory.
+        #[arg(long, default_value = "runs/train")]
+        out: PathBuf,
+        /// Override: architecture (flat, rn, gn).
+        #[arg(long)]
+        arch: Option<String>,
+        /// Override: epochs.
+        #[arg(long)]
+        epochs: Option<u32>,
+        /// Override: cycles per epoch.
+        #[arg(long)]
+        cycles: Option<u32>,
+        /// Override: updates per cycle.
+        #[arg(long)]
+        updates: Option<u32>,
+        /// Override: evaluation goals per class.
+        #[arg(long)]
+        eval_goals: Option<usize>,
+        /// Override: blocks.
+        #[arg(long)]
+        n_blocks: Option<usize>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Measure throughput; the last line printed is `NAME VALUE UNIT`.
     Bench {
         #[command(subcommand)]
@@ -231,6 +269,69 @@ fn main() -> ExitCode {
             say!("wrote {}", out.display());
             ExitCode::SUCCESS
         }
+        Command::Train {
+            config,
+            seed,
+            out,
+            arch,
+            epochs,
+            cycles,
+            updates,
+            eval_goals,
+            n_blocks,
+            quiet,
+        } => {
+            let mut cfg = match &config {
+                None => autotelic::train::config::TrainConfig::default(),
+                Some(path) => {
+                    let text = match std::fs::read_to_string(path) {
+                        Ok(t) => t,
+                        Err(e) => {
+                            eprintln!("autotelic: {}: {e}", path.display());
+                            return ExitCode::from(1);
+                        }
+                    };
+                    match autotelic::train::config::TrainConfig::from_toml(
+                        &text,
+                        &path.display().to_string(),
+                    ) {
+                        Ok(c) => c,
+                        Err(e) => {
+                            eprintln!("autotelic: {e}");
+                            return ExitCode::from(1);
+                        }
+                    }
+                }
+            };
+            if let Some(v) = arch {
+                cfg.arch = v;
+            }
+            if let Some(v) = epochs {
+                cfg.epochs = v;
+            }
+            if let Some(v) = cycles {
+                cfg.cycles_per_epoch = v;
+            }
+            if let Some(v) = updates {
+                cfg.updates_per_cycle = v;
+            }
+            if let Some(v) = eval_goals {
+                cfg.eval_goals_per_class = v;
+            }
+            if let Some(v) = n_blocks {
+                cfg.n_blocks = v;
+            }
+            if let Err(e) = cfg.validate("command line") {
+                return usage(e.to_string());
+            }
+            match train(cfg, seed, &out, quiet) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("autotelic: {}: {e}", out.display());
+                    ExitCode::from(1)
+                }
+            }
+        }
         Command::Bench {
             what:
                 Bench::World {
@@ -280,4 +381,88 @@ fn main() -> ExitCode {
             }
         },
     }
+}
+
+/// `autotelic train`: the loop of `autotelic::train::run` with a progress bar and the files.
+fn train(
+    cfg: autotelic::train::config::TrainConfig,
+    seed: u64,
+    out: &std::path::Path,
+    quiet: bool,
+) -> Result<(), Box<dyn std::error::Error>> {
+    use autotelic::train::run::Trainer;
+    std::fs::create_dir_all(out)?;
+    std::fs::write(out.join("config.toml"), cfg.to_toml())?;
+    let command = std::env::args_os()
+        .map(|a| a.to_string_lossy().into_owned())
+        .collect::<Vec<_>>()
+        .join(" ");
+    let mut trainer = Trainer::new(cfg.clone(), seed)?;
+    let mut writer = TraceWriter::create(out.join("trace.mcap"))?;
+    writer.write_header(&trainer.header(&command))?;
+    let mut csv = String::from("epoch,global_success_rate");
+    let classes = autotelic::goals::classes_for(cfg.n_blocks);
+    for c in &classes {
+        csv.push(',');
+        csv.push_str(c.name());
+    }
+    csv.push_str(",critic_loss,policy_loss,train_episodes,discovered_goals\n");
+    let total = u64::from(cfg.epochs) * u64::from(cfg.cycles_per_epoch);
+    let bar = if quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(total)
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{bar:30} epoch {msg} {elapsed}/{eta}")
+            .expect("template"),
+    );
+    let mut last = String::from("-");
+    for epoch in 0..cfg.epochs {
+        bar.set_message(format!("{}/{} SR {last}", epoch + 1, cfg.epochs));
+        let r = trainer.epoch(epoch, &mut writer, |_| bar.inc(1))?;
+        if let Some(g) = r.global_success_rate {
+            last = format!("{g:.3}");
+        }
+        bar.set_message(format!(
+            "{}/{} SR {last} | {:.0} steps/s {:.1} updates/s",
+            epoch + 1,
+            cfg.epochs,
+            r.env_steps_per_sec,
+            r.updates_per_sec
+        ));
+        csv.push_str(&format!(
+            "{},{}",
+            r.epoch,
+            r.global_success_rate
+                .map(|g| g.to_string())
+                .unwrap_or_default()
+        ));
+        for c in &classes {
+            let v = r
+                .class_rates
+                .iter()
+                .find(|(n, _)| n == c.name())
+                .map(|(_, v)| v.to_string())
+                .unwrap_or_default();
+            csv.push_str(&format!(",{v}"));
+        }
+        csv.push_str(&format!(
+            ",{},{},{},{}\n",
+            r.critic_loss, r.policy_loss, r.train_episodes, r.discovered_goals
+        ));
+        std::fs::write(out.join("metrics.csv"), &csv)?;
+        if quiet {
+            say!(
+                "epoch {} global SR {last} critic {:.4} policy {:.4}",
+                r.epoch,
+                r.critic_loss,
+                r.policy_loss
+            );
+        }
+    }
+    bar.finish_and_clear();
+    writer.finish()?;
+    say!("wrote {}", out.join("trace.mcap").display());
+    Ok(())
 }

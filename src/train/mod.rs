@@ -3,10 +3,12 @@
 //! learning-progress curriculum. The training loop, workers and checkpoints build on these.
 
 pub mod buffer;
+pub mod config;
 pub mod curriculum;
 pub mod discovery;
 pub mod her;
 pub mod normalizer;
+pub mod run;
 
 #[cfg(test)]
 mod tests;

@@ -1,0 +1,189 @@
+//! Every hyperparameter of a training run, one documented field each, read from TOML. The
+//! defaults are the paper's schedule (REFERENCE sections 6 and 9) for one worker; the presets
+//! in `configs/` name the paper's agents.
+
+use serde::{Deserialize, Serialize};
+
+use crate::goals::{GoalKind, TransferScenario};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Actor-critic architecture: "flat", "rn" or "gn".
+    pub arch: String,
+    /// Goal space. Only "semantic" is trained so far.
+    pub goal_kind: GoalKind,
+    /// Blocks in the world, 2..=6.
+    pub n_blocks: usize,
+    /// Transfer scenario whose held-out goals are never trained on: "none", "combinations"
+    /// (scenario 1) or "pyramids-and-stacks" (scenarios 2 and 3).
+    pub scenario: TransferScenario,
+    /// Epochs to run.
+    pub epochs: u32,
+    /// Cycles per epoch (paper: 50).
+    pub cycles_per_epoch: u32,
+    /// Training episodes per cycle and worker (paper: 2), each with its own goal.
+    pub episodes_per_cycle: u32,
+    /// Gradient updates per cycle (paper: 30).
+    pub updates_per_cycle: u32,
+    /// Transitions per update (paper: 256).
+    pub batch_size: usize,
+    /// Replay capacity per worker, in whole episodes (paper: 5000 = 1e6 transitions).
+    pub buffer_episodes: usize,
+    /// Control steps per episode (paper: 200).
+    pub episode_steps: u32,
+    /// Discount (the original code's 0.98; the paper's table says 0.99).
+    pub gamma: f64,
+    /// Entropy weight, fixed (automatic tuning is not implemented yet).
+    pub alpha: f64,
+    /// Adam learning rate of actor and critics.
+    pub lr: f64,
+    /// Polyak factor of the target critics: target <- polyak target + (1 - polyak) online.
+    pub polyak: f64,
+    /// Target critics are averaged every this many updates.
+    pub target_update_every: u64,
+    /// MC-HER: probability of relabelling each block of a sampled transition (k = 4: 0.8).
+    pub her_future_p: f64,
+    /// Evaluate every this many epochs (0: never).
+    pub eval_every_epochs: u32,
+    /// Evaluation goals per class (paper: 24).
+    pub eval_goals_per_class: usize,
+    /// Write every this many-th training episode to the trace in full (0: none). Evaluation
+    /// episodes are always written.
+    pub trace_train_every: u32,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            arch: "rn".into(),
+            goal_kind: GoalKind::Semantic,
+            n_blocks: 5,
+            scenario: TransferScenario::None,
+            epochs: 150,
+            cycles_per_epoch: 50,
+            episodes_per_cycle: 2,
+            updates_per_cycle: 30,
+            batch_size: 256,
+            buffer_episodes: 5000,
+            episode_steps: 200,
+            gamma: 0.98,
+            alpha: 0.2,
+            lr: 1e-3,
+            polyak: 0.95,
+            target_update_every: 2,
+            her_future_p: 0.8,
+            eval_every_epochs: 1,
+            eval_goals_per_class: 24,
+            trace_train_every: 50,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: {reason}")]
+    Parse { path: String, reason: String },
+    #[error("{path}: {field} = {value}: {reason}")]
+    Invalid {
+        path: String,
+        field: &'static str,
+        value: String,
+        reason: String,
+    },
+}
+
+impl TrainConfig {
+    /// Parses TOML text; `path` only names the source in errors.
+    pub fn from_toml(text: &str, path: &str) -> Result<TrainConfig, ConfigError> {
+        let config: TrainConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.into(),
+            reason: e.to_string().trim().replace('\n', " "),
+        })?;
+        config.validate(path)?;
+        Ok(config)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a config serialises")
+    }
+
+    pub fn validate(&self, path: &str) -> Result<(), ConfigError> {
+        let bad = |field: &'static str, value: String, reason: &str| {
+            Err(ConfigError::Invalid {
+                path: path.into(),
+                field,
+                value,
+                reason: reason.into(),
+            })
+        };
+        if self.arch.parse::<crate::agent::Arch>().is_err() {
+            return bad("arch", self.arch.clone(), "one of flat, rn, gn");
+        }
+        if self.goal_kind != GoalKind::Semantic {
+            return bad(
+                "goal_kind",
+                self.goal_kind.as_str().into(),
+                "only semantic goals are trained so far",
+            );
+        }
+        if !(2..=6).contains(&self.n_blocks) {
+            return bad("n_blocks", self.n_blocks.to_string(), "2..=6");
+        }
+        if self.batch_size == 0 || self.batch_size > 65_536 {
+            return bad("batch_size", self.batch_size.to_string(), "1..=65536");
+        }
+        if self.episode_steps == 0 || self.episode_steps > 10_000 {
+            return bad("episode_steps", self.episode_steps.to_string(), "1..=10000");
+        }
+        if !(0.0..=1.0).contains(&self.her_future_p) {
+            return bad(
+                "her_future_p",
+                self.her_future_p.to_string(),
+                "a probability",
+            );
+        }
+        if !(0.0..1.0).contains(&self.gamma) {
+            return bad("gamma", self.gamma.to_string(), "in [0, 1)");
+        }
+        if !(self.lr > 0.0 && self.lr.is_finite()) {
+            return bad("lr", self.lr.to_string(), "positive");
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_shipped_preset_parses() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let text = std::fs::read_to_string(&path).unwrap();
+            TrainConfig::from_toml(&text, &path.display().to_string()).unwrap();
+            n += 1;
+        }
+        assert!(n >= 5);
+    }
+
+    #[test]
+    fn defaults_round_trip_and_bad_fields_are_named() {
+        let c = TrainConfig::default();
+        assert_eq!(TrainConfig::from_toml(&c.to_toml(), "x").unwrap(), c);
+        let err = TrainConfig::from_toml("arch = \"rn\"\nbatch_sise = 3\n", "my.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("my.toml") && err.contains("batch_sise"),
+            "{err}"
+        );
+        let err = TrainConfig::from_toml("arch = \"resnet\"\n", "my.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("arch"), "{err}");
+    }
+}
