@@ -296,3 +296,44 @@ pub fn bench_replay(path: &Path) -> Result<(f64, u64), AppError> {
     }
     Ok((steps as f64 / start.elapsed().as_secs_f64(), steps))
 }
+
+/// Last-step success rate per evaluation class of a policy drawing uniform random actions: the
+/// floor a learning curve is read against.
+pub fn random_policy_success(
+    config: &WorldConfig,
+    goals_per_class: usize,
+    seed: u64,
+) -> Result<Vec<(String, f64)>, AppError> {
+    let layout = GoalLayout::new(config.n_blocks)?;
+    let mut out = Vec::new();
+    let mut episode_id = 0u64;
+    for class in goals::classes_for(config.n_blocks) {
+        let mut rng = Rng::derive(seed, "goals", class.index() as u64);
+        let mut successes = 0usize;
+        for goal in goals::sample_class(layout, class, &mut rng, goals_per_class) {
+            let spec = EpisodeSpec {
+                episode_id,
+                phase: pb::Phase::Eval,
+                goal_kind: GoalKind::Semantic,
+                goal_class: class.name().into(),
+                desired_goal: goal,
+                reset_kind: ResetKind::Semantic,
+                reset_seed: Rng::derive_seed(seed, "reset", episode_id),
+                policy: "random".into(),
+                epoch: 0,
+                steps: EPISODE_STEPS,
+            };
+            let mut actions = Rng::derive(seed, "actions", episode_id);
+            let mut policy = |_: &World| [0; 4].map(|_: i32| actions.range_f32(-1.0, 1.0));
+            let mut sink = crate::rollout::Recorded::default();
+            successes +=
+                run_episode(config, &spec, &mut policy, &mut sink)?.success_last_step as usize;
+            episode_id += 1;
+        }
+        out.push((
+            class.name().to_string(),
+            successes as f64 / goals_per_class.max(1) as f64,
+        ));
+    }
+    Ok(out)
+}

@@ -132,6 +132,15 @@ enum Bench {
     },
     /// Verified steps per second replaying a trace on one thread.
     Replay { trace: PathBuf },
+    /// Success per evaluation class of uniform random actions (the floor of a learning curve).
+    RandomPolicy {
+        #[arg(long, default_value_t = 24)]
+        goals: usize,
+        #[arg(long, default_value_t = 5)]
+        n_blocks: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
 }
 
 fn usage(msg: String) -> ExitCode {
@@ -366,6 +375,37 @@ fn main() -> ExitCode {
                 runs[runs.len() / 2]
             );
             ExitCode::SUCCESS
+        }
+        Command::Bench {
+            what:
+                Bench::RandomPolicy {
+                    goals,
+                    n_blocks,
+                    seed,
+                },
+        } => {
+            let config = WorldConfig {
+                n_blocks,
+                ..WorldConfig::default()
+            };
+            if let Err(e) = config.validate() {
+                return usage(e.to_string());
+            }
+            match app::random_policy_success(&config, goals, seed) {
+                Ok(rates) => {
+                    for (class, r) in &rates {
+                        say!("{class:8} {r:.3}");
+                    }
+                    let global =
+                        rates.iter().map(|(_, r)| r).sum::<f64>() / rates.len().max(1) as f64;
+                    say!("random_policy_global_sr {global:.3} success_rate");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("autotelic: {e}");
+                    ExitCode::from(1)
+                }
+            }
         }
         Command::Bench {
             what: Bench::Replay { trace },
