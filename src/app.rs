@@ -9,83 +9,9 @@ use crate::demo::{plan, Builder, Strategy};
 use crate::goals::{self, GoalKind, GoalLayout, SemanticClass};
 use crate::replay::{replay_episode, world_config};
 use crate::rng::Rng;
-use crate::rollout::{goal_kind_to_pb, run_episode, EpisodeSpec, RecordSink, EPISODE_STEPS};
+use crate::rollout::{run_episode, run_header, EpisodeSpec, WriterSink, EPISODE_STEPS};
 use crate::trace::{self, pb, TraceError, TraceWriter};
 use crate::world::{ResetKind, World, WorldConfig};
-
-/// Crate versions that decide a trace's bits, read from Cargo.lock at build time.
-pub fn crate_versions() -> Vec<pb::NameVersion> {
-    let mut out = vec![pb::NameVersion {
-        name: "autotelic".into(),
-        version: env!("CARGO_PKG_VERSION").into(),
-    }];
-    for line in env!("AUTOTELIC_LOCKED_VERSIONS")
-        .split(',')
-        .filter(|s| !s.is_empty())
-    {
-        if let Some((name, version)) = line.split_once('=') {
-            out.push(pb::NameVersion {
-                name: name.into(),
-                version: version.into(),
-            });
-        }
-    }
-    out
-}
-
-/// A run header for a trace recorded with `config`.
-pub fn run_header(
-    config: &WorldConfig,
-    goal_kind: GoalKind,
-    run_seed: u64,
-    seeds: Vec<pb::NamedSeed>,
-    config_json: String,
-    command: &str,
-) -> pb::RunHeader {
-    pb::RunHeader {
-        format_version: trace::FORMAT_VERSION,
-        program: "autotelic".into(),
-        crate_version: env!("CARGO_PKG_VERSION").into(),
-        crate_versions: crate_versions(),
-        run_seed,
-        seeds,
-        config_json,
-        n_blocks: config.n_blocks as u32,
-        goal_kind: goal_kind_to_pb(goal_kind) as i32,
-        world_config_json: serde_json::to_string(config).expect("world config serialises"),
-        matmul_kernel: String::new(),
-        created_by_command: command.into(),
-    }
-}
-
-/// Sends rollout records to a trace writer, keeping the first write error.
-pub struct WriterSink<'a, W: Write + Seek> {
-    pub writer: &'a mut TraceWriter<W>,
-    pub error: Option<TraceError>,
-}
-
-impl<W: Write + Seek> WriterSink<'_, W> {
-    fn keep(&mut self, r: Result<(), TraceError>) {
-        if let (Err(e), None) = (r, &self.error) {
-            self.error = Some(e);
-        }
-    }
-}
-
-impl<W: Write + Seek> RecordSink for WriterSink<'_, W> {
-    fn start(&mut self, start: &pb::EpisodeStart) {
-        let r = self.writer.start_episode(start);
-        self.keep(r);
-    }
-    fn step(&mut self, step: &pb::Step) {
-        let r = self.writer.step(step);
-        self.keep(r);
-    }
-    fn end(&mut self, end: &pb::EpisodeEnd) {
-        let r = self.writer.end_episode(end);
-        self.keep(r);
-    }
-}
 
 /// What `autotelic demo` runs.
 #[derive(Clone, Debug)]

@@ -4,6 +4,7 @@
 pub mod agent;
 pub mod app;
 pub mod demo;
+pub mod eval;
 pub mod goals;
 pub mod nn;
 pub mod replay;
@@ -13,3 +14,13 @@ pub mod rollout;
 pub mod trace;
 pub mod train;
 pub mod world;
+
+/// Prints a line to stdout, for the binaries: a closed pipe (`| head`) ends the output quietly
+/// instead of panicking.
+#[macro_export]
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stdout().lock(), $($arg)*);
+    }};
+}

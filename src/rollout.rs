@@ -4,8 +4,10 @@
 //! Shared by the scripted builder and training, and mirrored step for step by `replay`: what is
 //! recorded here is exactly what replay recomputes.
 
+use std::io::{Seek, Write};
+
 use crate::goals::{self, GoalKind, GoalLayout};
-use crate::trace::pb;
+use crate::trace::{self, pb, TraceError, TraceWriter};
 use crate::world::{ResetKind, World, WorldConfig, WorldError};
 
 /// Control steps per episode (8 s at 0.04 s).
@@ -143,4 +145,78 @@ pub fn run_episode(
         steps: spec.steps,
         final_positions: world.block_positions(),
     })
+}
+
+/// Crate versions that decide a trace's bits, read from Cargo.lock at build time.
+pub fn crate_versions() -> Vec<pb::NameVersion> {
+    let mut out = vec![pb::NameVersion {
+        name: "autotelic".into(),
+        version: env!("CARGO_PKG_VERSION").into(),
+    }];
+    for line in env!("AUTOTELIC_LOCKED_VERSIONS")
+        .split(',')
+        .filter(|s| !s.is_empty())
+    {
+        if let Some((name, version)) = line.split_once('=') {
+            out.push(pb::NameVersion {
+                name: name.into(),
+                version: version.into(),
+            });
+        }
+    }
+    out
+}
+
+/// A run header for a trace recorded with `config`.
+pub fn run_header(
+    config: &WorldConfig,
+    goal_kind: GoalKind,
+    run_seed: u64,
+    seeds: Vec<pb::NamedSeed>,
+    config_json: String,
+    command: &str,
+) -> pb::RunHeader {
+    pb::RunHeader {
+        format_version: trace::FORMAT_VERSION,
+        program: "autotelic".into(),
+        crate_version: env!("CARGO_PKG_VERSION").into(),
+        crate_versions: crate_versions(),
+        run_seed,
+        seeds,
+        config_json,
+        n_blocks: config.n_blocks as u32,
+        goal_kind: goal_kind_to_pb(goal_kind) as i32,
+        world_config_json: serde_json::to_string(config).expect("world config serialises"),
+        matmul_kernel: String::new(),
+        created_by_command: command.into(),
+    }
+}
+
+/// Sends rollout records to a trace writer, keeping the first write error.
+pub struct WriterSink<'a, W: Write + Seek> {
+    pub writer: &'a mut TraceWriter<W>,
+    pub error: Option<TraceError>,
+}
+
+impl<W: Write + Seek> WriterSink<'_, W> {
+    fn keep(&mut self, r: Result<(), TraceError>) {
+        if let (Err(e), None) = (r, &self.error) {
+            self.error = Some(e);
+        }
+    }
+}
+
+impl<W: Write + Seek> RecordSink for WriterSink<'_, W> {
+    fn start(&mut self, start: &pb::EpisodeStart) {
+        let r = self.writer.start_episode(start);
+        self.keep(r);
+    }
+    fn step(&mut self, step: &pb::Step) {
+        let r = self.writer.step(step);
+        self.keep(r);
+    }
+    fn end(&mut self, end: &pb::EpisodeEnd) {
+        let r = self.writer.end_episode(end);
+        self.keep(r);
+    }
 }

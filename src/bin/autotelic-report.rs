@@ -2,19 +2,13 @@
 //! `main` alone maps outcomes to exit codes: 0 all verified, 1 error, 2 usage, 3 divergence or
 //! data loss.
 
-/// Prints a line to stdout; a closed pipe (`| head`) is not an error worth a panic.
-macro_rules! say {
-    ($($arg:tt)*) => {{
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stdout().lock(), $($arg)*);
-    }};
-}
-
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use autotelic::replay::{replay_episode, world_config};
+use autotelic::eval::evaluate_episode;
+use autotelic::replay::world_config;
 use autotelic::report::{render_text, summarise, write_report};
+use autotelic::say;
 use autotelic::trace::{read_trace_file, TraceError};
 use clap::Parser;
 use rayon::prelude::*;
@@ -28,7 +22,10 @@ use rayon::prelude::*;
     Reads TRACE (an MCAP file written by `autotelic`), checks every chunk, data-section and summary CRC,\n\
     rebuilds each episode's world from its start record, replays the recorded actions, and compares at\n\
     every step the world-state hash, the observation bits, the recomputed achieved goal and the reward.\n\
-    Success per class is recomputed from the replayed states and set against the recorded one.\n\n\
+    Success per class is recomputed from the replayed states and set against the recorded one, and\n\
+    every verified failed episode is given a kind (top-first-carry, knocked-off-table, never-grasped,\n\
+    reached-then-undone, one-predicate-short, other) by rules on the replayed states, which the\n\
+    summary prints.\n\n\
     Writes <OUT>/summary.json and <OUT>/episodes.csv (default OUT: reports/<trace stem>).\n\n\
     Exit codes:\n  0  every episode verified bit-exact, nothing lost\n  1  error: the file is missing, unreadable, not an autotelic trace, or of an unknown format version\n  2  usage error\n  3  divergence or data loss: a replay parted from the recording, the file was cut short\n     (the episodes before the cut are still verified and reported), a CRC failed, or a chunk\n     does not decompress (damaged bytes)"
 )]
@@ -105,14 +102,16 @@ fn main() -> ExitCode {
         )
         .expect("template"),
     );
-    let verdicts: Vec<_> = pool.install(|| {
+    // Keeping every episode's trajectory costs about 1% of the replay, so each episode is
+    // replayed once and a failure classified right away (its trajectory then dropped).
+    let outcomes: Vec<_> = pool.install(|| {
         trace
             .episodes
             .par_iter()
             .map(|ep| {
-                let v = replay_episode(&config, ep);
+                let o = evaluate_episode(&config, ep);
                 bar.inc(1);
-                v
+                o
             })
             .collect()
     });
@@ -128,7 +127,7 @@ fn main() -> ExitCode {
         &trace.header,
         &trace.integrity,
         trace.loss.as_ref(),
-        &verdicts,
+        &outcomes,
     );
     say!("{}", render_text(&summary).trim_end());
     let stem = path
@@ -139,7 +138,7 @@ fn main() -> ExitCode {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("reports").join(stem));
-    if let Err(e) = write_report(&out, &summary, &verdicts) {
+    if let Err(e) = write_report(&out, &summary, &outcomes) {
         return fail(&out, e, 1);
     }
     say!("wrote {}", out.join("summary.json").display());

@@ -1,20 +1,13 @@
 //! `autotelic`: the world, the scripted builder and the benchmarks.
 //! `main` alone maps errors to exit codes: 0 success, 1 error, 2 usage.
 
-/// Prints a line to stdout; a closed pipe (`| head`) is not an error worth a panic.
-macro_rules! say {
-    ($($arg:tt)*) => {{
-        use std::io::Write as _;
-        let _ = writeln!(std::io::stdout().lock(), $($arg)*);
-    }};
-}
-
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use autotelic::app::{self, DemoOptions};
 use autotelic::demo::Strategy;
 use autotelic::goals::{classes_for, SemanticClass};
+use autotelic::say;
 use autotelic::trace::TraceWriter;
 use autotelic::world::WorldConfig;
 use clap::{Parser, Subcommand};

@@ -13,11 +13,10 @@ use std::io::{Seek, Write};
 use std::time::Instant;
 
 use crate::agent::{AnySac, Arch, Batch as SacBatch, Dims, GoalObs, SacConfig};
-use crate::app::{run_header, WriterSink};
 use crate::goals::{self, GoalKind, GoalLayout};
 use crate::nn::{matmul_kernel, AdamConfig};
 use crate::rng::Rng;
-use crate::rollout::{run_episode, EpisodeSpec, RecordSink, Recorded};
+use crate::rollout::{run_episode, run_header, EpisodeSpec, RecordSink, Recorded, WriterSink};
 use crate::trace::{pb, TraceError, TraceWriter};
 use crate::train::buffer::{EpisodeShape, ReplayBuffer, StoredEpisode};
 use crate::train::config::TrainConfig;
