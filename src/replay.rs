@@ -73,6 +73,29 @@ impl EpisodeVerdict {
     }
 }
 
+/// The re-simulated state after one control step: what failure analysis reads.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrajectoryStep {
+    /// Block centres (m), block i at index i.
+    pub blocks: Vec<[f32; 3]>,
+    /// The grip point (m).
+    pub grip: [f32; 3],
+    /// Opening of each finger (m), 0 closed, 0.05 fully open.
+    pub fingers: [f32; 2],
+    /// The achieved goal (semantic or continuous, as the episode's goal).
+    pub achieved: Vec<f32>,
+}
+
+/// Every re-simulated state of an episode, one per verified step, in step order. Kept only on
+/// request ([`replay_episode_with`]); after a divergence it ends at the last step that
+/// replayed bit for bit.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Trajectory {
+    /// The kind of the achieved goals in `steps`.
+    pub goal_kind: GoalKind,
+    pub steps: Vec<TrajectoryStep>,
+}
+
 /// Why a trace cannot be replayed at all.
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
@@ -147,11 +170,41 @@ fn phase_name(phase: i32) -> &'static str {
 /// Replays one episode. Stops at the first divergence: after it, nothing downstream would be
 /// meaningful.
 pub fn replay_episode(config: &WorldConfig, episode: &Episode) -> EpisodeVerdict {
-    let start = &episode.start;
-    let kind = match pb::GoalKind::try_from(start.goal_kind) {
+    replay_episode_with(config, episode, false).0
+}
+
+/// [`replay_episode`], optionally keeping the re-simulated [`Trajectory`]: with
+/// `keep_trajectory` false it does exactly what `replay_episode` does and returns `None`; with
+/// it true the trajectory holds the state after every verified step (none when the episode's
+/// start does not replay). The verdict is the same either way.
+pub fn replay_episode_with(
+    config: &WorldConfig,
+    episode: &Episode,
+    keep_trajectory: bool,
+) -> (EpisodeVerdict, Option<Trajectory>) {
+    let mut trajectory = keep_trajectory.then(|| Trajectory {
+        goal_kind: goal_kind_of(&episode.start),
+        steps: Vec::with_capacity(episode.steps.len()),
+    });
+    let verdict = replay_into(config, episode, trajectory.as_mut());
+    (verdict, trajectory)
+}
+
+fn goal_kind_of(start: &pb::EpisodeStart) -> GoalKind {
+    match pb::GoalKind::try_from(start.goal_kind) {
         Ok(pb::GoalKind::Continuous) => GoalKind::Continuous,
         _ => GoalKind::Semantic,
-    };
+    }
+}
+
+/// The replay itself, pushing every verified step's state onto `trajectory` when there is one.
+fn replay_into(
+    config: &WorldConfig,
+    episode: &Episode,
+    mut trajectory: Option<&mut Trajectory>,
+) -> EpisodeVerdict {
+    let start = &episode.start;
+    let kind = goal_kind_of(start);
     let mut verdict = EpisodeVerdict {
         episode_id: start.episode_id,
         phase: phase_name(start.phase).to_string(),
@@ -316,6 +369,14 @@ pub fn replay_episode(config: &WorldConfig, episode: &Episode) -> EpisodeVerdict
         verdict.success_ever |= success;
         verdict.final_reward = reward;
         verdict.steps_verified = t + 1;
+        if let Some(trajectory) = trajectory.as_deref_mut() {
+            trajectory.steps.push(TrajectoryStep {
+                blocks: positions.clone(),
+                grip: world.grip_position(),
+                fingers: world.finger_openings(),
+                achieved,
+            });
+        }
     }
     verdict.final_positions = positions;
     if let Some(end) = &episode.end {

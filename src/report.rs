@@ -1,6 +1,7 @@
 //! The verification report of one trace: what was read, what replayed bit for bit, where
-//! anything parted, and success per class from the re-simulated states. A pure function of the
-//! trace and the replay verdicts; the writers below are its thin IO shell.
+//! anything parted, success per class from the re-simulated states, and the kind of every
+//! failed episode ([`crate::eval::failure`], whose rules the report also carries). A pure
+//! function of the trace and the episode outcomes; the writers below are its thin IO shell.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -8,6 +9,7 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use crate::eval::{EpisodeOutcome, FailureKind};
 use crate::goals::SemanticClass;
 use crate::replay::{Divergence, EpisodeVerdict};
 use crate::trace::{DataLoss, Integrity, RunHeader};
@@ -25,6 +27,31 @@ pub struct ClassSummary {
     pub recorded_success_last_step: f64,
     /// Episodes whose recorded and replayed success disagree.
     pub disagreements: usize,
+    /// Failed episodes of the class by kind: every kind, in priority order.
+    pub failures: Vec<FailureCount>,
+}
+
+/// How many episodes failed in one way.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FailureCount {
+    pub kind: String,
+    pub episodes: usize,
+}
+
+/// A failed episode and its kind.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FailedEpisode {
+    pub episode_id: u64,
+    pub phase: String,
+    pub class: String,
+    pub kind: String,
+}
+
+/// One classification rule, as written in [`crate::eval::failure`].
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FailureRule {
+    pub kind: String,
+    pub rule: String,
 }
 
 /// The whole verification result of a trace.
@@ -53,29 +80,42 @@ pub struct Summary {
     pub data_loss: Option<String>,
     pub incomplete_episodes: Vec<u64>,
     pub classes: Vec<ClassSummary>,
+    /// Every verified episode that failed at its last step, in trace order, with its kind.
+    pub failed_episodes: Vec<FailedEpisode>,
+    /// The rules that gave the kinds, in the order they are checked (the first that holds).
+    pub failure_rules: Vec<FailureRule>,
     /// Everything replayed bit-exactly and nothing was lost.
     pub all_verified: bool,
 }
 
-/// Builds the summary. `verdicts` in trace order.
+/// Builds the summary. `outcomes` in trace order.
 pub fn summarise(
     trace_name: &str,
     file_bytes: u64,
     header: &RunHeader,
     integrity: &Integrity,
     loss: Option<&DataLoss>,
-    verdicts: &[EpisodeVerdict],
+    outcomes: &[EpisodeOutcome],
 ) -> Summary {
-    let mut classes: BTreeMap<(String, String), Vec<&EpisodeVerdict>> = BTreeMap::new();
-    for v in verdicts.iter().filter(|v| v.complete) {
+    let verdicts: Vec<&EpisodeVerdict> = outcomes.iter().map(|o| &o.verdict).collect();
+    let mut classes: BTreeMap<(String, String), Vec<&EpisodeOutcome>> = BTreeMap::new();
+    for o in outcomes.iter().filter(|o| o.verdict.complete) {
         classes
-            .entry((v.phase.clone(), v.goal_class.clone()))
+            .entry((o.verdict.phase.clone(), o.verdict.goal_class.clone()))
             .or_default()
-            .push(v);
+            .push(o);
     }
     let classes = classes
         .into_iter()
-        .map(|((phase, class), vs)| {
+        .map(|((phase, class), os)| {
+            let failures = FailureKind::ALL
+                .iter()
+                .map(|&k| FailureCount {
+                    kind: k.name().to_string(),
+                    episodes: os.iter().filter(|o| o.failure == Some(k)).count(),
+                })
+                .collect();
+            let vs: Vec<&EpisodeVerdict> = os.iter().map(|o| &o.verdict).collect();
             let n = vs.len() as f64;
             let rate =
                 |f: &dyn Fn(&EpisodeVerdict) -> bool| vs.iter().filter(|v| f(v)).count() as f64 / n;
@@ -93,6 +133,7 @@ pub fn summarise(
                             || v.recorded_success_ever != Some(v.success_ever)
                     })
                     .count(),
+                failures,
             }
         })
         .collect::<Vec<ClassSummary>>();
@@ -109,6 +150,24 @@ pub fn summarise(
         .map(|v| v.episode_id)
         .collect();
     let verified_episodes = verdicts.iter().filter(|v| v.verified()).count();
+    let failed_episodes = outcomes
+        .iter()
+        .filter_map(|o| {
+            o.failure.map(|k| FailedEpisode {
+                episode_id: o.verdict.episode_id,
+                phase: o.verdict.phase.clone(),
+                class: o.verdict.goal_class.clone(),
+                kind: k.name().to_string(),
+            })
+        })
+        .collect();
+    let failure_rules = FailureKind::ALL
+        .iter()
+        .map(|k| FailureRule {
+            kind: k.name().to_string(),
+            rule: k.rule().to_string(),
+        })
+        .collect();
     Summary {
         trace: trace_name.to_string(),
         format_version: header.format_version,
@@ -147,6 +206,8 @@ pub fn summarise(
         }),
         incomplete_episodes: incomplete,
         classes,
+        failed_episodes,
+        failure_rules,
     }
 }
 
@@ -212,6 +273,7 @@ pub fn render_text(s: &Summary) -> String {
             );
         }
     }
+    render_failures(&mut out, s);
     let _ = writeln!(
         out,
         "result     {}",
@@ -224,6 +286,66 @@ pub fn render_text(s: &Summary) -> String {
     out
 }
 
+/// Failed episodes shown by id in the text, per kind; the JSON lists them all.
+const IDS_SHOWN: usize = 12;
+
+/// The failure table (kind, episodes, per class, ids) and the rules, one line per kind.
+fn render_failures(out: &mut String, s: &Summary) {
+    if s.failed_episodes.is_empty() {
+        let _ = writeln!(out, "failures   none");
+        return;
+    }
+    let _ = writeln!(
+        out,
+        "failures   {} of {} verified episodes, by kind (the first rule that holds)",
+        s.failed_episodes.len(),
+        s.verified_episodes
+    );
+    let one_phase = s.classes.windows(2).all(|w| w[0].phase == w[1].phase);
+    let _ = writeln!(
+        out,
+        "  {:20} {:>8}  {:18} ids",
+        "kind", "episodes", "by class"
+    );
+    for rule in &s.failure_rules {
+        let by_class: Vec<String> = s
+            .classes
+            .iter()
+            .filter_map(|c| {
+                let n = c.failures.iter().find(|f| f.kind == rule.kind)?.episodes;
+                let name = if one_phase {
+                    c.class.clone()
+                } else {
+                    format!("{}/{}", c.phase, c.class)
+                };
+                (n > 0).then(|| format!("{name} {n}"))
+            })
+            .collect();
+        let ids: Vec<u64> = s
+            .failed_episodes
+            .iter()
+            .filter(|f| f.kind == rule.kind)
+            .map(|f| f.episode_id)
+            .collect();
+        let mut shown: Vec<String> = ids.iter().take(IDS_SHOWN).map(u64::to_string).collect();
+        if ids.len() > IDS_SHOWN {
+            shown.push(format!("... (+{} more)", ids.len() - IDS_SHOWN));
+        }
+        let line = format!(
+            "  {:20} {:>8}  {:18} {}",
+            rule.kind,
+            ids.len(),
+            by_class.join(", "),
+            shown.join(" ")
+        );
+        let _ = writeln!(out, "{}", line.trim_end());
+    }
+    let _ = writeln!(out, "rules");
+    for (i, rule) in s.failure_rules.iter().enumerate() {
+        let _ = writeln!(out, "  {} {:20} {}", i + 1, rule.kind, rule.rule);
+    }
+}
+
 fn yes(b: bool) -> &'static str {
     if b {
         "ok"
@@ -232,10 +354,12 @@ fn yes(b: bool) -> &'static str {
     }
 }
 
-/// Per-episode CSV: one row per episode, in trace order.
-pub fn episodes_csv(verdicts: &[EpisodeVerdict]) -> String {
-    let mut out = String::from("episode_id,phase,goal_kind,goal_class,policy,epoch,steps_recorded,steps_verified,complete,verified,success_last_step,success_ever,recorded_success_last_step,recorded_success_ever,final_reward,divergence\n");
-    for v in verdicts {
+/// Per-episode CSV: one row per episode, in trace order. `failure` is the kind of a verified
+/// failed episode, empty otherwise.
+pub fn episodes_csv(outcomes: &[EpisodeOutcome]) -> String {
+    let mut out = String::from("episode_id,phase,goal_kind,goal_class,policy,epoch,steps_recorded,steps_verified,complete,verified,success_last_step,success_ever,recorded_success_last_step,recorded_success_ever,final_reward,failure,divergence\n");
+    for o in outcomes {
+        let v = &o.verdict;
         let opt = |b: Option<bool>| b.map(|b| b.to_string()).unwrap_or_default();
         let div = v
             .divergence
@@ -244,7 +368,7 @@ pub fn episodes_csv(verdicts: &[EpisodeVerdict]) -> String {
             .unwrap_or_default();
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},\"{}\"",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},\"{}\"",
             v.episode_id,
             v.phase,
             v.goal_kind,
@@ -260,6 +384,7 @@ pub fn episodes_csv(verdicts: &[EpisodeVerdict]) -> String {
             opt(v.recorded_success_last_step),
             opt(v.recorded_success_ever),
             v.final_reward,
+            o.failure.map(|k| k.name()).unwrap_or_default(),
             div
         );
     }
@@ -278,11 +403,11 @@ fn csv_field(s: &str) -> String {
 pub fn write_report(
     dir: &Path,
     summary: &Summary,
-    verdicts: &[EpisodeVerdict],
+    outcomes: &[EpisodeOutcome],
 ) -> std::io::Result<()> {
     std::fs::create_dir_all(dir)?;
     let json = serde_json::to_string_pretty(summary).map_err(std::io::Error::other)?;
     std::fs::write(dir.join("summary.json"), json + "\n")?;
-    std::fs::write(dir.join("episodes.csv"), episodes_csv(verdicts))?;
+    std::fs::write(dir.join("episodes.csv"), episodes_csv(outcomes))?;
     Ok(())
 }

@@ -67,7 +67,9 @@ pub fn bench_sac_updates(arch: Arch, seconds: f64) -> f64 {
     let dims = Dims::default();
     let batch = 256;
     let mut rng = Rng::new(1);
-    let pool: Vec<OwnedBatch> = (0..8).map(|_| random_batch(dims, batch, &mut rng)).collect();
+    let pool: Vec<OwnedBatch> = (0..8)
+        .map(|_| random_batch(dims, batch, &mut rng))
+        .collect();
     let mut sac = AnySac::new(arch, dims, SacConfig::default(), 0);
     let mut eps_next = vec![0.0f32; batch * DIM_ACT];
     let mut eps_pi = vec![0.0f32; batch * DIM_ACT];

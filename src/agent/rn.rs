@@ -67,7 +67,8 @@ impl Actor for RnActor {
         self.graph.edge_inputs(x, None, &mut t.edge_in);
         let e = self.mp.forward(p, &t.edge_in, b * ne, &mut t.mp);
         // One set per sample: all of its edges.
-        self.edge_att.forward(p, e, b, ne, &mut t.att, &mut t.pooled);
+        self.edge_att
+            .forward(p, e, b, ne, &mut t.att, &mut t.pooled);
         self.rho.forward(p, &t.pooled, b, &mut t.head);
     }
 
@@ -183,7 +184,8 @@ impl Critic for RnCritic {
         ensure_len(&mut t.pooled, b * h);
         self.graph.edge_inputs(x, Some(act), &mut t.edge_in);
         let e = self.mp.forward(p, &t.edge_in, b * ne, &mut t.mp);
-        self.edge_att.forward(p, e, b, ne, &mut t.att, &mut t.pooled);
+        self.edge_att
+            .forward(p, e, b, ne, &mut t.att, &mut t.pooled);
         self.rho1.forward(p, &t.pooled, b, &mut t.rho1);
         self.rho2.forward(p, &t.pooled, b, &mut t.rho2);
     }

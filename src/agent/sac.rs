@@ -53,6 +53,28 @@ pub struct Batch<'a> {
     pub batch: usize,
 }
 
+impl Batch<'_> {
+    /// Panics unless every array has the shape `dims` and `batch` imply.
+    pub fn check(&self, dims: Dims) {
+        let n = self.batch;
+        let shapes = [
+            ("obs", self.obs.len(), n * dims.obs()),
+            ("obs_next", self.obs_next.len(), n * dims.obs()),
+            ("ag", self.ag.len(), n * dims.goal()),
+            ("g", self.g.len(), n * dims.goal()),
+            ("ag_next", self.ag_next.len(), n * dims.goal()),
+            ("actions", self.actions.len(), n * DIM_ACT),
+            ("rewards", self.rewards.len(), n),
+        ];
+        for (name, len, want) in shapes {
+            assert_eq!(
+                len, want,
+                "batch array {name}: {len} values, expected {want}"
+            );
+        }
+    }
+}
+
 /// The two losses of an update, before its steps.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct UpdateStats {
@@ -73,6 +95,7 @@ struct Workspace<AT, CT> {
     critic_data: CT,
     sample_next: SampleTape<f32>,
     sample_pi: SampleTape<f32>,
+    sample_act: SampleTape<f32>,
     /// The critic target y (batch).
     y: Vec<f32>,
     dq1: Vec<f32>,
@@ -142,6 +165,9 @@ impl<A: Actor, C: Critic> Sac<A, C> {
     /// (batch x 4 each).
     pub fn update(&mut self, b: &Batch, eps_next: &[f32], eps_pi: &[f32]) -> UpdateStats {
         let n = b.batch;
+        b.check(self.actor.dims());
+        assert_eq!(eps_next.len(), n * DIM_ACT, "eps_next");
+        assert_eq!(eps_pi.len(), n * DIM_ACT, "eps_pi");
         let (gamma, alpha) = (self.config.gamma as f32, self.config.alpha as f32);
         let ws = &mut self.ws;
         for buf in [&mut ws.y, &mut ws.dq1, &mut ws.dq2, &mut ws.d_logp] {
@@ -290,8 +316,8 @@ impl<A: Actor, C: Critic> Sac<A, C> {
                 }
             }
             Some(eps) => {
-                let mut tape = SampleTape::default();
-                tanh_gaussian_sample(mean, log_std, eps, n, DIM_ACT, &mut tape);
+                let tape = &mut self.ws.sample_act;
+                tanh_gaussian_sample(mean, log_std, eps, n, DIM_ACT, tape);
                 out[..n * DIM_ACT].copy_from_slice(&tape.action[..n * DIM_ACT]);
             }
         }
@@ -320,6 +346,7 @@ fn min_grad(a: f32, b: f32, g: f32) -> (f32, f32) {
 }
 
 /// A SAC learner of any architecture.
+#[allow(clippy::large_enum_variant)] // one long-lived value; the GN tapes are just bigger
 pub enum AnySac {
     Flat(Sac<FlatActor, FlatCritic>),
     Rn(Sac<RnActor, RnCritic>),

@@ -1,5 +1,6 @@
 //! The networks and the update against the PyTorch reference, parameter counts, and the
 //! permutation symmetry of the graph networks.
+#![allow(clippy::needless_range_loop)]
 
 use super::reference::Reference;
 use super::*;
@@ -24,40 +25,54 @@ fn graph_tables_follow_the_goal_layout() {
     assert_eq!(g.pred[0], [0, 10]); // close(0,1), above(0,1)
     assert_eq!(g.pred[4], [0, 14]); // close{1,0} = close(0,1), above(1,0)
     assert_eq!(g.pred[19], [9, 29]); // (4,3): close(3,4), above(4,3)
-    // Node i's incoming edges are rows 4i .. 4i + 3.
+                                     // Node i's incoming edges are rows 4i .. 4i + 3.
     for (e, &(i, _)) in g.edges.iter().enumerate() {
         assert_eq!(e / 4, i);
     }
 }
 
-/// Largest |ours - want| relative to the tensor's scale max |want| (or 1 if it is all zero).
-fn scaled_err(ours: &[f32], want: &[f32]) -> f64 {
+/// Largest |ours - want| relative to `scale`.
+fn scaled_err(ours: &[f32], want: &[f32], scale: f64) -> f64 {
     assert_eq!(ours.len(), want.len());
-    let scale = want.iter().fold(0.0f64, |m, &v| m.max(v.abs() as f64));
-    let scale = if scale == 0.0 { 1.0 } else { scale };
     ours.iter()
         .zip(want)
         .fold(0.0f64, |m, (&a, &b)| m.max((a as f64 - b as f64).abs()))
         / scale
 }
 
+fn max_abs(x: &[f32]) -> f64 {
+    x.iter().fold(0.0f64, |m, &v| m.max(v.abs() as f64))
+}
+
 /// Tolerances of the reference comparison (f32, a different summation order than PyTorch's).
 const TOL_LOSS: f64 = 1e-5; // relative
 const TOL_Y: f64 = 1e-5; // relative to max |y|
-const TOL_GRAD: f64 = 1e-4; // per tensor, relative to the tensor's max |grad|
+/// Gradients: per tensor, max |ours - want| relative to the tensor's max |want|, floored at
+/// 1e-4 of the network's largest gradient. The floor is for the attention key biases, whose
+/// exact gradient is zero (a softmax does not see a constant added to a row of scores): there
+/// both sides are rounding noise, 1e-10 against gradients of order 1.
+const TOL_GRAD: f64 = 1e-4;
+const GRAD_FLOOR: f64 = 1e-4;
 /// Parameters after the Adam step: |ours - want| in units of lr. A fresh Adam moves each
-/// parameter by lr g / (|g| + 1e-8), so only gradients within a few 1e-8 of zero can differ.
+/// parameter by lr s(g), s(g) = g / (|g| + 1e-8): where |g| is far above 1e-8 the step hardly
+/// depends on the gradient's rounding, and ours must match to this...
 const TOL_STEP: f64 = 1e-3;
-/// ... except for at most this fraction of parameters, and then by at most 1 lr
-/// (gradients that are zero up to rounding, whose sign the summation order decides).
-const TOL_STEP_FRACTION: f64 = 1e-4;
+
+/// ... plus |s(ours) - s(want)|: where a gradient is zero up to rounding (a dead ReLU unit, the
+/// key biases), s amplifies a gradient difference of 1e-10 into a sizeable fraction of lr.
+fn adam_direction(g: f32) -> f64 {
+    g as f64 / ((g as f64).abs() + 1e-8)
+}
 
 /// Load the reference weights, replay its update, compare everything; returns a report.
 fn replay_reference<A: Actor, C: Critic>(arch: &str, actor: A, critic: C) -> String {
     let r = Reference::load(arch);
     let mut sac = Sac::new(actor, critic, SacConfig::default(), 0);
     // Same names and shapes as the PyTorch state_dicts.
-    for (prefix, layout) in [("actor", sac.actor.layout()), ("critic", sac.critic.layout())] {
+    for (prefix, layout) in [
+        ("actor", sac.actor.layout()),
+        ("critic", sac.critic.layout()),
+    ] {
         let names: Vec<String> = layout.params.iter().map(|p| p.name.clone()).collect();
         assert_eq!(names, r.under(prefix), "{arch} {prefix} parameter names");
         for p in &layout.params {
@@ -103,7 +118,7 @@ fn replay_reference<A: Actor, C: Critic>(arch: &str, actor: A, critic: C) -> Str
         stats.critic_loss, losses[0], stats.policy_loss, losses[1]
     );
     assert!(lc < TOL_LOSS && lp < TOL_LOSS, "{report}");
-    let ey = scaled_err(sac.last_target(), r.get("y"));
+    let ey = scaled_err(sac.last_target(), r.get("y"), max_abs(r.get("y")));
     report += &format!("\n  y: err {ey:.1e}");
     assert!(ey < TOL_Y, "{report}");
 
@@ -126,22 +141,49 @@ fn replay_reference<A: Actor, C: Critic>(arch: &str, actor: A, critic: C) -> Str
     ];
     for (net, layout, grad, init, new) in nets {
         let mut worst_grad = (0.0f64, String::new());
-        let (mut worst_step, mut off_steps, mut worst_off) = (0.0f64, 0usize, 0.0f64);
+        let (mut worst_step, mut sensitive, mut worst_sensitive) = (0.0f64, 0usize, 0.0f64);
+        let net_scale = max_abs(r.get(&format!("grad_{net}/{}", layout.params[0].name)));
+        let net_scale = layout.params.iter().fold(net_scale, |m, p| {
+            m.max(max_abs(r.get(&format!("grad_{net}/{}", p.name))))
+        });
         for p in &layout.params {
             let gr = r.get(&format!("grad_{net}/{}", p.name));
-            let e = scaled_err(&grad[p.range()], gr);
+            let scale = max_abs(gr).max(GRAD_FLOOR * net_scale);
+            let e = scaled_err(&grad[p.range()], gr, scale);
+            if std::env::var("REF_VERBOSE").is_ok() {
+                let mo = max_abs(&grad[p.range()]);
+                eprintln!(
+                    "{arch} {net} {}: err {e:.1e} max|ref| {:.2e} max|ours| {mo:.2e}",
+                    p.name,
+                    max_abs(gr)
+                );
+            }
             if e > worst_grad.0 {
                 worst_grad = (e, p.name.clone());
             }
             let nr = r.get(&format!("new_{net}/{}", p.name));
-            for ((&ours, &want), &p0) in new[p.range()].iter().zip(nr).zip(&init[p.range()]) {
+            let g_ours = &grad[p.range()];
+            for (i, ((&ours, &want), &p0)) in new[p.range()]
+                .iter()
+                .zip(nr)
+                .zip(&init[p.range()])
+                .enumerate()
+            {
                 // Compare the moves, in units of lr.
                 let d = ((ours - p0) as f64 - (want - p0) as f64).abs() / adam.lr;
-                if d > TOL_STEP {
-                    off_steps += 1;
-                    worst_off = worst_off.max(d);
-                } else {
+                let ds = (adam_direction(g_ours[i]) - adam_direction(gr[i])).abs();
+                if d <= TOL_STEP {
                     worst_step = worst_step.max(d);
+                } else {
+                    sensitive += 1;
+                    worst_sensitive = worst_sensitive.max(d);
+                    assert!(
+                        d <= TOL_STEP + ds,
+                        "{arch} {net} {}[{i}]: step off by {d} lr, gradient {} (ref {})",
+                        p.name,
+                        g_ours[i],
+                        gr[i]
+                    );
                 }
             }
         }
@@ -159,21 +201,16 @@ fn replay_reference<A: Actor, C: Critic>(arch: &str, actor: A, critic: C) -> Str
                 adam_err = adam_err.max((a as f64 - b as f64).abs() / adam.lr);
             }
         }
-        let frac = off_steps as f64 / init.len() as f64;
         report += &format!(
-            "\n  {net}: grad err {:.1e} (worst {}); step err {worst_step:.1e} lr, {off_steps} of {} \
-             parameters off by more than {TOL_STEP} lr (at most {worst_off:.2} lr); \
-             Adam on the reference grads: err {adam_err:.1e} lr",
+            "\n  {net}: grad err {:.1e} (worst {}); step err {worst_step:.1e} lr, except {sensitive} \
+             of {} parameters with near-zero gradients (at most {worst_sensitive:.2} lr, as the \
+             gradient difference implies); Adam on the reference grads: err {adam_err:.1e} lr",
             worst_grad.0,
             worst_grad.1,
             init.len()
         );
         assert!(worst_grad.0 < TOL_GRAD, "{report}");
-        assert!(adam_err < 1e-3, "{report}");
-        assert!(
-            frac <= TOL_STEP_FRACTION && worst_off <= 1.0 + 1e-3,
-            "{report}"
-        );
+        assert!(adam_err < TOL_STEP, "{report}");
     }
     report
 }
@@ -205,13 +242,45 @@ fn target_critic_is_averaged_every_second_update() {
     let mut rng = Rng::new(3);
     let b = random_batch(d, 8, &mut rng);
     let eps: Vec<f32> = (0..8 * DIM_ACT).map(|_| rng.normal_f32()).collect();
-    let mut sac = Sac::new(FlatActor::new(d), FlatCritic::new(d), SacConfig::default(), 1);
+    let mut sac = Sac::new(
+        FlatActor::new(d),
+        FlatCritic::new(d),
+        SacConfig::default(),
+        1,
+    );
     let t0 = sac.target_params.clone();
     sac.update(&b.view(), &eps, &eps);
     assert_eq!(sac.target_params, t0, "no average after the first update");
     sac.update(&b.view(), &eps, &eps);
     for ((&t, &t_old), &c) in sac.target_params.iter().zip(&t0).zip(&sac.critic_params) {
         assert!((t - (0.95 * t_old + 0.05 * c)).abs() < 1e-6);
+    }
+}
+
+#[test]
+fn repeated_updates_on_one_batch_fit_the_critic() {
+    // A sanity check of the whole loop: on a fixed batch the critic loss falls.
+    let d = Dims::default();
+    for arch in Arch::ALL {
+        let mut rng = Rng::new(21);
+        let b = random_batch(d, 32, &mut rng);
+        let eps: Vec<f32> = (0..32 * DIM_ACT).map(|_| rng.normal_f32()).collect();
+        let mut sac = AnySac::new(arch, d, SacConfig::default(), 2);
+        let first = sac.update(&b.view(), &eps, &eps);
+        let mut last = first;
+        for _ in 0..40 {
+            last = sac.update(&b.view(), &eps, &eps);
+        }
+        assert!(
+            last.critic_loss.is_finite() && last.policy_loss.is_finite(),
+            "{arch:?}"
+        );
+        assert!(
+            last.critic_loss < 0.5 * first.critic_loss,
+            "{arch:?}: critic loss {} -> {}",
+            first.critic_loss,
+            last.critic_loss
+        );
     }
 }
 
@@ -235,14 +304,8 @@ fn relabel(d: Dims, perm: &[usize], b: &OwnedBatch) -> OwnedBatch {
                 }
                 let (pa, pc) = (perm[a], perm[c]);
                 let pairs = [
-                    (
-                        graph::close_index(n, a, c),
-                        graph::close_index(n, pa, pc),
-                    ),
-                    (
-                        graph::above_index(n, a, c),
-                        graph::above_index(n, pa, pc),
-                    ),
+                    (graph::close_index(n, a, c), graph::close_index(n, pa, pc)),
+                    (graph::above_index(n, a, c), graph::above_index(n, pa, pc)),
                 ];
                 for (dst, src) in pairs {
                     for (o, i) in [(&mut out.g, &b.g), (&mut out.ag, &b.ag)] {
@@ -334,13 +397,20 @@ fn flat_is_not_invariant_to_relabelling_blocks() {
     assert!(q0.iter().zip(&q1).any(|(a, b)| (a - b).abs() > 1e-4));
 }
 
-/// `cargo test --release --lib agent::tests::bench -- --ignored --nocapture`
+/// `cargo test --release --lib agent::tests::bench -- --ignored --nocapture`; `BENCH_ARCHS`
+/// (for example `gn,rn`) and `BENCH_SECONDS` (default 5) narrow it down.
 #[test]
 #[ignore]
 fn bench_updates_per_second() {
+    let archs = std::env::var("BENCH_ARCHS").unwrap_or_else(|_| "flat,rn,gn".into());
+    let seconds = std::env::var("BENCH_SECONDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(5.0);
     println!("matmul kernel: {}", crate::nn::matmul_kernel());
-    for arch in Arch::ALL {
-        let ups = bench_sac_updates(arch, 5.0);
+    for arch in archs.split(',') {
+        let arch: Arch = arch.parse().unwrap();
+        let ups = bench_sac_updates(arch, seconds);
         println!("sac_update_{} {ups:.1} updates/s", arch.name());
     }
 }

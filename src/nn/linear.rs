@@ -21,14 +21,19 @@ impl Linear {
 
     /// `y (rows x out) = x (rows x in) W^T + b`.
     pub fn forward<T: Real>(&self, p: &[T], x: &[T], rows: usize, y: &mut [T]) {
-        let bias = &p[self.b..self.b + self.out];
-        for row in y[..rows * self.out].chunks_exact_mut(self.out) {
-            row.copy_from_slice(bias);
-        }
-        // y += x W^T; W stored out x in is W^T stored transposed.
+        self.forward_act(p, x, rows, y, false);
+    }
+
+    /// `y = relu(x W^T + b)`.
+    pub fn forward_relu<T: Real>(&self, p: &[T], x: &[T], rows: usize, y: &mut [T]) {
+        self.forward_act(p, x, rows, y, true);
+    }
+
+    fn forward_act<T: Real>(&self, p: &[T], x: &[T], rows: usize, y: &mut [T], relu: bool) {
+        // y = x W^T; W stored out x in is W^T stored transposed.
         matmul(
             y,
-            true,
+            false,
             x,
             Trans::N,
             self.weight(p),
@@ -37,6 +42,15 @@ impl Linear {
             self.out,
             self.inp,
         );
+        // Then the bias, and the ReLU, in one pass over y.
+        let bias = &p[self.b..self.b + self.out];
+        for row in y[..rows * self.out].chunks_exact_mut(self.out) {
+            for (v, &b) in row.iter_mut().zip(bias) {
+                let z = *v + b;
+                // A select rather than a branch, so that the loop vectorises.
+                *v = if relu && z <= T::ZERO { T::ZERO } else { z };
+            }
+        }
     }
 
     /// Backward of [`Linear::forward`] given `dy` (rows x out): with `grad`, adds
@@ -91,10 +105,9 @@ impl Linear {
 
 /// `x = max(x, 0)` in place.
 pub fn relu_inplace<T: Real>(x: &mut [T]) {
+    // A select rather than a branch, so that the loop vectorises.
     for v in x {
-        if *v < T::ZERO {
-            *v = T::ZERO;
-        }
+        *v = if *v > T::ZERO { *v } else { T::ZERO };
     }
 }
 
@@ -102,9 +115,7 @@ pub fn relu_inplace<T: Real>(x: &mut [T]) {
 /// input was <= 0, as in PyTorch, whose ReLU gradient at 0 is 0).
 pub fn relu_backward<T: Real>(y: &[T], dy: &mut [T]) {
     for (d, &v) in dy.iter_mut().zip(y) {
-        if v <= T::ZERO {
-            *d = T::ZERO;
-        }
+        *d = if v > T::ZERO { *d } else { T::ZERO };
     }
 }
 
@@ -156,9 +167,10 @@ impl Mlp {
             let (before, after) = tape.acts.split_at_mut(i);
             let input: &[T] = if i == 0 { x } else { &before[i - 1] };
             let y = &mut after[0][..rows * layer.out];
-            layer.forward(p, input, rows, y);
             if self.has_relu(i) {
-                relu_inplace(y);
+                layer.forward_relu(p, input, rows, y);
+            } else {
+                layer.forward(p, input, rows, y);
             }
         }
         &tape.acts[n - 1][..rows * self.out()]

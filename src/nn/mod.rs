@@ -12,6 +12,10 @@
 //!   loops. Every piece is generic over [`Real`] (`f32` in training, `f64` in the
 //!   finite-difference tests).
 //!
+//! The graph networks' gathers and concatenations of feature blocks (edge and node inputs, and
+//! their backward: column slices and sums over broadcast copies) live with the graph, in
+//! `crate::agent::graph`.
+//!
 //! Backward passes are written by hand, next to their forward passes; `tests.rs` checks each
 //! against central finite differences, and the agent's tests check whole SAC updates against
 //! PyTorch.

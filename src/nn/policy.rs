@@ -71,6 +71,7 @@ pub fn tanh_gaussian_sample<T: Real>(
     }
 }
 
+#[allow(clippy::needless_range_loop)]
 /// Backward of [`tanh_gaussian_sample`] given `d_action` (rows x dim) and `d_logp` (rows):
 /// writes `d_mean` and `d_log_std_raw` (rows x dim).
 pub fn tanh_gaussian_backward<T: Real>(

@@ -1,4 +1,5 @@
 //! Finite-difference checks of every backward pass, in f64 on tiny inputs.
+#![allow(clippy::needless_range_loop)]
 
 use super::*;
 use crate::rng::Rng;
