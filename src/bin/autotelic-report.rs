@@ -52,11 +52,10 @@ fn fail(path: &std::path::Path, msg: impl std::fmt::Display, code: u8) -> ExitCo
 /// byte in zstd data often breaks the decompression before the chunk CRC can be checked). Both
 /// are data loss (exit 3), not a file of the wrong kind (exit 1).
 fn is_damage(e: &TraceError) -> bool {
-    match e {
-        TraceError::BadCrc { .. } => true,
-        TraceError::BadChunk { .. } | TraceError::Corrupt { .. } => true,
-        _ => false,
-    }
+    matches!(
+        e,
+        TraceError::BadCrc { .. } | TraceError::BadChunk { .. } | TraceError::Corrupt { .. }
+    )
 }
 
 fn main() -> ExitCode {

@@ -44,7 +44,7 @@ pub struct AttentionTape<T> {
 }
 
 /// `sum_i a_i b_i`, eight partial sums so that the compiler vectorises it.
-#[inline]
+#[inline(always)]
 fn dot<T: Real>(a: &[T], b: &[T]) -> T {
     let mut acc = [T::ZERO; 8];
     let (ac, ar) = a.split_at(a.len() / 8 * 8);
@@ -62,10 +62,92 @@ fn dot<T: Real>(a: &[T], b: &[T]) -> T {
 }
 
 /// `y += a x`.
-#[inline]
+#[inline(always)]
 fn axpy<T: Real>(y: &mut [T], a: T, x: &[T]) {
     for (yi, &xi) in y.iter_mut().zip(x) {
         *yi += a * xi;
+    }
+}
+
+/// Per set: softmax weights `att`, their column sums and `pooled` = sum_l O_l, from q, k, v.
+fn attend_sets<T: Real>(tape: &mut AttentionTape<T>, h: usize, len: usize, sets: usize) {
+    let scale = T::from_f64(1.0 / (h as f64).sqrt());
+    for s in 0..sets {
+        let q = &tape.q[s * len * h..(s + 1) * len * h];
+        let k = &tape.k[s * len * h..(s + 1) * len * h];
+        let v = &tape.v[s * len * h..(s + 1) * len * h];
+        let att = &mut tape.att[s * len * len..(s + 1) * len * len];
+        let colsum = &mut tape.colsum[s * len..(s + 1) * len];
+        colsum.fill(T::ZERO);
+        for l in 0..len {
+            // Row l of softmax(q k^T * scale), max-subtracted for stability.
+            let row = &mut att[l * len..(l + 1) * len];
+            for m in 0..len {
+                row[m] = dot(&q[l * h..(l + 1) * h], &k[m * h..(m + 1) * h]) * scale;
+            }
+            let mx = row.iter().fold(row[0], |a, &b| if b > a { b } else { a });
+            let mut z = T::ZERO;
+            for r in row.iter_mut() {
+                *r = (*r - mx).exp();
+                z += *r;
+            }
+            for (r, c) in row.iter_mut().zip(colsum.iter_mut()) {
+                *r = *r / z;
+                *c += *r;
+            }
+        }
+        // pooled = sum_l sum_m A_lm v_m = sum_m colsum_m v_m.
+        let pooled = &mut tape.pooled[s * h..(s + 1) * h];
+        pooled.fill(T::ZERO);
+        for m in 0..len {
+            axpy(pooled, colsum[m], &v[m * h..(m + 1) * h]);
+        }
+    }
+}
+
+/// Per set: dq, dk, dv from d_pooled (the backward of [`attend_sets`]).
+fn attend_sets_backward<T: Real>(tape: &mut AttentionTape<T>, h: usize, len: usize, sets: usize) {
+    let scale = T::from_f64(1.0 / (h as f64).sqrt());
+    for s in 0..sets {
+        let blk = s * len * h..(s + 1) * len * h;
+        let (q, k, v) = (
+            &tape.q[blk.clone()],
+            &tape.k[blk.clone()],
+            &tape.v[blk.clone()],
+        );
+        let (dq, dk, dv) = (
+            &mut tape.dq[blk.clone()],
+            &mut tape.dk[blk.clone()],
+            &mut tape.dv[blk],
+        );
+        let att = &tape.att[s * len * len..(s + 1) * len * len];
+        let colsum = &tape.colsum[s * len..(s + 1) * len];
+        let dp = &tape.d_pooled[s * h..(s + 1) * h];
+        // Every O_l receives the same gradient dp, so
+        //   dV_m = (sum_l A_lm) dp   and   dA_lm = dp . v_m =: g_m (the same for every l).
+        let g = &mut tape.g[..len];
+        for m in 0..len {
+            let vm = &v[m * h..(m + 1) * h];
+            g[m] = dot(dp, vm);
+            let dvm = &mut dv[m * h..(m + 1) * h];
+            for (d, &pp) in dvm.iter_mut().zip(dp) {
+                *d = colsum[m] * pp;
+            }
+        }
+        dq.fill(T::ZERO);
+        dk.fill(T::ZERO);
+        for l in 0..len {
+            let row = &att[l * len..(l + 1) * len];
+            // Softmax backward: dS_lm = A_lm (g_m - sum_m' A_lm' g_m').
+            let mean_g = dot(row, g);
+            let ql = &q[l * h..(l + 1) * h];
+            for m in 0..len {
+                let ds = row[m] * (g[m] - mean_g) * scale;
+                // S_lm = scale q_l . k_m.
+                axpy(&mut dq[l * h..(l + 1) * h], ds, &k[m * h..(m + 1) * h]);
+                axpy(&mut dk[m * h..(m + 1) * h], ds, ql);
+            }
+        }
     }
 }
 
@@ -90,38 +172,7 @@ impl AttentionPool {
         self.q.forward(p, x, rows, &mut tape.q);
         self.k.forward(p, x, rows, &mut tape.k);
         self.v.forward(p, x, rows, &mut tape.v);
-        let scale = T::from_f64(1.0 / (h as f64).sqrt());
-        for s in 0..sets {
-            let q = &tape.q[s * len * h..(s + 1) * len * h];
-            let k = &tape.k[s * len * h..(s + 1) * len * h];
-            let v = &tape.v[s * len * h..(s + 1) * len * h];
-            let att = &mut tape.att[s * len * len..(s + 1) * len * len];
-            let colsum = &mut tape.colsum[s * len..(s + 1) * len];
-            colsum.fill(T::ZERO);
-            for l in 0..len {
-                // Row l of softmax(q k^T * scale), max-subtracted for stability.
-                let row = &mut att[l * len..(l + 1) * len];
-                for m in 0..len {
-                    row[m] = dot(&q[l * h..(l + 1) * h], &k[m * h..(m + 1) * h]) * scale;
-                }
-                let mx = row.iter().fold(row[0], |a, &b| a.max(b));
-                let mut z = T::ZERO;
-                for r in row.iter_mut() {
-                    *r = (*r - mx).exp();
-                    z += *r;
-                }
-                for (r, c) in row.iter_mut().zip(colsum.iter_mut()) {
-                    *r = *r / z;
-                    *c += *r;
-                }
-            }
-            // pooled = sum_l sum_m A_lm v_m = sum_m colsum_m v_m.
-            let pooled = &mut tape.pooled[s * h..(s + 1) * h];
-            pooled.fill(T::ZERO);
-            for m in 0..len {
-                axpy(pooled, colsum[m], &v[m * h..(m + 1) * h]);
-            }
-        }
+        attend_sets(tape, h, len, sets);
         // y = pooled W_out^T + len * b_out: the sum over the set counts the bias len times.
         self.out.forward(p, &tape.pooled, sets, y);
         let bias = &p[self.out.b..self.out.b + h];
@@ -170,48 +221,7 @@ impl AttentionPool {
                 axpy(db, extra, row);
             }
         }
-        let scale = T::from_f64(1.0 / (h as f64).sqrt());
-        for s in 0..sets {
-            let blk = s * len * h..(s + 1) * len * h;
-            let (q, k, v) = (
-                &tape.q[blk.clone()],
-                &tape.k[blk.clone()],
-                &tape.v[blk.clone()],
-            );
-            let (dq, dk, dv) = (
-                &mut tape.dq[blk.clone()],
-                &mut tape.dk[blk.clone()],
-                &mut tape.dv[blk],
-            );
-            let att = &tape.att[s * len * len..(s + 1) * len * len];
-            let colsum = &tape.colsum[s * len..(s + 1) * len];
-            let dp = &tape.d_pooled[s * h..(s + 1) * h];
-            // Every O_l receives the same gradient dp, so
-            //   dV_m = (sum_l A_lm) dp   and   dA_lm = dp . v_m =: g_m (the same for every l).
-            let g = &mut tape.g[..len];
-            for m in 0..len {
-                let vm = &v[m * h..(m + 1) * h];
-                g[m] = dot(dp, vm);
-                let dvm = &mut dv[m * h..(m + 1) * h];
-                for (d, &pp) in dvm.iter_mut().zip(dp) {
-                    *d = colsum[m] * pp;
-                }
-            }
-            dq.fill(T::ZERO);
-            dk.fill(T::ZERO);
-            for l in 0..len {
-                let row = &att[l * len..(l + 1) * len];
-                // Softmax backward: dS_lm = A_lm (g_m - sum_m' A_lm' g_m').
-                let mean_g = dot(row, g);
-                let ql = &q[l * h..(l + 1) * h];
-                for m in 0..len {
-                    let ds = row[m] * (g[m] - mean_g) * scale;
-                    // S_lm = scale q_l . k_m.
-                    axpy(&mut dq[l * h..(l + 1) * h], ds, &k[m * h..(m + 1) * h]);
-                    axpy(&mut dk[m * h..(m + 1) * h], ds, ql);
-                }
-            }
-        }
+        attend_sets_backward(tape, h, len, sets);
         // q, k and v all read x: their input gradients add up.
         let mut dx = dx;
         self.q.backward(

@@ -2,10 +2,11 @@
 //!
 //! One test binary (so the crate and its binaries are linked once): `bad_input` covers every way
 //! `autotelic-report` can be handed something that is not a good trace, `replay` the verification
-//! of good traces and its report files, `golden` the committed fixtures and cross-process
-//! determinism of `autotelic demo`.
+//! of good traces and its report files, `failure` the failure kinds of replayed episodes,
+//! `golden` the committed fixtures and cross-process determinism of `autotelic demo`.
 
 mod bad_input;
+mod failure;
 mod golden;
 mod helpers;
 mod replay;

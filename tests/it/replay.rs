@@ -125,6 +125,14 @@ fn jobs_1_and_jobs_2_give_byte_identical_reports_with_a_divergence() {
 }
 
 #[test]
+fn jobs_1_and_jobs_2_give_byte_identical_reports_with_failures() {
+    let fixture =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/s4-top-first.mcap");
+    let bytes = std::fs::read(fixture).expect("the top-first fixture");
+    assert_jobs_independent("jobs_failures", &bytes, 0);
+}
+
+#[test]
 fn out_dir_is_honoured() {
     let dir = TempDir::new("out_dir");
     dir.write("t.mcap", demo_trace());
