@@ -11,6 +11,7 @@ pub mod replay;
 pub mod report;
 pub mod rng;
 pub mod rollout;
+pub mod stats;
 pub mod trace;
 pub mod train;
 pub mod world;
