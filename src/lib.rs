@@ -3,6 +3,7 @@
 
 pub mod agent;
 pub mod app;
+pub mod compare;
 pub mod demo;
 pub mod eval;
 pub mod goals;

@@ -5,6 +5,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use autotelic::compare::{agent_name, compare, comparison_csv, render_comparison, RunOutcomes};
 use autotelic::eval::evaluate_episode;
 use autotelic::replay::world_config;
 use autotelic::report::{render_text, summarise, write_report};
@@ -26,26 +27,29 @@ use rayon::prelude::*;
     every verified failed episode is given a kind (top-first-carry, knocked-off-table, never-grasped,\n\
     reached-then-undone, one-predicate-short, other) by rules on the replayed states, which the\n\
     summary prints.\n\n\
-    Writes <OUT>/summary.json and <OUT>/episodes.csv (default OUT: reports/<trace stem>).\n\n\
+    Writes <OUT>/summary.json and <OUT>/episodes.csv (default OUT: reports/<trace stem>). Given several\n\
+    traces, also compares the runs (reports/comparison/ by default): comparison.csv and comparison.json.\n\n\
     Exit codes:\n  0  every episode verified bit-exact, nothing lost\n  1  error: the file is missing, unreadable, not an autotelic trace, or of an unknown format version\n  2  usage error\n  3  divergence or data loss: a replay parted from the recording, the file was cut short\n     (the episodes before the cut are still verified and reported), a CRC failed, or a chunk\n     does not decompress (damaged bytes)"
 )]
 struct Cli {
-    /// The trace to verify.
-    trace: PathBuf,
-    /// Directory for summary.json and episodes.csv.
+    /// The traces to verify. With several, each is verified in turn and the runs are then
+    /// compared: per agent (architecture, goal kind, scenario), epoch and class, mean +- std of
+    /// the replayed success over seeds, and Welch's t-test of each agent against --reference.
+    #[arg(required = true)]
+    traces: Vec<PathBuf>,
+    /// Directory for summary.json and episodes.csv (one trace only; with several, each trace's
+    /// report goes to reports/<trace stem> and the comparison to this directory).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Reference agent of the comparison's t-tests.
+    #[arg(long, default_value = "gn")]
+    reference: String,
     /// Episodes replayed in parallel (default: all cores). The result does not depend on it.
     #[arg(long)]
     jobs: Option<usize>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
-}
-
-fn fail(path: &std::path::Path, msg: impl std::fmt::Display, code: u8) -> ExitCode {
-    eprintln!("autotelic-report: {}: {msg}", path.display());
-    ExitCode::from(code)
 }
 
 /// Damaged bytes in the data: a CRC mismatch, or a chunk that does not decompress (a flipped
@@ -67,29 +71,78 @@ fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
-    let path = &cli.trace;
-    match std::fs::metadata(path) {
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return fail(path, "no such file", 1),
-        Err(e) => return fail(path, e, 1),
-        Ok(m) if m.is_dir() => return fail(path, "is a directory, not a trace file", 1),
-        Ok(_) => {}
-    }
-    let trace = match read_trace_file(path) {
-        Ok(t) => t,
-        Err(e) if is_damage(&e) => return fail(path, e, 3),
-        Err(e) => return fail(path, e, 1),
-    };
-    let config = match world_config(&trace.header) {
-        Ok(c) => c,
-        Err(e) => return fail(path, e, 1),
-    };
     let pool = match rayon::ThreadPoolBuilder::new()
         .num_threads(cli.jobs.unwrap_or(0))
         .build()
     {
         Ok(p) => p,
-        Err(e) => return fail(path, e, 1),
+        Err(e) => {
+            eprintln!("autotelic-report: {e}");
+            return ExitCode::from(1);
+        }
     };
+    let single = cli.traces.len() == 1;
+    let mut worst = 0u8;
+    let mut runs = Vec::new();
+    for path in &cli.traces {
+        let out = if single { cli.out.clone() } else { None };
+        match verify(path, out, &cli, &pool) {
+            Ok((code, run)) => {
+                worst = worst.max(code);
+                runs.push(run);
+            }
+            Err(code) => worst = worst.max(code),
+        }
+    }
+    if !single && !runs.is_empty() {
+        let comparison = compare(&runs, &cli.reference);
+        say!("{}", render_comparison(&comparison).trim_end());
+        let dir = cli
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("reports").join("comparison"));
+        let written = std::fs::create_dir_all(&dir)
+            .and_then(|_| std::fs::write(dir.join("comparison.csv"), comparison_csv(&comparison)))
+            .and_then(|_| {
+                let json =
+                    serde_json::to_string_pretty(&comparison).map_err(std::io::Error::other)?;
+                std::fs::write(dir.join("comparison.json"), json + "\n")
+            });
+        match written {
+            Ok(()) => say!("wrote {}", dir.join("comparison.csv").display()),
+            Err(e) => {
+                eprintln!("autotelic-report: {}: {e}", dir.display());
+                worst = worst.max(1);
+            }
+        }
+    }
+    ExitCode::from(worst)
+}
+
+/// Verifies one trace and writes its report; the exit code it deserves and its outcomes, or
+/// the exit code of an error already printed.
+fn verify(
+    path: &std::path::Path,
+    out: Option<PathBuf>,
+    cli: &Cli,
+    pool: &rayon::ThreadPool,
+) -> Result<(u8, RunOutcomes), u8> {
+    let fail = |msg: &dyn std::fmt::Display, code: u8| {
+        eprintln!("autotelic-report: {}: {msg}", path.display());
+        code
+    };
+    match std::fs::metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Err(fail(&"no such file", 1)),
+        Err(e) => return Err(fail(&e, 1)),
+        Ok(m) if m.is_dir() => return Err(fail(&"is a directory, not a trace file", 1)),
+        Ok(_) => {}
+    }
+    let trace = match read_trace_file(path) {
+        Ok(t) => t,
+        Err(e) if is_damage(&e) => return Err(fail(&e, 3)),
+        Err(e) => return Err(fail(&e, 1)),
+    };
+    let config = world_config(&trace.header).map_err(|e| fail(&e, 1))?;
     let bar = if cli.quiet {
         indicatif::ProgressBar::hidden()
     } else {
@@ -129,21 +182,27 @@ fn main() -> ExitCode {
         &outcomes,
     );
     say!("{}", render_text(&summary).trim_end());
-    let stem = path
+    // A training run's trace is OUT/trace.mcap: name its report after the run directory.
+    let mut stem = path
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "trace".into());
-    let out = cli
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("reports").join(stem));
+    if stem == "trace" {
+        if let Some(dir) = path.parent().and_then(|d| d.file_name()) {
+            stem = dir.to_string_lossy().into_owned();
+        }
+    }
+    let out = out.unwrap_or_else(|| PathBuf::from("reports").join(stem));
     if let Err(e) = write_report(&out, &summary, &outcomes) {
-        return fail(&out, e, 1);
+        eprintln!("autotelic-report: {}: {e}", out.display());
+        return Err(1);
     }
     say!("wrote {}", out.join("summary.json").display());
-    if summary.all_verified {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(3)
-    }
+    let run = RunOutcomes {
+        trace: name,
+        agent: agent_name(&trace.header),
+        seed: trace.header.run_seed,
+        outcomes,
+    };
+    Ok((if summary.all_verified { 0 } else { 3 }, run))
 }

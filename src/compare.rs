@@ -1,0 +1,330 @@
+//! Many runs at once: success per agent, epoch and class from the re-simulated evaluation
+//! episodes of several traces, mean +- std over seeds, and Welch's t-test of every agent's
+//! global success rate against a reference agent (the paper's stars, alpha 0.05).
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use serde::Serialize;
+
+use crate::eval::EpisodeOutcome;
+use crate::stats::{mean_std, welch_t_test, Welch};
+use crate::trace::RunHeader;
+
+/// Significance level of the stars.
+pub const ALPHA: f64 = 0.05;
+
+/// One verified trace, reduced to what comparison needs.
+#[derive(Clone, Debug)]
+pub struct RunOutcomes {
+    pub trace: String,
+    /// e.g. "S-RN", "S-GN/combinations", "scripted:bottom-up".
+    pub agent: String,
+    pub seed: u64,
+    pub outcomes: Vec<EpisodeOutcome>,
+}
+
+/// The agent a run header describes: goal kind and architecture from its configuration, plus
+/// the transfer scenario when there is one.
+pub fn agent_name(header: &RunHeader) -> String {
+    let config: serde_json::Value = serde_json::from_str(&header.config_json).unwrap_or_default();
+    if let Some(strategy) = config.get("strategy").and_then(|s| s.as_str()) {
+        return format!("scripted:{strategy}");
+    }
+    let arch = config
+        .get("arch")
+        .and_then(|a| a.as_str())
+        .unwrap_or("unknown")
+        .to_uppercase();
+    let kind = match config.get("goal_kind").and_then(|g| g.as_str()) {
+        Some("continuous") => "C",
+        _ => "S",
+    };
+    match config.get("scenario").and_then(|s| s.as_str()) {
+        Some(s) if s != "none" => format!("{kind}-{arch}/{s}"),
+        _ => format!("{kind}-{arch}"),
+    }
+}
+
+/// Success of one agent in one class at one epoch, over seeds.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ClassCell {
+    pub agent: String,
+    pub epoch: u32,
+    pub class: String,
+    pub mean: f64,
+    pub std: f64,
+    pub seeds: usize,
+}
+
+/// Global success (mean of the class rates) of one agent at one epoch, over seeds, with the
+/// test against the reference agent at that epoch.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct GlobalRow {
+    pub agent: String,
+    pub epoch: u32,
+    pub mean: f64,
+    pub std: f64,
+    pub seeds: usize,
+    pub welch_vs_reference: Option<Welch>,
+    /// Significantly different from the reference (p < 0.05).
+    pub star: bool,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Comparison {
+    pub reference: String,
+    pub classes: Vec<ClassCell>,
+    pub global: Vec<GlobalRow>,
+}
+
+/// Per seed: (epoch, class) -> last-step success rate of the run's evaluation (or demo)
+/// episodes, from the replayed states.
+fn class_rates(run: &RunOutcomes) -> BTreeMap<(u32, String), f64> {
+    let mut tally: BTreeMap<(u32, String), (usize, usize)> = BTreeMap::new();
+    for o in &run.outcomes {
+        let v = &o.verdict;
+        if !(v.verified() && (v.phase == "eval" || v.phase == "demo")) || v.goal_class.is_empty() {
+            continue;
+        }
+        let e = tally.entry((v.epoch, v.goal_class.clone())).or_default();
+        e.0 += v.success_last_step as usize;
+        e.1 += 1;
+    }
+    tally
+        .into_iter()
+        .map(|(k, (s, n))| (k, s as f64 / n as f64))
+        .collect()
+}
+
+/// Groups runs by agent and compares them. `reference` names an agent (case-insensitive
+/// match of the part before any '/', e.g. "gn" matches "S-GN").
+pub fn compare(runs: &[RunOutcomes], reference: &str) -> Comparison {
+    // agent -> seed -> (epoch, class) -> rate; BTreeMaps keep every output ordered.
+    let mut by_agent: BTreeMap<String, BTreeMap<u64, BTreeMap<(u32, String), f64>>> =
+        BTreeMap::new();
+    for run in runs {
+        by_agent
+            .entry(run.agent.clone())
+            .or_default()
+            .insert(run.seed, class_rates(run));
+    }
+    let mut classes = Vec::new();
+    // agent -> epoch -> per-seed global rates
+    let mut globals: BTreeMap<String, BTreeMap<u32, Vec<f64>>> = BTreeMap::new();
+    for (agent, seeds) in &by_agent {
+        let mut cells: BTreeMap<(u32, String), Vec<f64>> = BTreeMap::new();
+        for rates in seeds.values() {
+            let mut per_epoch: BTreeMap<u32, Vec<f64>> = BTreeMap::new();
+            for ((epoch, class), r) in rates {
+                cells.entry((*epoch, class.clone())).or_default().push(*r);
+                per_epoch.entry(*epoch).or_default().push(*r);
+            }
+            for (epoch, rs) in per_epoch {
+                globals
+                    .entry(agent.clone())
+                    .or_default()
+                    .entry(epoch)
+                    .or_default()
+                    .push(rs.iter().sum::<f64>() / rs.len() as f64);
+            }
+        }
+        for ((epoch, class), rs) in cells {
+            let (mean, std) = mean_std(&rs);
+            classes.push(ClassCell {
+                agent: agent.clone(),
+                epoch,
+                class,
+                mean,
+                std,
+                seeds: rs.len(),
+            });
+        }
+    }
+    let ref_agent = by_agent
+        .keys()
+        .find(|a| {
+            a.split('/')
+                .next()
+                .unwrap_or("")
+                .to_lowercase()
+                .ends_with(&reference.to_lowercase())
+        })
+        .cloned()
+        .unwrap_or_default();
+    let mut global = Vec::new();
+    for (agent, epochs) in &globals {
+        for (epoch, rs) in epochs {
+            let (mean, std) = mean_std(rs);
+            let welch = if *agent == ref_agent {
+                None
+            } else {
+                globals
+                    .get(&ref_agent)
+                    .and_then(|r| r.get(epoch))
+                    .and_then(|reference| welch_t_test(rs, reference))
+            };
+            global.push(GlobalRow {
+                agent: agent.clone(),
+                epoch: *epoch,
+                mean,
+                std,
+                seeds: rs.len(),
+                star: welch.is_some_and(|w| w.significant(ALPHA)),
+                welch_vs_reference: welch,
+            });
+        }
+    }
+    Comparison {
+        reference: ref_agent,
+        classes,
+        global,
+    }
+}
+
+/// The comparison at each agent's last epoch, as text.
+pub fn render_comparison(c: &Comparison) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "agents (global success rate at the last evaluated epoch, mean +- std over seeds; * p < {ALPHA} against {})", if c.reference.is_empty() { "no reference" } else { &c.reference });
+    let mut last: BTreeMap<&str, &GlobalRow> = BTreeMap::new();
+    for row in &c.global {
+        last.insert(&row.agent, row);
+    }
+    for row in last.values() {
+        let p = row
+            .welch_vs_reference
+            .map(|w| format!("p = {:.4}", w.p))
+            .unwrap_or_else(|| "-".into());
+        let _ = writeln!(
+            out,
+            "  {:24} epoch {:>4}  {:.3} +- {:.3}  ({} seeds)  {}{}",
+            row.agent,
+            row.epoch,
+            row.mean,
+            row.std,
+            row.seeds,
+            p,
+            if row.star { " *" } else { "" }
+        );
+    }
+    out
+}
+
+/// CSV of the class cells and the global rows.
+pub fn comparison_csv(c: &Comparison) -> String {
+    let mut out = String::from("agent,epoch,class,mean,std,seeds,welch_t,welch_dof,welch_p,star\n");
+    for g in &c.global {
+        let (t, d, p) = g
+            .welch_vs_reference
+            .map(|w| (w.t.to_string(), w.dof.to_string(), w.p.to_string()))
+            .unwrap_or_default();
+        let _ = writeln!(
+            out,
+            "{},{},global,{},{},{},{t},{d},{p},{}",
+            g.agent, g.epoch, g.mean, g.std, g.seeds, g.star
+        );
+    }
+    for cell in &c.classes {
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{},{},,,,",
+            cell.agent, cell.epoch, cell.class, cell.mean, cell.std, cell.seeds
+        );
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::replay::EpisodeVerdict;
+
+    fn outcome(epoch: u32, class: &str, success: bool) -> EpisodeOutcome {
+        EpisodeOutcome {
+            verdict: EpisodeVerdict {
+                episode_id: 0,
+                phase: "eval".into(),
+                goal_kind: "semantic".into(),
+                goal_class: class.into(),
+                policy: String::new(),
+                epoch,
+                steps_recorded: 1,
+                steps_verified: 1,
+                complete: true,
+                divergence: None,
+                success_last_step: success,
+                success_ever: success,
+                recorded_success_last_step: Some(success),
+                recorded_success_ever: Some(success),
+                final_reward: 0.0,
+                final_positions: Vec::new(),
+            },
+            failure: None,
+        }
+    }
+
+    /// A run whose C1 succeeds `c1` times of 4 and S2 `s2` times of 4 at epoch 3.
+    fn run(agent: &str, seed: u64, c1: usize, s2: usize) -> RunOutcomes {
+        let mut outcomes = Vec::new();
+        for i in 0..4 {
+            outcomes.push(outcome(3, "C1", i < c1));
+            outcomes.push(outcome(3, "S2", i < s2));
+        }
+        RunOutcomes {
+            trace: format!("{agent}-{seed}"),
+            agent: agent.into(),
+            seed,
+            outcomes,
+        }
+    }
+
+    #[test]
+    fn means_over_seeds_and_the_test_against_the_reference() {
+        let runs = vec![
+            run("S-GN", 0, 4, 3),
+            run("S-GN", 1, 4, 4),
+            run("S-GN", 2, 3, 4),
+            run("S-DS", 0, 1, 0),
+            run("S-DS", 1, 2, 0),
+            run("S-DS", 2, 1, 1),
+        ];
+        let c = compare(&runs, "gn");
+        assert_eq!(c.reference, "S-GN");
+        let gn_c1 = c
+            .classes
+            .iter()
+            .find(|x| x.agent == "S-GN" && x.class == "C1")
+            .unwrap();
+        assert!((gn_c1.mean - 11.0 / 12.0).abs() < 1e-12 && gn_c1.seeds == 3);
+        // Global per seed: GN 0.875, 1.0, 0.875; DS 0.125, 0.25, 0.25.
+        let ds = c.global.iter().find(|g| g.agent == "S-DS").unwrap();
+        let w = crate::stats::welch_t_test(&[0.125, 0.25, 0.25], &[0.875, 1.0, 0.875]).unwrap();
+        assert_eq!(ds.welch_vs_reference, Some(w));
+        assert!(ds.star);
+        assert!(c
+            .global
+            .iter()
+            .find(|g| g.agent == "S-GN")
+            .unwrap()
+            .welch_vs_reference
+            .is_none());
+        let text = render_comparison(&c);
+        assert!(text.contains("S-DS") && text.contains(" *"), "{text}");
+    }
+
+    #[test]
+    fn unverified_and_training_episodes_do_not_count() {
+        let mut r = run("S-RN", 0, 4, 4);
+        r.outcomes[0].verdict.divergence = Some(crate::replay::Divergence {
+            episode_id: 0,
+            step: Some(1),
+            quantity: "reward".into(),
+            recorded: String::new(),
+            replayed: String::new(),
+        });
+        r.outcomes[1].verdict.phase = "train".into();
+        let rates = class_rates(&r);
+        assert_eq!(rates[&(3, "C1".to_string())], 1.0);
+        assert_eq!(rates[&(3, "S2".to_string())], 1.0);
+    }
+}
