@@ -2,21 +2,29 @@
 //! incoming edges, summed; the node MLP on `[globals, node, aggregate]`; self-attention over
 //! the nodes, summed; the readout. The twin critics share the edge MLP and both attention
 //! modules; the node MLP and the readout are two copies.
+//!
+//! The interaction network (IN) is the same network without the globals in the edge input:
+//! edges `[edge goal, pos_i, pos_j]` (8 values, in actor and critic alike), so the edge MLP's
+//! output is 3 x 8 = 24 wide (the "3 x actor edge input" rule) and the action reaches the
+//! critic through the node input only. Either can pool with a sum instead of attention.
 
-use super::graph::{sum_action_grad, take_cols, Graph};
-use super::heads::{attention, mlp2, q_head};
+use super::graph::{sum_action_grad, take_cols, Graph, EDGE_LOCAL};
+use super::heads::{mlp2, q_head};
+use super::pool::{Pooling, SetPool};
 use super::rn::edge_out;
 use super::{
     Actor, ActorHead, ActorHeadTape, Critic, Dims, GoalObs, DIM_ACT, DIM_BODY, DIM_OBJ, HIDDEN,
 };
-use crate::nn::{ensure_len, AttentionPool, AttentionTape, Layout, Mlp, MlpTape};
+use crate::nn::{ensure_len, AttentionTape, Layout, Mlp, MlpTape};
 
 /// The first stage, shared by actor and critic: edges to per-node aggregates.
 #[derive(Clone, Debug)]
 struct EdgeStage {
     graph: Graph,
     mp: Mlp,
-    att: AttentionPool,
+    att: SetPool,
+    /// Whether the edge input starts with the globals (GN) or not (IN).
+    globals: bool,
 }
 
 #[derive(Clone, Debug, Default)]
@@ -31,18 +39,37 @@ struct EdgeTape {
 }
 
 impl EdgeStage {
-    fn new(layout: &mut Layout, graph: Graph, with_action: bool) -> EdgeStage {
-        let (ein, eout) = (graph.edge_width(with_action), edge_out(&graph));
+    fn new(
+        layout: &mut Layout,
+        graph: Graph,
+        with_action: bool,
+        globals: bool,
+        pooling: Pooling,
+    ) -> EdgeStage {
+        let (ein, eout) = if globals {
+            (graph.edge_width(with_action), edge_out(&graph))
+        } else {
+            (EDGE_LOCAL, 3 * EDGE_LOCAL)
+        };
         let mp = mlp2(layout, "mp.", ein, HIDDEN, eout);
-        let att = attention(layout, "edge_att.", eout);
-        EdgeStage { graph, mp, att }
+        let att = SetPool::new(layout, "edge_att.", eout, pooling);
+        EdgeStage {
+            graph,
+            mp,
+            att,
+            globals,
+        }
     }
 
     fn forward(&self, p: &[f32], x: &GoalObs, act: Option<&[f32]>, t: &mut EdgeTape) {
         let (b, ne, n) = (x.batch, self.graph.edges.len(), self.graph.dims.n_obj);
         ensure_len(&mut t.edge_in, b * ne * self.mp.inp());
         ensure_len(&mut t.agg, b * n * self.att.h);
-        self.graph.edge_inputs(x, act, &mut t.edge_in);
+        if self.globals {
+            self.graph.edge_inputs(x, act, &mut t.edge_in);
+        } else {
+            self.graph.edge_inputs_local(x, &mut t.edge_in);
+        }
         let e = self.mp.forward(p, &t.edge_in, b * ne, &mut t.mp);
         // Node i's incoming edges are consecutive rows: one set of n - 1 per (sample, node).
         self.att
@@ -77,6 +104,8 @@ impl EdgeStage {
             Some(&mut t.d_edges),
             false,
         );
+        // Without globals the action never reaches the edges.
+        let d_act = d_act.filter(|_| self.globals);
         let want_dx = d_act.is_some();
         if want_dx {
             ensure_len(&mut t.d_edge_in, b * ne * ein);
@@ -103,7 +132,7 @@ pub struct GnActor {
     layout: Layout,
     edges: EdgeStage,
     phi: Mlp,
-    node_att: AttentionPool,
+    node_att: SetPool,
     rho: ActorHead,
 }
 
@@ -122,12 +151,23 @@ pub struct GnActorTape {
 }
 
 impl GnActor {
+    /// The full graph network (GN), the PyTorch peer's.
     pub fn new(dims: Dims) -> GnActor {
+        GnActor::with_options(dims, true, Pooling::Attention)
+    }
+
+    /// The interaction network (IN): no globals in the edge input.
+    pub fn interaction(dims: Dims) -> GnActor {
+        GnActor::with_options(dims, false, Pooling::Attention)
+    }
+
+    /// GN (`edge_globals`) or IN, pooling every set with `pooling`.
+    pub fn with_options(dims: Dims, edge_globals: bool, pooling: Pooling) -> GnActor {
         let mut layout = Layout::new();
-        let edges = EdgeStage::new(&mut layout, Graph::new(dims), false);
-        let node_in = DIM_BODY + DIM_OBJ + edges.att.h; // 79
+        let edges = EdgeStage::new(&mut layout, Graph::new(dims), false, edge_globals, pooling);
+        let node_in = DIM_BODY + DIM_OBJ + edges.att.h; // GN 79, IN 49
         let phi = mlp2(&mut layout, "phi.", node_in, HIDDEN, 2 * node_in);
-        let node_att = attention(&mut layout, "node_att.", 2 * node_in);
+        let node_att = SetPool::new(&mut layout, "node_att.", 2 * node_in, pooling);
         let rho = ActorHead::new(&mut layout, "rho.", &[("l1", 2 * node_in, HIDDEN)]);
         GnActor {
             layout,
@@ -226,7 +266,7 @@ pub struct GnCritic {
     layout: Layout,
     edges: EdgeStage,
     phi: [Mlp; 2],
-    node_att: AttentionPool,
+    node_att: SetPool,
     rho: [Mlp; 2],
 }
 
@@ -245,13 +285,24 @@ pub struct GnCriticTape {
 }
 
 impl GnCritic {
+    /// The full graph network (GN), the PyTorch peer's.
     pub fn new(dims: Dims) -> GnCritic {
+        GnCritic::with_options(dims, true, Pooling::Attention)
+    }
+
+    /// The interaction network (IN): no globals (no body, no action) in the edge input.
+    pub fn interaction(dims: Dims) -> GnCritic {
+        GnCritic::with_options(dims, false, Pooling::Attention)
+    }
+
+    /// GN (`edge_globals`) or IN, pooling every set with `pooling`.
+    pub fn with_options(dims: Dims, edge_globals: bool, pooling: Pooling) -> GnCritic {
         let mut layout = Layout::new();
-        let edges = EdgeStage::new(&mut layout, Graph::new(dims), true);
-        let node_in = DIM_ACT + DIM_BODY + DIM_OBJ + edges.att.h; // 83
+        let edges = EdgeStage::new(&mut layout, Graph::new(dims), true, edge_globals, pooling);
+        let node_in = DIM_ACT + DIM_BODY + DIM_OBJ + edges.att.h; // GN 83, IN 53
         let phi1 = mlp2(&mut layout, "phi1.", node_in, HIDDEN, 2 * node_in);
         let phi2 = mlp2(&mut layout, "phi2.", node_in, HIDDEN, 2 * node_in);
-        let node_att = attention(&mut layout, "node_att.", 2 * node_in);
+        let node_att = SetPool::new(&mut layout, "node_att.", 2 * node_in, pooling);
         let rho1 = q_head(&mut layout, "rho1.", 2 * node_in);
         let rho2 = q_head(&mut layout, "rho2.", 2 * node_in);
         GnCritic {

@@ -62,8 +62,22 @@ impl Graph {
     /// Edge inputs, (batch * edges) x width, row `b * edges + e`:
     /// `[body, act (critic only), (g - ag)[close{i,j}], (g - ag)[above(i,j)], pos_i, pos_j]`.
     pub fn edge_inputs(&self, x: &GoalObs, act: Option<&[f32]>, out: &mut [f32]) {
+        self.write_edges(x, true, act, out);
+    }
+
+    /// Edge inputs without globals (the interaction network's), (batch * edges) x
+    /// [`EDGE_LOCAL`]: `[(g - ag)[close{i,j}], (g - ag)[above(i,j)], pos_i, pos_j]`.
+    pub fn edge_inputs_local(&self, x: &GoalObs, out: &mut [f32]) {
+        self.write_edges(x, false, None, out);
+    }
+
+    fn write_edges(&self, x: &GoalObs, body: bool, act: Option<&[f32]>, out: &mut [f32]) {
         let (d_obs, d_goal, ne) = (self.dims.obs(), self.dims.goal(), self.edges.len());
-        let w = self.edge_width(act.is_some());
+        let w = if body {
+            self.edge_width(act.is_some())
+        } else {
+            EDGE_LOCAL
+        };
         for b in 0..x.batch {
             let obs = &x.obs[b * d_obs..(b + 1) * d_obs];
             let (g, ag) = (
@@ -73,8 +87,10 @@ impl Graph {
             for (e, (&(i, j), pr)) in self.edges.iter().zip(&self.pred).enumerate() {
                 let row = &mut out[(b * ne + e) * w..(b * ne + e + 1) * w];
                 let mut c = 0;
-                row[..DIM_BODY].copy_from_slice(&obs[..DIM_BODY]);
-                c += DIM_BODY;
+                if body {
+                    row[..DIM_BODY].copy_from_slice(&obs[..DIM_BODY]);
+                    c += DIM_BODY;
+                }
                 // Edge input: the action comes right after the body (critic).
                 if let Some(a) = act {
                     row[c..c + DIM_ACT].copy_from_slice(&a[b * DIM_ACT..(b + 1) * DIM_ACT]);

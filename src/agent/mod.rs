@@ -1,6 +1,6 @@
-//! The learner: SAC with twin critics for the Flat, RN and GN actor-critics of REFERENCE
-//! sections 6 and 7 (semantic goals, block positions on the edges, node width 2x), on the
-//! hand-written layer in [`crate::nn`].
+//! The learner: SAC with twin critics for the Flat, RN, GN, IN and DS actor-critics of
+//! REFERENCE sections 6 and 7 (semantic goals, block positions on the edges, node width 2x), on
+//! the hand-written layer in [`crate::nn`].
 //!
 //! The networks reproduce the PyTorch peer (`gnn_sac_update.py`, its "vec" style) exactly:
 //! same feature order, same parameter names and shapes (`state_dict`), so its weights load
@@ -12,19 +12,30 @@
 //! | GN | 234,956 | 356,884 |
 //! | RN | 46,758 | 60,320 |
 //! | Flat | 97,544 | 193,538 |
+//! | IN | 115,066 | 193,670 |
+//! | DS | 72,202 | 133,886 |
+//!
+//! IN and DS have no PyTorch peer; they follow GN's conventions (module names, feature order,
+//! init) and are checked by finite differences. Every graph network can pool its sets with a
+//! sum instead of attention ([`Pooling::Sum`], the ablation), which drops the attention
+//! parameters.
 
 mod bench;
+mod ds;
 mod flat;
 mod gn;
 pub mod graph;
 mod heads;
+mod pool;
 mod rn;
 mod sac;
 
 pub use bench::{bench_sac_updates, random_batch, OwnedBatch};
+pub use ds::{DsActor, DsCritic};
 pub use flat::{FlatActor, FlatCritic};
 pub use gn::{GnActor, GnCritic};
 pub use heads::{ActorHead, ActorHeadTape};
+pub use pool::Pooling;
 pub use rn::{RnActor, RnCritic};
 pub use sac::{AnySac, Batch, Sac, SacConfig, UpdateStats};
 
@@ -79,16 +90,22 @@ pub enum Arch {
     Flat,
     Rn,
     Gn,
+    /// Interaction network: GN without the globals in the edge input.
+    In,
+    /// Deep sets: node update only.
+    Ds,
 }
 
 impl Arch {
-    pub const ALL: [Arch; 3] = [Arch::Flat, Arch::Rn, Arch::Gn];
+    pub const ALL: [Arch; 5] = [Arch::Flat, Arch::Rn, Arch::Gn, Arch::In, Arch::Ds];
 
     pub fn name(&self) -> &'static str {
         match self {
             Arch::Flat => "flat",
             Arch::Rn => "rn",
             Arch::Gn => "gn",
+            Arch::In => "in",
+            Arch::Ds => "ds",
         }
     }
 }
@@ -100,7 +117,9 @@ impl std::str::FromStr for Arch {
             "flat" => Ok(Arch::Flat),
             "rn" => Ok(Arch::Rn),
             "gn" => Ok(Arch::Gn),
-            _ => Err(format!("unknown architecture {s:?} (flat, rn, gn)")),
+            "in" => Ok(Arch::In),
+            "ds" => Ok(Arch::Ds),
+            _ => Err(format!("unknown architecture {s:?} (flat, rn, gn, in, ds)")),
         }
     }
 }
@@ -138,7 +157,7 @@ pub trait Actor {
     );
 }
 
-/// Twin Q networks in one module (they share parts in RN and GN).
+/// Twin Q networks in one module (they share parts in RN, GN, IN and DS).
 pub trait Critic {
     type Tape: Default;
     fn layout(&self) -> &Layout;
@@ -174,3 +193,5 @@ fn maybe(buf: &mut [f32], want: bool) -> Option<&mut [f32]> {
 mod reference;
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_in_ds;

@@ -1,10 +1,12 @@
 //! Relation network: the edge MLP on every directed edge, self-attention over all edges of a
-//! sample, summed, then the readout. The twin Q heads read the same pooled vector.
+//! sample, summed, then the readout. The twin Q heads read the same pooled vector. It can pool
+//! with a sum instead of attention (the ablation).
 
 use super::graph::{sum_action_grad, Graph};
-use super::heads::{attention, mlp2, q_head};
+use super::heads::{mlp2, q_head};
+use super::pool::{Pooling, SetPool};
 use super::{Actor, ActorHead, ActorHeadTape, Critic, Dims, GoalObs, DIM_ACT, DIM_BODY, HIDDEN};
-use crate::nn::{ensure_len, AttentionPool, AttentionTape, Layout, Mlp, MlpTape};
+use crate::nn::{ensure_len, AttentionTape, Layout, Mlp, MlpTape};
 
 /// The edge MLP's output width: 3x the actor's edge input (54 for every network).
 pub(crate) fn edge_out(graph: &Graph) -> usize {
@@ -16,7 +18,7 @@ pub struct RnActor {
     graph: Graph,
     layout: Layout,
     mp: Mlp,
-    edge_att: AttentionPool,
+    edge_att: SetPool,
     rho: ActorHead,
 }
 
@@ -32,12 +34,17 @@ pub struct RnActorTape {
 }
 
 impl RnActor {
+    /// The PyTorch peer's relation network.
     pub fn new(dims: Dims) -> RnActor {
+        RnActor::with_pooling(dims, Pooling::Attention)
+    }
+
+    pub fn with_pooling(dims: Dims, pooling: Pooling) -> RnActor {
         let graph = Graph::new(dims);
         let mut layout = Layout::new();
         let (ein, eout) = (graph.edge_width(false), edge_out(&graph));
         let mp = mlp2(&mut layout, "mp.", ein, HIDDEN, eout);
-        let edge_att = attention(&mut layout, "edge_att.", eout);
+        let edge_att = SetPool::new(&mut layout, "edge_att.", eout, pooling);
         let rho = ActorHead::new(&mut layout, "rho.", &[("l1", eout, HIDDEN)]);
         RnActor {
             graph,
@@ -129,7 +136,7 @@ pub struct RnCritic {
     graph: Graph,
     layout: Layout,
     mp: Mlp,
-    edge_att: AttentionPool,
+    edge_att: SetPool,
     rho1: Mlp,
     rho2: Mlp,
 }
@@ -148,12 +155,17 @@ pub struct RnCriticTape {
 }
 
 impl RnCritic {
+    /// The PyTorch peer's relation network.
     pub fn new(dims: Dims) -> RnCritic {
+        RnCritic::with_pooling(dims, Pooling::Attention)
+    }
+
+    pub fn with_pooling(dims: Dims, pooling: Pooling) -> RnCritic {
         let graph = Graph::new(dims);
         let mut layout = Layout::new();
         let (ein, eout) = (graph.edge_width(true), edge_out(&graph));
         let mp = mlp2(&mut layout, "mp.", ein, HIDDEN, eout);
-        let edge_att = attention(&mut layout, "edge_att.", eout);
+        let edge_att = SetPool::new(&mut layout, "edge_att.", eout, pooling);
         let rho1 = q_head(&mut layout, "rho1.", eout);
         let rho2 = q_head(&mut layout, "rho2.", eout);
         RnCritic {

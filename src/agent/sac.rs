@@ -2,8 +2,8 @@
 //! (REFERENCE section 6), in the PyTorch peer's order of operations.
 
 use super::{
-    Actor, Arch, Critic, Dims, FlatActor, FlatCritic, GnActor, GnCritic, GoalObs, RnActor,
-    RnCritic, DIM_ACT,
+    Actor, Arch, Critic, Dims, DsActor, DsCritic, FlatActor, FlatCritic, GnActor, GnCritic,
+    GoalObs, Pooling, RnActor, RnCritic, DIM_ACT,
 };
 use crate::nn::{
     ensure_len, mse, mse_backward, polyak, tanh_gaussian_backward, tanh_gaussian_sample, Adam,
@@ -351,6 +351,9 @@ pub enum AnySac {
     Flat(Sac<FlatActor, FlatCritic>),
     Rn(Sac<RnActor, RnCritic>),
     Gn(Sac<GnActor, GnCritic>),
+    /// The interaction network: GN's networks without globals on the edges.
+    In(Sac<GnActor, GnCritic>),
+    Ds(Sac<DsActor, DsCritic>),
 }
 
 /// Run `$body` with `$s` bound to the concrete learner.
@@ -360,12 +363,26 @@ macro_rules! with_sac {
             AnySac::Flat($s) => $body,
             AnySac::Rn($s) => $body,
             AnySac::Gn($s) => $body,
+            AnySac::In($s) => $body,
+            AnySac::Ds($s) => $body,
         }
     };
 }
 
 impl AnySac {
     pub fn new(arch: Arch, dims: Dims, config: SacConfig, seed: u64) -> AnySac {
+        AnySac::with_pooling(arch, dims, Pooling::Attention, config, seed)
+    }
+
+    /// Like [`AnySac::new`], the graph networks pooling every set with `pooling` (Flat has no
+    /// sets and ignores it).
+    pub fn with_pooling(
+        arch: Arch,
+        dims: Dims,
+        pooling: Pooling,
+        config: SacConfig,
+        seed: u64,
+    ) -> AnySac {
         match arch {
             Arch::Flat => AnySac::Flat(Sac::new(
                 FlatActor::new(dims),
@@ -374,14 +391,26 @@ impl AnySac {
                 seed,
             )),
             Arch::Rn => AnySac::Rn(Sac::new(
-                RnActor::new(dims),
-                RnCritic::new(dims),
+                RnActor::with_pooling(dims, pooling),
+                RnCritic::with_pooling(dims, pooling),
                 config,
                 seed,
             )),
             Arch::Gn => AnySac::Gn(Sac::new(
-                GnActor::new(dims),
-                GnCritic::new(dims),
+                GnActor::with_options(dims, true, pooling),
+                GnCritic::with_options(dims, true, pooling),
+                config,
+                seed,
+            )),
+            Arch::In => AnySac::In(Sac::new(
+                GnActor::with_options(dims, false, pooling),
+                GnCritic::with_options(dims, false, pooling),
+                config,
+                seed,
+            )),
+            Arch::Ds => AnySac::Ds(Sac::new(
+                DsActor::with_pooling(dims, pooling),
+                DsCritic::with_pooling(dims, pooling),
                 config,
                 seed,
             )),
@@ -393,6 +422,8 @@ impl AnySac {
             AnySac::Flat(_) => Arch::Flat,
             AnySac::Rn(_) => Arch::Rn,
             AnySac::Gn(_) => Arch::Gn,
+            AnySac::In(_) => Arch::In,
+            AnySac::Ds(_) => Arch::Ds,
         }
     }
 

@@ -286,7 +286,7 @@ fn repeated_updates_on_one_batch_fit_the_critic() {
 
 /// Relabel the blocks of `b` (rows of obs, ag, g): new block k is old block `perm[k]`; the goal
 /// entries move with the blocks.
-fn relabel(d: Dims, perm: &[usize], b: &OwnedBatch) -> OwnedBatch {
+pub(super) fn relabel(d: Dims, perm: &[usize], b: &OwnedBatch) -> OwnedBatch {
     let (n, d_obs, d_goal) = (d.n_obj, d.obs(), d.goal());
     let mut out = b.clone();
     for r in 0..b.batch {
@@ -319,14 +319,23 @@ fn relabel(d: Dims, perm: &[usize], b: &OwnedBatch) -> OwnedBatch {
     out
 }
 
-/// Q and the action are unchanged when the blocks are relabelled (RN and GN).
+/// Q and the action are unchanged when the blocks are relabelled (RN, GN and IN).
 fn check_permutation_symmetry(arch: Arch) {
+    check_permutation_symmetry_with(arch, Pooling::Attention, false);
+}
+
+/// As [`check_permutation_symmetry`], pooling with `pooling`; with `zero_goal` the batch has
+/// `g = ag` (deep sets is invariant only then).
+pub(super) fn check_permutation_symmetry_with(arch: Arch, pooling: Pooling, zero_goal: bool) {
     let d = Dims::default();
     let mut rng = Rng::new(11);
     let batch = 16;
-    let b = random_batch(d, batch, &mut rng);
+    let mut b = random_batch(d, batch, &mut rng);
+    if zero_goal {
+        b.g = b.ag.clone();
+    }
     let eps: Vec<f32> = (0..batch * DIM_ACT).map(|_| rng.normal_f32()).collect();
-    let mut sac = AnySac::new(arch, d, SacConfig::default(), 5);
+    let mut sac = AnySac::with_pooling(arch, d, pooling, SacConfig::default(), 5);
     let run = |sac: &mut AnySac, b: &OwnedBatch| {
         let x = GoalObs {
             obs: &b.obs,
@@ -359,7 +368,7 @@ fn check_permutation_symmetry(arch: Arch) {
         let (ea, eq1, eq2) = (err(&a1, &a0), err(&q11, &q10), err(&q21, &q20));
         assert!(
             ea < 1e-5 && eq1 < 1e-5 && eq2 < 1e-5,
-            "{arch:?} {perm:?}: action {ea:.1e}, q1 {eq1:.1e}, q2 {eq2:.1e}"
+            "{arch:?} {pooling:?} {perm:?}: action {ea:.1e}, q1 {eq1:.1e}, q2 {eq2:.1e}"
         );
     }
 }

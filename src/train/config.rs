@@ -9,7 +9,7 @@ use crate::goals::{GoalKind, TransferScenario};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
-    /// Actor-critic architecture: "flat", "rn" or "gn".
+    /// Actor-critic architecture: "flat", "rn", "gn", "in" or "ds".
     pub arch: String,
     /// Goal space. Only "semantic" is trained so far.
     pub goal_kind: GoalKind,
@@ -118,7 +118,7 @@ impl TrainConfig {
             })
         };
         if self.arch.parse::<crate::agent::Arch>().is_err() {
-            return bad("arch", self.arch.clone(), "one of flat, rn, gn");
+            return bad("arch", self.arch.clone(), "one of flat, rn, gn, in, ds");
         }
         if self.goal_kind != GoalKind::Semantic {
             return bad(

@@ -280,7 +280,7 @@ fn no_argument_exits_2() {
     let dir = TempDir::new("no_argument");
     let run = report(dir.path(), &[]);
     assert_eq!(run.code, 2, "{}", run.stderr);
-    assert!(run.stderr.contains("<TRACE>"), "{}", run.stderr);
+    assert!(run.stderr.contains("<TRACES>"), "{}", run.stderr);
 }
 
 #[test]
