@@ -96,9 +96,16 @@ pub enum ConfigError {
 impl TrainConfig {
     /// Parses TOML text; `path` only names the source in errors.
     pub fn from_toml(text: &str, path: &str) -> Result<TrainConfig, ConfigError> {
-        let config: TrainConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            path: path.into(),
-            reason: e.to_string().trim().replace('\n', " "),
+        let config: TrainConfig = toml::from_str(text).map_err(|e| {
+            // One line: where, then what (toml's own text spans several lines).
+            let line = e
+                .span()
+                .map(|span| text[..span.start.min(text.len())].matches('\n').count() + 1);
+            let at = line.map(|l| format!("line {l}: ")).unwrap_or_default();
+            ConfigError::Parse {
+                path: path.into(),
+                reason: format!("{at}{}", e.message()),
+            }
         })?;
         config.validate(path)?;
         Ok(config)

@@ -106,6 +106,11 @@ pub fn report(cwd: &Path, args: &[&str]) -> Run {
 
 /// Asserts exit code `code` and a one-line stderr that names `file` and says `problem`.
 pub fn assert_one_line_error(run: &Run, code: i32, file: &str, problem: &str) {
+    assert_one_line_error_of("autotelic-report", run, code, file, problem)
+}
+
+/// As [`assert_one_line_error`], for the program `program`.
+pub fn assert_one_line_error_of(program: &str, run: &Run, code: i32, file: &str, problem: &str) {
     assert_eq!(run.code, code, "exit code; stderr:\n{}", run.stderr);
     let lines: Vec<&str> = run.stderr.lines().collect();
     assert_eq!(
@@ -116,7 +121,7 @@ pub fn assert_one_line_error(run: &Run, code: i32, file: &str, problem: &str) {
     );
     let line = lines[0];
     assert!(
-        line.starts_with("autotelic-report: "),
+        line.starts_with(&format!("{program}: ")),
         "stderr should start with the program name: {line}"
     );
     assert!(line.contains(file), "stderr should name {file}: {line}");

@@ -10,3 +10,4 @@ mod failure;
 mod golden;
 mod helpers;
 mod replay;
+mod train;
