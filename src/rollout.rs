@@ -35,6 +35,11 @@ pub trait RecordSink {
     fn start(&mut self, start: &pb::EpisodeStart);
     fn step(&mut self, step: &pb::Step);
     fn end(&mut self, end: &pb::EpisodeEnd);
+    /// Whether step records need the world hash (a serialisation and blake3 of the whole world
+    /// every step). A sink that only feeds the replay buffer does not.
+    fn needs_world_hash(&self) -> bool {
+        true
+    }
 }
 
 /// Collects the records in memory.
@@ -112,6 +117,7 @@ pub fn run_episode(
     let mut ever = false;
     let mut last = false;
     let mut return_sum = 0.0f32;
+    let hash_states = sink.needs_world_hash();
     let mut achieved = Vec::new();
     for t in 0..spec.steps {
         let action = policy(&world);
@@ -128,7 +134,11 @@ pub fn run_episode(
             observation: world.observation(),
             achieved_goal: achieved.clone(),
             reward: Some(reward),
-            world_hash: world.state_hash().to_vec(),
+            world_hash: if hash_states {
+                world.state_hash().to_vec()
+            } else {
+                Vec::new()
+            },
         });
     }
     sink.end(&pb::EpisodeEnd {

@@ -136,6 +136,18 @@ enum Bench {
     },
 }
 
+/// The default world with `n_blocks` blocks, or the usage error.
+fn world_with(n_blocks: usize) -> Result<WorldConfig, ExitCode> {
+    let config = WorldConfig {
+        n_blocks,
+        ..WorldConfig::default()
+    };
+    config
+        .validate()
+        .map(|_| config)
+        .map_err(|e| usage(e.to_string()))
+}
+
 fn usage(msg: String) -> ExitCode {
     eprintln!("autotelic: {msg}");
     ExitCode::from(2)
@@ -175,13 +187,10 @@ fn main() -> ExitCode {
                     "unknown strategy '{strategy}' (bottom-up or top-first)"
                 ));
             };
-            let world = WorldConfig {
-                n_blocks,
-                ..WorldConfig::default()
+            let world = match world_with(n_blocks) {
+                Ok(c) => c,
+                Err(code) => return code,
             };
-            if let Err(e) = world.validate() {
-                return usage(e.to_string());
-            }
             let classes = if class == "all" {
                 classes_for(n_blocks)
             } else {
@@ -342,13 +351,10 @@ fn main() -> ExitCode {
                     repeat,
                 },
         } => {
-            let config = WorldConfig {
-                n_blocks,
-                ..WorldConfig::default()
+            let config = match world_with(n_blocks) {
+                Ok(c) => c,
+                Err(code) => return code,
             };
-            if let Err(e) = config.validate() {
-                return usage(e.to_string());
-            }
             let mut runs = Vec::new();
             for r in 0..repeat.max(1) {
                 match app::bench_world(&config, steps, r as u64) {
@@ -377,13 +383,10 @@ fn main() -> ExitCode {
                     seed,
                 },
         } => {
-            let config = WorldConfig {
-                n_blocks,
-                ..WorldConfig::default()
+            let config = match world_with(n_blocks) {
+                Ok(c) => c,
+                Err(code) => return code,
             };
-            if let Err(e) = config.validate() {
-                return usage(e.to_string());
-            }
             match app::random_policy_success(&config, goals, seed) {
                 Ok(rates) => {
                     for (class, r) in &rates {

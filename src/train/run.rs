@@ -79,6 +79,10 @@ struct TrainSink<'a, W: Write + Seek> {
 }
 
 impl<W: Write + Seek> RecordSink for TrainSink<'_, W> {
+    fn needs_world_hash(&self) -> bool {
+        // Only a traced episode needs it; the buffer never reads it.
+        self.writer.is_some()
+    }
     fn start(&mut self, s: &pb::EpisodeStart) {
         if let Some(w) = self.writer.as_mut() {
             w.start(s);
