@@ -4,7 +4,7 @@
 //!
 //! Block i's goal entries are its `3 (n - 1)` semantic entries of `g - ag` (its close entries
 //! and the above entries in both directions), in ascending goal index
-//! ([`GoalLayout::block_entries_ref`]). That order follows the *other* blocks' labels, and a
+//! ([`crate::goals::GoalLayout::block_entries`]); continuous goals give its 3 coordinates. That order follows the *other* blocks' labels, and a
 //! position's meaning (say "i above j" or "j above i") depends on i: unlike RN, GN and IN, the
 //! network is therefore not invariant to relabelling the blocks unless `g = ag`.
 
@@ -14,27 +14,28 @@ use super::pool::{Pooling, SetPool};
 use super::{
     Actor, ActorHead, ActorHeadTape, Critic, Dims, GoalObs, DIM_ACT, DIM_BODY, DIM_OBJ, HIDDEN,
 };
-use crate::goals::GoalLayout;
 use crate::nn::{ensure_len, AttentionTape, Layout, Mlp, MlpTape};
 
 /// The node inputs of deep sets.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Debug)]
 struct DsNodes {
     dims: Dims,
-    goals: GoalLayout,
+    /// Goal indices of each block, ascending ([`Dims::block_goal_entries`]).
+    entries: Vec<Vec<usize>>,
 }
 
 impl DsNodes {
     fn new(dims: Dims) -> DsNodes {
-        let goals = GoalLayout::new(dims.n_obj).expect("deep sets: number of blocks");
-        assert_eq!(goals.semantic_len(), dims.goal());
-        DsNodes { dims, goals }
+        let entries = (0..dims.n_obj)
+            .map(|i| dims.block_goal_entries(i))
+            .collect();
+        DsNodes { dims, entries }
     }
 
     /// Node input width: `[act (critic only), body, obj_i, goal entries of i]`.
     fn width(&self, with_action: bool) -> usize {
         let lead = if with_action { DIM_ACT } else { 0 };
-        lead + DIM_BODY + DIM_OBJ + self.goals.block_entry_count()
+        lead + DIM_BODY + DIM_OBJ + self.dims.block_goal()
     }
 
     /// (batch * n) x width, row `b * n + i`; the critic's action comes first, as in GN's node
@@ -61,7 +62,7 @@ impl DsNodes {
                 let o = DIM_BODY + DIM_OBJ * i;
                 row[c..c + DIM_OBJ].copy_from_slice(&obs[o..o + DIM_OBJ]);
                 c += DIM_OBJ;
-                for (v, &k) in row[c..].iter_mut().zip(self.goals.block_entries_ref(i)) {
+                for (v, &k) in row[c..].iter_mut().zip(&self.entries[i]) {
                     *v = g[k] - ag[k];
                 }
             }
@@ -98,9 +99,24 @@ impl DsActor {
         let nodes = DsNodes::new(dims);
         let mut layout = Layout::new();
         let node_in = nodes.width(false); // 37 for 5 blocks
-        let phi = mlp2(&mut layout, "phi.", node_in, HIDDEN, 2 * node_in);
-        let node_att = SetPool::new(&mut layout, "node_att.", 2 * node_in, pooling);
-        let rho = ActorHead::new(&mut layout, "rho.", &[("l1", 2 * node_in, HIDDEN)]);
+        let phi = mlp2(
+            &mut layout,
+            "phi.",
+            node_in,
+            HIDDEN,
+            dims.node_factor * node_in,
+        );
+        let node_att = SetPool::new(
+            &mut layout,
+            "node_att.",
+            dims.node_factor * node_in,
+            pooling,
+        );
+        let rho = ActorHead::new(
+            &mut layout,
+            "rho.",
+            &[("l1", dims.node_factor * node_in, HIDDEN)],
+        );
         DsActor {
             nodes,
             layout,
@@ -214,11 +230,28 @@ impl DsCritic {
         let nodes = DsNodes::new(dims);
         let mut layout = Layout::new();
         let node_in = nodes.width(true); // 41 for 5 blocks
-        let phi1 = mlp2(&mut layout, "phi1.", node_in, HIDDEN, 2 * node_in);
-        let phi2 = mlp2(&mut layout, "phi2.", node_in, HIDDEN, 2 * node_in);
-        let node_att = SetPool::new(&mut layout, "node_att.", 2 * node_in, pooling);
-        let rho1 = q_head(&mut layout, "rho1.", 2 * node_in);
-        let rho2 = q_head(&mut layout, "rho2.", 2 * node_in);
+        let phi1 = mlp2(
+            &mut layout,
+            "phi1.",
+            node_in,
+            HIDDEN,
+            dims.node_factor * node_in,
+        );
+        let phi2 = mlp2(
+            &mut layout,
+            "phi2.",
+            node_in,
+            HIDDEN,
+            dims.node_factor * node_in,
+        );
+        let node_att = SetPool::new(
+            &mut layout,
+            "node_att.",
+            dims.node_factor * node_in,
+            pooling,
+        );
+        let rho1 = q_head(&mut layout, "rho1.", dims.node_factor * node_in);
+        let rho2 = q_head(&mut layout, "rho2.", dims.node_factor * node_in);
         DsCritic {
             nodes,
             layout,

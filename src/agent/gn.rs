@@ -8,7 +8,7 @@
 //! output is 3 x 8 = 24 wide (the "3 x actor edge input" rule) and the action reaches the
 //! critic through the node input only. Either can pool with a sum instead of attention.
 
-use super::graph::{sum_action_grad, take_cols, Graph, EDGE_LOCAL};
+use super::graph::{sum_action_grad, take_cols, Graph};
 use super::heads::{mlp2, q_head};
 use super::pool::{Pooling, SetPool};
 use super::rn::edge_out;
@@ -49,7 +49,7 @@ impl EdgeStage {
         let (ein, eout) = if globals {
             (graph.edge_width(with_action), edge_out(&graph))
         } else {
-            (EDGE_LOCAL, 3 * EDGE_LOCAL)
+            (graph.edge_local(), 3 * graph.edge_local())
         };
         let mp = mlp2(layout, "mp.", ein, HIDDEN, eout);
         let att = SetPool::new(layout, "edge_att.", eout, pooling);
@@ -166,9 +166,24 @@ impl GnActor {
         let mut layout = Layout::new();
         let edges = EdgeStage::new(&mut layout, Graph::new(dims), false, edge_globals, pooling);
         let node_in = DIM_BODY + DIM_OBJ + edges.att.h; // GN 79, IN 49
-        let phi = mlp2(&mut layout, "phi.", node_in, HIDDEN, 2 * node_in);
-        let node_att = SetPool::new(&mut layout, "node_att.", 2 * node_in, pooling);
-        let rho = ActorHead::new(&mut layout, "rho.", &[("l1", 2 * node_in, HIDDEN)]);
+        let phi = mlp2(
+            &mut layout,
+            "phi.",
+            node_in,
+            HIDDEN,
+            dims.node_factor * node_in,
+        );
+        let node_att = SetPool::new(
+            &mut layout,
+            "node_att.",
+            dims.node_factor * node_in,
+            pooling,
+        );
+        let rho = ActorHead::new(
+            &mut layout,
+            "rho.",
+            &[("l1", dims.node_factor * node_in, HIDDEN)],
+        );
         GnActor {
             layout,
             edges,
@@ -300,11 +315,28 @@ impl GnCritic {
         let mut layout = Layout::new();
         let edges = EdgeStage::new(&mut layout, Graph::new(dims), true, edge_globals, pooling);
         let node_in = DIM_ACT + DIM_BODY + DIM_OBJ + edges.att.h; // GN 83, IN 53
-        let phi1 = mlp2(&mut layout, "phi1.", node_in, HIDDEN, 2 * node_in);
-        let phi2 = mlp2(&mut layout, "phi2.", node_in, HIDDEN, 2 * node_in);
-        let node_att = SetPool::new(&mut layout, "node_att.", 2 * node_in, pooling);
-        let rho1 = q_head(&mut layout, "rho1.", 2 * node_in);
-        let rho2 = q_head(&mut layout, "rho2.", 2 * node_in);
+        let phi1 = mlp2(
+            &mut layout,
+            "phi1.",
+            node_in,
+            HIDDEN,
+            dims.node_factor * node_in,
+        );
+        let phi2 = mlp2(
+            &mut layout,
+            "phi2.",
+            node_in,
+            HIDDEN,
+            dims.node_factor * node_in,
+        );
+        let node_att = SetPool::new(
+            &mut layout,
+            "node_att.",
+            dims.node_factor * node_in,
+            pooling,
+        );
+        let rho1 = q_head(&mut layout, "rho1.", dims.node_factor * node_in);
+        let rho2 = q_head(&mut layout, "rho2.", dims.node_factor * node_in);
         GnCritic {
             layout,
             edges,

@@ -3,12 +3,11 @@
 //! One node per block; directed edges (i, j), i != j, in ordered-pair order
 //! (0,1), (0,2), ..., (1,0), (1,2), ...; edge (i, j) is aggregated into node i, so node i's
 //! edges are rows `(n - 1) i .. (n - 1) (i + 1)` of the edge matrix. Edge (i, j) carries the
-//! goal entries relating i and j: `[close{i,j}, above(i,j)]` of `g - ag`.
+//! goal entries relating i and j of `g - ag`: semantic `[close{i,j}, above(i,j)]`, continuous
+//! block i's three target-minus-achieved coordinates.
 
 use super::{Dims, GoalObs, DIM_ACT, DIM_BODY, DIM_OBJ};
-
-/// Edge width of the graph inputs besides the globals: edge goal (2), pos_i (3), pos_j (3).
-pub const EDGE_LOCAL: usize = 2 + 3 + 3;
+use crate::goals::GoalKind;
 
 /// Index tables of the fully connected graph on `n` blocks.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -16,8 +15,9 @@ pub struct Graph {
     pub dims: Dims,
     /// (sender i, receiver j) of each edge.
     pub edges: Vec<(usize, usize)>,
-    /// Goal indices `[close{i,j}, above(i,j)]` of each edge.
-    pub pred: Vec<[usize; 2]>,
+    /// Goal indices of each edge, `dims.edge_goal()` per edge, flattened: semantic
+    /// `[close{i,j}, above(i,j)]`, continuous block i's three coordinates.
+    pub edge_goal: Vec<usize>,
 }
 
 /// Index of `close{a, b}` in the goal: unordered pairs in lexicographic order.
@@ -37,16 +37,31 @@ impl Graph {
     pub fn new(dims: Dims) -> Graph {
         let n = dims.n_obj;
         let mut edges = Vec::new();
-        let mut pred = Vec::new();
+        let mut edge_goal = Vec::new();
         for i in 0..n {
             for j in 0..n {
                 if i != j {
                     edges.push((i, j));
-                    pred.push([close_index(n, i, j), above_index(n, i, j)]);
+                    match dims.goal_kind {
+                        GoalKind::Semantic => {
+                            edge_goal.extend([close_index(n, i, j), above_index(n, i, j)])
+                        }
+                        GoalKind::Continuous => edge_goal.extend(3 * i..3 * i + 3),
+                    }
                 }
             }
         }
-        Graph { dims, edges, pred }
+        Graph {
+            dims,
+            edges,
+            edge_goal,
+        }
+    }
+
+    /// Edge width besides the globals: the edge goal and both blocks' features (8 for
+    /// semantic goals and positions, 9 continuous; 32 / 33 with all 15 features).
+    pub fn edge_local(&self) -> usize {
+        self.dims.edge_goal() + 2 * self.dims.edge_features.per_block()
     }
 
     /// Edges per node (the size of each node's incoming set).
@@ -54,19 +69,21 @@ impl Graph {
         self.dims.n_obj - 1
     }
 
-    /// Edge input width: globals (body, plus the action for a critic) and [`EDGE_LOCAL`].
+    /// Edge input width: globals (body, plus the action for a critic) and
+    /// [`Graph::edge_local`].
     pub fn edge_width(&self, with_action: bool) -> usize {
-        DIM_BODY + if with_action { DIM_ACT } else { 0 } + EDGE_LOCAL
+        DIM_BODY + if with_action { DIM_ACT } else { 0 } + self.edge_local()
     }
 
     /// Edge inputs, (batch * edges) x width, row `b * edges + e`:
-    /// `[body, act (critic only), (g - ag)[close{i,j}], (g - ag)[above(i,j)], pos_i, pos_j]`.
+    /// `[body, act (critic only), edge goal of g - ag, obj_i, obj_j]` (obj: the block's
+    /// position, or all 15 features).
     pub fn edge_inputs(&self, x: &GoalObs, act: Option<&[f32]>, out: &mut [f32]) {
         self.write_edges(x, true, act, out);
     }
 
     /// Edge inputs without globals (the interaction network's), (batch * edges) x
-    /// [`EDGE_LOCAL`]: `[(g - ag)[close{i,j}], (g - ag)[above(i,j)], pos_i, pos_j]`.
+    /// [`Graph::edge_local`]: `[edge goal of g - ag, obj_i, obj_j]`.
     pub fn edge_inputs_local(&self, x: &GoalObs, out: &mut [f32]) {
         self.write_edges(x, false, None, out);
     }
@@ -76,15 +93,21 @@ impl Graph {
         let w = if body {
             self.edge_width(act.is_some())
         } else {
-            EDGE_LOCAL
+            self.edge_local()
         };
+        let (gw, ow) = (self.dims.edge_goal(), self.dims.edge_features.per_block());
         for b in 0..x.batch {
             let obs = &x.obs[b * d_obs..(b + 1) * d_obs];
             let (g, ag) = (
                 &x.g[b * d_goal..(b + 1) * d_goal],
                 &x.ag[b * d_goal..(b + 1) * d_goal],
             );
-            for (e, (&(i, j), pr)) in self.edges.iter().zip(&self.pred).enumerate() {
+            for (e, (&(i, j), gi)) in self
+                .edges
+                .iter()
+                .zip(self.edge_goal.chunks_exact(gw))
+                .enumerate()
+            {
                 let row = &mut out[(b * ne + e) * w..(b * ne + e + 1) * w];
                 let mut c = 0;
                 if body {
@@ -96,11 +119,12 @@ impl Graph {
                     row[c..c + DIM_ACT].copy_from_slice(&a[b * DIM_ACT..(b + 1) * DIM_ACT]);
                     c += DIM_ACT;
                 }
-                row[c] = g[pr[0]] - ag[pr[0]];
-                row[c + 1] = g[pr[1]] - ag[pr[1]];
-                c += 2;
-                row[c..c + 3].copy_from_slice(&obs[block(i)..block(i) + 3]);
-                row[c + 3..c + 6].copy_from_slice(&obs[block(j)..block(j) + 3]);
+                for (v, &k) in row[c..c + gw].iter_mut().zip(gi) {
+                    *v = g[k] - ag[k];
+                }
+                c += gw;
+                row[c..c + ow].copy_from_slice(&obs[block(i)..block(i) + ow]);
+                row[c + ow..c + 2 * ow].copy_from_slice(&obs[block(j)..block(j) + ow]);
             }
         }
     }

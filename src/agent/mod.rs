@@ -39,6 +39,7 @@ pub use pool::Pooling;
 pub use rn::{RnActor, RnCritic};
 pub use sac::{AnySac, Batch, Sac, SacConfig, UpdateStats};
 
+use crate::goals::GoalKind;
 use crate::nn::Layout;
 
 /// Body features at the start of the observation (grip point, fingers, their velocities).
@@ -50,25 +51,72 @@ pub const DIM_ACT: usize = 4;
 /// Hidden width of every MLP.
 pub const HIDDEN: usize = 256;
 
-/// Sizes that follow from the number of blocks (semantic goals).
+/// Which block values the edge network sees of its two blocks (REFERENCE section 7).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EdgeFeatures {
+    /// The block positions, 3 values each (the public refactor and the PyTorch peer).
+    Positions,
+    /// All 15 block features (the paper's semantic runs).
+    All,
+}
+
+impl EdgeFeatures {
+    /// Values per block on an edge: 3 or 15.
+    pub fn per_block(&self) -> usize {
+        match self {
+            EdgeFeatures::Positions => 3,
+            EdgeFeatures::All => DIM_OBJ,
+        }
+    }
+}
+
+/// The input sizes and the width settings every network is built from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Dims {
+    /// Blocks in the world (nodes of the graph).
     pub n_obj: usize,
+    /// Semantic predicates or continuous target coordinates.
+    pub goal_kind: GoalKind,
+    /// What the edge network sees of each block.
+    pub edge_features: EdgeFeatures,
+    /// Output width of NN_node (GN, IN, DS) as a multiple of its input: 2 (the refactor and
+    /// the PyTorch peer) or 3 (the paper's semantic runs).
+    pub node_factor: usize,
 }
 
 impl Default for Dims {
+    /// Five blocks, semantic goals, the PyTorch peer's widths.
     fn default() -> Self {
-        Dims { n_obj: 5 }
+        Dims::semantic(5)
     }
 }
 
 impl Dims {
+    /// `n_obj` blocks, semantic goals, positions on the edges, node width 2x.
+    pub fn semantic(n_obj: usize) -> Dims {
+        Dims {
+            n_obj,
+            goal_kind: GoalKind::Semantic,
+            edge_features: EdgeFeatures::Positions,
+            node_factor: 2,
+        }
+    }
+
+    /// `n_obj` blocks, continuous goals (3 target coordinates per block).
+    pub fn continuous(n_obj: usize) -> Dims {
+        Dims {
+            goal_kind: GoalKind::Continuous,
+            ..Dims::semantic(n_obj)
+        }
+    }
+
     /// Observation size, 10 + 15 n (85 for 5 blocks).
     pub fn obs(&self) -> usize {
         DIM_BODY + DIM_OBJ * self.n_obj
     }
 
-    /// Number of `close` entries, n (n - 1) / 2; they come first in the goal.
+    /// Number of `close` entries, n (n - 1) / 2; they come first in a semantic goal.
     pub fn n_close(&self) -> usize {
         self.n_obj * (self.n_obj - 1) / 2
     }
@@ -78,9 +126,40 @@ impl Dims {
         self.n_obj * (self.n_obj - 1)
     }
 
-    /// Goal size, n (n - 1) / 2 + n (n - 1) (30 for 5 blocks).
+    /// Goal size: semantic n (n - 1) / 2 + n (n - 1) (30 for 5 blocks), continuous 3 n.
     pub fn goal(&self) -> usize {
-        self.n_close() + self.n_edges()
+        match self.goal_kind {
+            GoalKind::Semantic => self.n_close() + self.n_edges(),
+            GoalKind::Continuous => 3 * self.n_obj,
+        }
+    }
+
+    /// Goal values on each edge (i, j): semantic `[close{i,j}, above(i,j)]` (2), continuous
+    /// block i's 3 coordinates.
+    pub fn edge_goal(&self) -> usize {
+        match self.goal_kind {
+            GoalKind::Semantic => 2,
+            GoalKind::Continuous => 3,
+        }
+    }
+
+    /// Goal values of one block (deep sets): semantic 3 (n - 1), continuous 3.
+    pub fn block_goal(&self) -> usize {
+        match self.goal_kind {
+            GoalKind::Semantic => 3 * (self.n_obj - 1),
+            GoalKind::Continuous => 3,
+        }
+    }
+
+    /// Goal indices of block i (deep sets), ascending.
+    pub fn block_goal_entries(&self, i: usize) -> Vec<usize> {
+        match self.goal_kind {
+            GoalKind::Semantic => crate::goals::GoalLayout {
+                n_blocks: self.n_obj,
+            }
+            .block_entries(i),
+            GoalKind::Continuous => (3 * i..3 * i + 3).collect(),
+        }
     }
 }
 

@@ -162,8 +162,16 @@ impl<A: Actor, C: Critic> Sac<A, C> {
 
     /// One SAC update on `b`, with the standard-normal noise of the two policy samples:
     /// `eps_next` for a' ~ pi(s') in the target, `eps_pi` for pi(s) in the policy loss
-    /// (batch x 4 each).
+    /// (batch x 4 each): [`Sac::gradients`], then [`Sac::step`].
     pub fn update(&mut self, b: &Batch, eps_next: &[f32], eps_pi: &[f32]) -> UpdateStats {
+        let stats = self.gradients(b, eps_next, eps_pi);
+        self.step();
+        stats
+    }
+
+    /// The first half of an update: both losses and their gradients (into `actor_grad` and
+    /// `critic_grad`), every parameter unchanged. Workers sum these before [`Sac::step`].
+    pub fn gradients(&mut self, b: &Batch, eps_next: &[f32], eps_pi: &[f32]) -> UpdateStats {
         let n = b.batch;
         b.check(self.actor.dims());
         assert_eq!(eps_next.len(), n * DIM_ACT, "eps_next");
@@ -230,7 +238,7 @@ impl<A: Actor, C: Critic> Sac<A, C> {
         let (q1, q2) = self.critic.q(&ws.critic_data, n);
         let critic_loss = mse(q1, &ws.y[..n]) + mse(q2, &ws.y[..n]);
 
-        // 4. Actor step. d(policy loss) flows into the actor through the critic's input
+        // 4. Actor gradient. d(policy loss) flows into the actor through the critic's input
         //    gradient only: the critic's parameters get no gradient and no step from it.
         let inv_n = 1.0 / n as f32;
         for i in 0..n {
@@ -267,10 +275,8 @@ impl<A: Actor, C: Critic> Sac<A, C> {
             &ws.d_mean,
             &ws.d_log_std,
         );
-        self.actor_opt
-            .step(&mut self.actor_params, &self.actor_grad);
 
-        // 5. Critic step on mse(q1, y) + mse(q2, y).
+        // 5. Critic gradient of mse(q1, y) + mse(q2, y), from the same (unchanged) critic.
         let (q1, q2) = self.critic.q(&ws.critic_data, n);
         mse_backward(q1, &ws.y[..n], &mut ws.dq1);
         mse_backward(q2, &ws.y[..n], &mut ws.dq2);
@@ -284,10 +290,20 @@ impl<A: Actor, C: Critic> Sac<A, C> {
             &ws.dq2,
             None,
         );
+        UpdateStats {
+            critic_loss,
+            policy_loss,
+        }
+    }
+
+    /// The second half of an update: one Adam step of actor and critic on `actor_grad` and
+    /// `critic_grad` (one worker's, or the sum over workers), then every `target_every`
+    /// updates the Polyak average of the target critic.
+    pub fn step(&mut self) {
+        self.actor_opt
+            .step(&mut self.actor_params, &self.actor_grad);
         self.critic_opt
             .step(&mut self.critic_params, &self.critic_grad);
-
-        // 6. Target critic: Polyak average every `target_every` updates.
         self.updates += 1;
         if self.updates % self.config.target_every == 0 {
             polyak(
@@ -295,10 +311,6 @@ impl<A: Actor, C: Critic> Sac<A, C> {
                 &self.critic_params,
                 self.config.polyak,
             );
-        }
-        UpdateStats {
-            critic_loss,
-            policy_loss,
         }
     }
 
@@ -438,6 +450,38 @@ impl AnySac {
 
     pub fn act(&mut self, x: &GoalObs, eps: Option<&[f32]>, out: &mut [f32]) {
         with_sac!(self, s => s.act(x, eps, out))
+    }
+
+    pub fn gradients(&mut self, b: &Batch, eps_next: &[f32], eps_pi: &[f32]) -> UpdateStats {
+        with_sac!(self, s => s.gradients(b, eps_next, eps_pi))
+    }
+
+    pub fn step(&mut self) {
+        with_sac!(self, s => s.step())
+    }
+
+    /// (actor, critic) gradients of the last [`AnySac::gradients`].
+    pub fn grads_mut(&mut self) -> (&mut [f32], &mut [f32]) {
+        with_sac!(self, s => (&mut s.actor_grad[..], &mut s.critic_grad[..]))
+    }
+
+    /// Actor, critic and target parameters.
+    pub fn params(&self) -> (&[f32], &[f32], &[f32]) {
+        with_sac!(self, s => (&s.actor_params[..], &s.critic_params[..], &s.target_params[..]))
+    }
+
+    /// Mutable actor, critic and target parameters (broadcast, checkpoint loading).
+    pub fn params_mut(&mut self) -> (&mut [f32], &mut [f32], &mut [f32]) {
+        with_sac!(self, s => (
+            &mut s.actor_params[..],
+            &mut s.critic_params[..],
+            &mut s.target_params[..],
+        ))
+    }
+
+    /// Updates done so far.
+    pub fn updates(&self) -> u64 {
+        with_sac!(self, s => s.updates)
     }
 
     pub fn q_values(&mut self, x: &GoalObs, act: &[f32], q1: &mut [f32], q2: &mut [f32]) {

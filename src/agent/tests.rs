@@ -22,10 +22,10 @@ fn graph_tables_follow_the_goal_layout() {
     assert_eq!(g.edges.len(), 20);
     assert_eq!(g.edges[0], (0, 1));
     assert_eq!(g.edges[4], (1, 0));
-    assert_eq!(g.pred[0], [0, 10]); // close(0,1), above(0,1)
-    assert_eq!(g.pred[4], [0, 14]); // close{1,0} = close(0,1), above(1,0)
-    assert_eq!(g.pred[19], [9, 29]); // (4,3): close(3,4), above(4,3)
-                                     // Node i's incoming edges are rows 4i .. 4i + 3.
+    assert_eq!(g.edge_goal[0..2], [0, 10]); // close(0,1), above(0,1)
+    assert_eq!(g.edge_goal[8..10], [0, 14]); // close{1,0} = close(0,1), above(1,0)
+    assert_eq!(g.edge_goal[38..40], [9, 29]); // (4,3): close(3,4), above(4,3)
+                                              // Node i's incoming edges are rows 4i .. 4i + 3.
     for (e, &(i, _)) in g.edges.iter().enumerate() {
         assert_eq!(e / 4, i);
     }

@@ -15,6 +15,9 @@ pub struct StoredEpisode {
     /// The goal the episode pursued.
     pub goal: Vec<f32>,
     pub steps: usize,
+    /// The goal's curriculum class (continuous goals: the stack size class; 0 otherwise),
+    /// which replay batches may draw by.
+    pub class: usize,
 }
 
 /// Sizes every stored episode must have.
@@ -154,6 +157,7 @@ mod tests {
             actions: vec![tag; shape.steps * shape.action_len],
             goal: vec![tag; shape.goal_len],
             steps: shape.steps,
+            class: 0,
         }
     }
 

@@ -38,7 +38,60 @@ pub fn sample_batch(
     future_p: f64,
     rng: &mut Rng,
 ) -> Batch {
+    sample_batch_weighted(buffer, kind, layout, n, future_p, None, rng)
+}
+
+/// Draws a buffer slot: uniformly, or first a class with probabilities `class_p` (among the
+/// classes the buffer holds, renormalised) and then an episode of that class uniformly.
+struct SlotDraw {
+    /// Slots of each class present, and the class probabilities; empty: uniform.
+    by_class: Vec<(Vec<usize>, f64)>,
+}
+
+impl SlotDraw {
+    fn new(buffer: &ReplayBuffer, class_p: Option<&[f64]>) -> SlotDraw {
+        let Some(p) = class_p else {
+            return SlotDraw { by_class: vec![] };
+        };
+        let mut slots = vec![Vec::new(); p.len()];
+        for i in 0..buffer.len() {
+            let c = buffer.episode(i).class;
+            assert!(c < p.len(), "episode class {c} without a probability");
+            slots[c].push(i);
+        }
+        let by_class: Vec<(Vec<usize>, f64)> = slots
+            .into_iter()
+            .zip(p.iter().copied())
+            .filter(|(s, w)| !s.is_empty() && *w > 0.0)
+            .collect();
+        SlotDraw { by_class }
+    }
+
+    fn draw(&self, buffer: &ReplayBuffer, rng: &mut Rng) -> usize {
+        if self.by_class.is_empty() {
+            return rng.index(buffer.len());
+        }
+        let weights: Vec<f64> = self.by_class.iter().map(|(_, w)| *w).collect();
+        let k = crate::train::curriculum::sample_categorical(&weights, rng);
+        let slots = &self.by_class[k].0;
+        slots[rng.index(slots.len())]
+    }
+}
+
+/// [`sample_batch`], the episodes drawn by class with `class_p` when given (the curriculum's
+/// replay probabilities, REFERENCE section 8); uniformly otherwise, or when no class with a
+/// positive probability is held.
+pub fn sample_batch_weighted(
+    buffer: &ReplayBuffer,
+    kind: GoalKind,
+    layout: GoalLayout,
+    n: usize,
+    future_p: f64,
+    class_p: Option<&[f64]>,
+    rng: &mut Rng,
+) -> Batch {
     assert!(!buffer.is_empty(), "sampling from an empty buffer");
+    let draw = SlotDraw::new(buffer, class_p);
     let shape = buffer.shape();
     let (ol, gl, al, steps) = (shape.obs_len, shape.goal_len, shape.action_len, shape.steps);
     let mut b = Batch {
@@ -46,7 +99,7 @@ pub fn sample_batch(
         ..Batch::default()
     };
     for _ in 0..n {
-        let slot = rng.index(buffer.len());
+        let slot = draw.draw(buffer, rng);
         let ep = buffer.episode(slot);
         let t = rng.index(steps);
         let mut goal = ep.goal.clone();

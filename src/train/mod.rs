@@ -7,8 +7,11 @@ pub mod config;
 pub mod curriculum;
 pub mod discovery;
 pub mod her;
+pub mod learner;
 pub mod normalizer;
 pub mod run;
 
+#[cfg(test)]
+mod point_mass;
 #[cfg(test)]
 mod tests;

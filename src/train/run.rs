@@ -125,9 +125,7 @@ impl Trainer {
         };
         let sac = AnySac::new(
             arch,
-            Dims {
-                n_obj: config.n_blocks,
-            },
+            Dims::semantic(config.n_blocks),
             sac_config,
             Rng::derive_seed(seed, "networks", 0),
         );
@@ -445,6 +443,7 @@ fn to_stored(rec: &Recorded, goal: &[f32]) -> StoredEpisode {
         actions: Vec::new(),
         goal: goal.to_vec(),
         steps: rec.steps.len(),
+        class: 0,
     };
     for s in &rec.steps {
         e.obs.extend_from_slice(&s.observation);

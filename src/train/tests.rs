@@ -35,6 +35,7 @@ fn episode(kind: GoalKind, seed: u64) -> (StoredEpisode, Vec<Vec<[f32; 3]>>) {
         actions: Vec::new(),
         goal,
         steps: STEPS,
+        class: 0,
     };
     let mut positions = vec![world.block_positions()];
     for _ in 0..STEPS {
