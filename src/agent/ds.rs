@@ -1,6 +1,8 @@
 //! Deep sets: no edge update. The node MLP on `[globals, node i, the goal entries of block i]`
 //! for every block, self-attention over the nodes, summed, then the readout. The twin critics
-//! share the node attention; the node MLP and the readout are two copies (as in GN).
+//! share the node attention; the node MLP and the readout are two copies (as in GN). With
+//! matched capacity ([`Dims::matched`]) a second node MLP is stacked after the first (`phi_stack`;
+//! `phi1_stack` and `phi2_stack` in the critic, two copies like the first).
 //!
 //! Block i's goal entries are its `3 (n - 1)` semantic entries of `g - ag` (its close entries
 //! and the above entries in both directions), in ascending goal index
@@ -9,7 +11,7 @@
 //! network is therefore not invariant to relabelling the blocks unless `g = ag`.
 
 use super::graph::sum_action_grad;
-use super::heads::{mlp2, q_head};
+use super::heads::{q_head, Stacked, StackedTape};
 use super::pool::{Pooling, SetPool};
 use super::{
     Actor, ActorHead, ActorHeadTape, Critic, Dims, GoalObs, DIM_ACT, DIM_BODY, DIM_OBJ, HIDDEN,
@@ -74,7 +76,8 @@ impl DsNodes {
 pub struct DsActor {
     nodes: DsNodes,
     layout: Layout,
-    phi: Mlp,
+    /// The node MLP, and the stacked one with matched capacity.
+    phi: Stacked,
     node_att: SetPool,
     rho: ActorHead,
 }
@@ -82,7 +85,7 @@ pub struct DsActor {
 #[derive(Clone, Debug, Default)]
 pub struct DsActorTape {
     node_in: Vec<f32>,
-    phi: MlpTape<f32>,
+    phi: StackedTape,
     att: AttentionTape<f32>,
     pooled: Vec<f32>,
     head: ActorHeadTape,
@@ -99,12 +102,12 @@ impl DsActor {
         let nodes = DsNodes::new(dims);
         let mut layout = Layout::new();
         let node_in = nodes.width(false); // 37 for 5 blocks
-        let phi = mlp2(
+        let phi = Stacked::new(
             &mut layout,
             "phi.",
             node_in,
-            HIDDEN,
             dims.node_factor * node_in,
+            dims.matched,
         );
         let node_att = SetPool::new(
             &mut layout,
@@ -179,7 +182,7 @@ impl Actor for DsActor {
         self.node_att.backward(
             p,
             Some(&mut *grad),
-            &t.phi.acts[1],
+            self.phi.output(&t.phi, b * n),
             b,
             n,
             &mut t.att,
@@ -204,7 +207,7 @@ impl Actor for DsActor {
 pub struct DsCritic {
     nodes: DsNodes,
     layout: Layout,
-    phi: [Mlp; 2],
+    phi: [Stacked; 2],
     node_att: SetPool,
     rho: [Mlp; 2],
 }
@@ -212,7 +215,7 @@ pub struct DsCritic {
 #[derive(Clone, Debug, Default)]
 pub struct DsCriticTape {
     node_in: Vec<f32>,
-    phi: [MlpTape<f32>; 2],
+    phi: [StackedTape; 2],
     att: [AttentionTape<f32>; 2],
     pooled: [Vec<f32>; 2],
     rho: [MlpTape<f32>; 2],
@@ -230,20 +233,12 @@ impl DsCritic {
         let nodes = DsNodes::new(dims);
         let mut layout = Layout::new();
         let node_in = nodes.width(true); // 41 for 5 blocks
-        let phi1 = mlp2(
-            &mut layout,
-            "phi1.",
-            node_in,
-            HIDDEN,
-            dims.node_factor * node_in,
-        );
-        let phi2 = mlp2(
-            &mut layout,
-            "phi2.",
-            node_in,
-            HIDDEN,
-            dims.node_factor * node_in,
-        );
+        let phi = |layout: &mut Layout, prefix: &str| {
+            let out = dims.node_factor * node_in;
+            Stacked::new(layout, prefix, node_in, out, dims.matched)
+        };
+        let phi1 = phi(&mut layout, "phi1.");
+        let phi2 = phi(&mut layout, "phi2.");
         let node_att = SetPool::new(
             &mut layout,
             "node_att.",
@@ -323,7 +318,7 @@ impl Critic for DsCritic {
             self.node_att.backward(
                 p,
                 grad.as_deref_mut(),
-                &t.phi[k].acts[1],
+                self.phi[k].output(&t.phi[k], b * n),
                 b,
                 n,
                 &mut t.att[k],

@@ -1,5 +1,7 @@
 //! Flat actor-critic: `[obs, g - ag]` through Linear-ReLU-Linear-ReLU and the heads; the
-//! critic is two copies of Linear-ReLU-Linear-ReLU-Linear on `[obs, g - ag, act]`.
+//! critic is two copies of Linear-ReLU-Linear-ReLU-Linear on `[obs, g - ag, act]`. With matched
+//! capacity ([`Dims::matched`]) actor and critics have a third hidden Linear(256, 256)-ReLU
+//! (`l3`; `q1.4` and `q2.4`, the output layer moving to `.6`).
 
 use super::{Actor, ActorHead, ActorHeadTape, Critic, Dims, GoalObs, DIM_ACT, HIDDEN};
 use crate::nn::{ensure_len, Layout, Mlp, MlpTape};
@@ -37,11 +39,11 @@ impl FlatActor {
     pub fn new(dims: Dims) -> FlatActor {
         let mut layout = Layout::new();
         let inp = dims.obs() + dims.goal();
-        let head = ActorHead::new(
-            &mut layout,
-            "",
-            &[("l1", inp, HIDDEN), ("l2", HIDDEN, HIDDEN)],
-        );
+        let mut hidden = vec![("l1", inp, HIDDEN), ("l2", HIDDEN, HIDDEN)];
+        if dims.matched {
+            hidden.push(("l3", HIDDEN, HIDDEN));
+        }
+        let head = ActorHead::new(&mut layout, "", &hidden);
         FlatActor { dims, layout, head }
     }
 }
@@ -110,14 +112,19 @@ impl FlatCritic {
     pub fn new(dims: Dims) -> FlatCritic {
         let mut layout = Layout::new();
         let inp = dims.obs() + dims.goal() + DIM_ACT;
-        // nn.Sequential(Linear, ReLU, Linear, ReLU, Linear): the Linears are items 0, 2, 4.
-        let mut q = |name: &str| Mlp {
-            layers: vec![
-                layout.linear(&format!("{name}.0"), inp, HIDDEN, false),
-                layout.linear(&format!("{name}.2"), HIDDEN, HIDDEN, false),
-                layout.linear(&format!("{name}.4"), HIDDEN, 1, false),
-            ],
-            relu_last: false,
+        // nn.Sequential(Linear, ReLU, Linear, ReLU, Linear): the Linears are items 0, 2, 4
+        // (0, 2, 4, 6 with the matched third hidden layer).
+        let hidden = if dims.matched { 3 } else { 2 };
+        let mut q = |name: &str| {
+            let mut layers = vec![layout.linear(&format!("{name}.0"), inp, HIDDEN, false)];
+            for k in 1..hidden {
+                layers.push(layout.linear(&format!("{name}.{}", 2 * k), HIDDEN, HIDDEN, false));
+            }
+            layers.push(layout.linear(&format!("{name}.{}", 2 * hidden), HIDDEN, 1, false));
+            Mlp {
+                layers,
+                relu_last: false,
+            }
         };
         let (q1, q2) = (q("q1"), q("q2"));
         FlatCritic {
@@ -148,7 +155,8 @@ impl Critic for FlatCritic {
     }
 
     fn q<'t>(&self, tape: &'t FlatCriticTape, batch: usize) -> (&'t [f32], &'t [f32]) {
-        (&tape.q1.acts[2][..batch], &tape.q2.acts[2][..batch])
+        let last = self.q1.layers.len() - 1;
+        (&tape.q1.acts[last][..batch], &tape.q2.acts[last][..batch])
     }
 
     fn backward(

@@ -108,6 +108,118 @@ pub fn mlp2(layout: &mut Layout, prefix: &str, inp: usize, hid: usize, out: usiz
     }
 }
 
+/// An edge or node MLP ([`mlp2`]), followed with the matched-capacity option by a second one
+/// of the same output width: `Linear(out, 256) - ReLU - Linear(256, out) - ReLU` on every row
+/// (REFERENCE section 7).
+#[derive(Clone, Debug)]
+pub struct Stacked {
+    pub first: Mlp,
+    pub second: Option<Mlp>,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct StackedTape {
+    first: MlpTape<f32>,
+    second: MlpTape<f32>,
+    /// dL/d(first's output), when there is a second MLP.
+    d_mid: Vec<f32>,
+}
+
+impl Stacked {
+    /// `{prefix}l1`, `{prefix}l2` from `inp` to `out`, and when `stacked`
+    /// `{prefix_without_dot}_stack.l1`, `.l2` from `out` to `out` (`mp.` and `mp_stack.`).
+    pub fn new(
+        layout: &mut Layout,
+        prefix: &str,
+        inp: usize,
+        out: usize,
+        stacked: bool,
+    ) -> Stacked {
+        let first = mlp2(layout, prefix, inp, super::HIDDEN, out);
+        let second = stacked.then(|| {
+            let base = prefix.strip_suffix('.').unwrap_or(prefix);
+            mlp2(layout, &format!("{base}_stack."), out, super::HIDDEN, out)
+        });
+        Stacked { first, second }
+    }
+
+    pub fn inp(&self) -> usize {
+        self.first.inp()
+    }
+
+    pub fn out(&self) -> usize {
+        self.first.out()
+    }
+
+    /// Forward over `rows` rows of `x`; returns the output (rows x out), kept in the tape.
+    pub fn forward<'t>(
+        &self,
+        p: &[f32],
+        x: &[f32],
+        rows: usize,
+        tape: &'t mut StackedTape,
+    ) -> &'t [f32] {
+        let mid = self.first.forward(p, x, rows, &mut tape.first);
+        match &self.second {
+            None => mid,
+            Some(second) => second.forward(p, mid, rows, &mut tape.second),
+        }
+    }
+
+    /// The output of the last forward pass (rows x out).
+    pub fn output<'t>(&self, tape: &'t StackedTape, rows: usize) -> &'t [f32] {
+        let acts = match &self.second {
+            None => &tape.first.acts,
+            Some(_) => &tape.second.acts,
+        };
+        &acts[acts.len() - 1][..rows * self.out()]
+    }
+
+    /// Backward given `d_out` (rows x out) and the forward pass's `x`: adds the parameter
+    /// gradients to `grad` (when given) and writes, or adds, `dx` (when given).
+    #[allow(clippy::too_many_arguments)]
+    pub fn backward(
+        &self,
+        p: &[f32],
+        mut grad: Option<&mut [f32]>,
+        x: &[f32],
+        rows: usize,
+        tape: &mut StackedTape,
+        d_out: &[f32],
+        dx: Option<&mut [f32]>,
+        accumulate_dx: bool,
+    ) {
+        let d_first = match &self.second {
+            None => d_out,
+            Some(second) => {
+                ensure_len(&mut tape.d_mid, rows * self.out());
+                let mid = &tape.first.acts[tape.first.acts.len() - 1];
+                second.backward(
+                    p,
+                    grad.as_deref_mut(),
+                    mid,
+                    rows,
+                    &mut tape.second,
+                    d_out,
+                    Some(&mut tape.d_mid),
+                    false,
+                );
+                &tape.d_mid
+            }
+        };
+        self.first.backward(
+            p,
+            grad,
+            x,
+            rows,
+            &mut tape.first,
+            d_first,
+            dx,
+            accumulate_dx,
+        );
+    }
+}
+
 /// `{prefix}l1`, `{prefix}l2`: a Q head Linear-ReLU-Linear(1) (the peer's `QHead`).
 pub fn q_head(layout: &mut Layout, prefix: &str, inp: usize) -> Mlp {
     Mlp {

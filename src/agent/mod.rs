@@ -19,6 +19,20 @@
 //! init) and are checked by finite differences. Every graph network can pool its sets with a
 //! sum instead of attention ([`Pooling::Sum`], the ablation), which drops the attention
 //! parameters.
+//!
+//! The paper claims matched parameter counts; the public code does not match them. With
+//! [`Dims::matched`] RN stacks a second edge MLP, DS a second node MLP and Flat gets a third
+//! hidden layer (GN and IN, the reference capacity, are unchanged):
+//!
+//! | arch, matched | actor | critic |
+//! | --- | --- | --- |
+//! | RN | 74,716 | 88,278 |
+//! | Flat | 163,336 | 325,122 |
+//! | DS | 110,420 | 218,530 |
+//!
+//! [`parameter_table`] (`autotelic nets`) lists every architecture under every width setting:
+//! all 15 block features on the edges and node width 3x (the paper's semantic runs), continuous
+//! goals, matched capacity, sum pooling.
 
 mod bench;
 mod ds;
@@ -26,6 +40,7 @@ mod flat;
 mod gn;
 pub mod graph;
 mod heads;
+mod nets;
 mod pool;
 mod rn;
 mod sac;
@@ -35,6 +50,7 @@ pub use ds::{DsActor, DsCritic};
 pub use flat::{FlatActor, FlatCritic};
 pub use gn::{GnActor, GnCritic};
 pub use heads::{ActorHead, ActorHeadTape};
+pub use nets::{param_counts, parameter_table};
 pub use pool::Pooling;
 pub use rn::{RnActor, RnCritic};
 pub use sac::{AnySac, Batch, Sac, SacConfig, UpdateStats};
@@ -83,6 +99,10 @@ pub struct Dims {
     /// Output width of NN_node (GN, IN, DS) as a multiple of its input: 2 (the refactor and
     /// the PyTorch peer) or 3 (the paper's semantic runs).
     pub node_factor: usize,
+    /// Matched capacity (REFERENCE section 7): RN stacks a second edge MLP, DS a second node
+    /// MLP, Flat gets a third hidden layer; GN and IN, the reference capacity, are unchanged.
+    /// Off in the PyTorch peer and the public code.
+    pub matched: bool,
 }
 
 impl Default for Dims {
@@ -100,6 +120,7 @@ impl Dims {
             goal_kind: GoalKind::Semantic,
             edge_features: EdgeFeatures::Positions,
             node_factor: 2,
+            matched: false,
         }
     }
 
@@ -274,3 +295,5 @@ mod reference;
 mod tests;
 #[cfg(test)]
 mod tests_in_ds;
+#[cfg(test)]
+mod tests_options;

@@ -1,9 +1,11 @@
 //! Relation network: the edge MLP on every directed edge, self-attention over all edges of a
 //! sample, summed, then the readout. The twin Q heads read the same pooled vector. It can pool
-//! with a sum instead of attention (the ablation).
+//! with a sum instead of attention (the ablation). With matched capacity
+//! ([`Dims::matched`]) a second edge MLP, `mp_stack`, is stacked after the first, shared by the
+//! twin critics like the first.
 
 use super::graph::{sum_action_grad, Graph};
-use super::heads::{mlp2, q_head};
+use super::heads::{q_head, Stacked, StackedTape};
 use super::pool::{Pooling, SetPool};
 use super::{Actor, ActorHead, ActorHeadTape, Critic, Dims, GoalObs, DIM_ACT, DIM_BODY, HIDDEN};
 use crate::nn::{ensure_len, AttentionTape, Layout, Mlp, MlpTape};
@@ -17,7 +19,8 @@ pub(crate) fn edge_out(graph: &Graph) -> usize {
 pub struct RnActor {
     graph: Graph,
     layout: Layout,
-    mp: Mlp,
+    /// The edge MLP, and the stacked one with matched capacity.
+    mp: Stacked,
     edge_att: SetPool,
     rho: ActorHead,
 }
@@ -25,7 +28,7 @@ pub struct RnActor {
 #[derive(Clone, Debug, Default)]
 pub struct RnActorTape {
     edge_in: Vec<f32>,
-    mp: MlpTape<f32>,
+    mp: StackedTape,
     att: AttentionTape<f32>,
     pooled: Vec<f32>,
     head: ActorHeadTape,
@@ -43,7 +46,7 @@ impl RnActor {
         let graph = Graph::new(dims);
         let mut layout = Layout::new();
         let (ein, eout) = (graph.edge_width(false), edge_out(&graph));
-        let mp = mlp2(&mut layout, "mp.", ein, HIDDEN, eout);
+        let mp = Stacked::new(&mut layout, "mp.", ein, eout, dims.matched);
         let edge_att = SetPool::new(&mut layout, "edge_att.", eout, pooling);
         let rho = ActorHead::new(&mut layout, "rho.", &[("l1", eout, HIDDEN)]);
         RnActor {
@@ -106,7 +109,7 @@ impl Actor for RnActor {
             d_log_std,
             Some(&mut t.d_pooled),
         );
-        let e = &t.mp.acts[1];
+        let e = self.mp.output(&t.mp, b * ne);
         self.edge_att.backward(
             p,
             Some(&mut *grad),
@@ -135,7 +138,8 @@ impl Actor for RnActor {
 pub struct RnCritic {
     graph: Graph,
     layout: Layout,
-    mp: Mlp,
+    /// The edge MLP, and the stacked one with matched capacity.
+    mp: Stacked,
     edge_att: SetPool,
     rho1: Mlp,
     rho2: Mlp,
@@ -144,7 +148,7 @@ pub struct RnCritic {
 #[derive(Clone, Debug, Default)]
 pub struct RnCriticTape {
     edge_in: Vec<f32>,
-    mp: MlpTape<f32>,
+    mp: StackedTape,
     att: AttentionTape<f32>,
     pooled: Vec<f32>,
     rho1: MlpTape<f32>,
@@ -164,7 +168,7 @@ impl RnCritic {
         let graph = Graph::new(dims);
         let mut layout = Layout::new();
         let (ein, eout) = (graph.edge_width(true), edge_out(&graph));
-        let mp = mlp2(&mut layout, "mp.", ein, HIDDEN, eout);
+        let mp = Stacked::new(&mut layout, "mp.", ein, eout, dims.matched);
         let edge_att = SetPool::new(&mut layout, "edge_att.", eout, pooling);
         let rho1 = q_head(&mut layout, "rho1.", eout);
         let rho2 = q_head(&mut layout, "rho2.", eout);
@@ -243,7 +247,7 @@ impl Critic for RnCritic {
         self.edge_att.backward(
             p,
             grad.as_deref_mut(),
-            &t.mp.acts[1],
+            self.mp.output(&t.mp, b * ne),
             b,
             ne,
             &mut t.att,

@@ -16,8 +16,12 @@ use crate::rng::Rng;
 pub struct SacConfig {
     /// Discount (the code's 0.98; the paper's table says 0.99).
     pub gamma: f64,
-    /// Entropy weight, fixed.
+    /// Entropy weight: fixed, or the initial value when `tune_alpha`.
     pub alpha: f64,
+    /// Tune log(alpha) by Adam towards `target_entropy` (off by default, as the paper).
+    pub tune_alpha: bool,
+    /// The entropy target of the tuning: -|A| = -4.
+    pub target_entropy: f64,
     /// target <- polyak * target + (1 - polyak) * online.
     pub polyak: f64,
     /// The target critic is averaged every this many updates.
@@ -31,6 +35,8 @@ impl Default for SacConfig {
         SacConfig {
             gamma: 0.98,
             alpha: 0.2,
+            tune_alpha: false,
+            target_entropy: -(DIM_ACT as f64),
             polyak: 0.95,
             target_every: 2,
             adam: AdamConfig::default(),
@@ -118,8 +124,12 @@ pub struct Sac<A: Actor, C: Critic> {
     /// Gradients of the last update: of the policy loss (actor) and of the critic loss.
     pub actor_grad: Vec<f32>,
     pub critic_grad: Vec<f32>,
+    /// log(alpha), tuned when `config.tune_alpha`, and its gradient of the last update.
+    pub log_alpha: f32,
+    pub alpha_grad: f32,
     actor_opt: Adam<f32>,
     critic_opt: Adam<f32>,
+    alpha_opt: Adam<f32>,
     /// Updates done so far.
     pub updates: u64,
     ws: Workspace<A::Tape, C::Tape>,
@@ -143,8 +153,11 @@ impl<A: Actor, C: Critic> Sac<A, C> {
             critic_params,
             actor_grad: vec![0.0; na],
             critic_grad: vec![0.0; nc],
+            log_alpha: (config.alpha as f32).ln(),
+            alpha_grad: 0.0,
             actor_opt: Adam::new(na, config.adam),
             critic_opt: Adam::new(nc, config.adam),
+            alpha_opt: Adam::new(1, config.adam),
             updates: 0,
             ws: Workspace::default(),
         }
@@ -176,7 +189,8 @@ impl<A: Actor, C: Critic> Sac<A, C> {
         b.check(self.actor.dims());
         assert_eq!(eps_next.len(), n * DIM_ACT, "eps_next");
         assert_eq!(eps_pi.len(), n * DIM_ACT, "eps_pi");
-        let (gamma, alpha) = (self.config.gamma as f32, self.config.alpha as f32);
+        let gamma = self.config.gamma as f32;
+        let alpha = self.alpha();
         let ws = &mut self.ws;
         for buf in [&mut ws.y, &mut ws.dq1, &mut ws.dq2, &mut ws.d_logp] {
             ensure_len(buf, n);
@@ -290,9 +304,52 @@ impl<A: Actor, C: Critic> Sac<A, C> {
             &ws.dq2,
             None,
         );
+        // 6. Entropy tuning: d/d(log alpha) of -log alpha * mean(log pi + target), with
+        //    log pi detached.
+        self.alpha_grad = if self.config.tune_alpha {
+            let mean_logp = ws.sample_pi.logp[..n]
+                .iter()
+                .map(|&v| f64::from(v))
+                .sum::<f64>()
+                / n as f64;
+            -(mean_logp + self.config.target_entropy) as f32
+        } else {
+            0.0
+        };
         UpdateStats {
             critic_loss,
             policy_loss,
+        }
+    }
+
+    /// The entropy weight in use.
+    pub fn alpha(&self) -> f32 {
+        if self.config.tune_alpha {
+            self.log_alpha.exp()
+        } else {
+            self.config.alpha as f32
+        }
+    }
+
+    /// Adam states of actor, critic and log(alpha): (t, m, v) each.
+    pub fn optimizer_state(&self) -> [(u64, &[f32], &[f32]); 3] {
+        [&self.actor_opt, &self.critic_opt, &self.alpha_opt].map(|o| {
+            let (m, v) = o.moments();
+            (o.t, m, v)
+        })
+    }
+
+    /// Restores what [`Sac::optimizer_state`] returned.
+    pub fn set_optimizer_state(&mut self, state: [(u64, &[f32], &[f32]); 3]) {
+        for (o, (t, m, v)) in [
+            &mut self.actor_opt,
+            &mut self.critic_opt,
+            &mut self.alpha_opt,
+        ]
+        .into_iter()
+        .zip(state)
+        {
+            o.set_moments(t, m, v);
         }
     }
 
@@ -304,6 +361,11 @@ impl<A: Actor, C: Critic> Sac<A, C> {
             .step(&mut self.actor_params, &self.actor_grad);
         self.critic_opt
             .step(&mut self.critic_params, &self.critic_grad);
+        if self.config.tune_alpha {
+            let mut la = [self.log_alpha];
+            self.alpha_opt.step(&mut la, &[self.alpha_grad]);
+            self.log_alpha = la[0];
+        }
         self.updates += 1;
         if self.updates % self.config.target_every == 0 {
             polyak(
@@ -482,6 +544,35 @@ impl AnySac {
     /// Updates done so far.
     pub fn updates(&self) -> u64 {
         with_sac!(self, s => s.updates)
+    }
+
+    /// The gradient of log(alpha) of the last update (0 unless tuning).
+    pub fn alpha_grad_mut(&mut self) -> &mut f32 {
+        with_sac!(self, s => &mut s.alpha_grad)
+    }
+
+    pub fn alpha(&self) -> f32 {
+        with_sac!(self, s => s.alpha())
+    }
+
+    /// (log alpha, updates done): the scalar state besides parameters and optimisers.
+    pub fn scalars(&self) -> (f32, u64) {
+        with_sac!(self, s => (s.log_alpha, s.updates))
+    }
+
+    pub fn set_scalars(&mut self, log_alpha: f32, updates: u64) {
+        with_sac!(self, s => {
+            s.log_alpha = log_alpha;
+            s.updates = updates;
+        })
+    }
+
+    pub fn optimizer_state(&self) -> [(u64, &[f32], &[f32]); 3] {
+        with_sac!(self, s => s.optimizer_state())
+    }
+
+    pub fn set_optimizer_state(&mut self, state: [(u64, &[f32], &[f32]); 3]) {
+        with_sac!(self, s => s.set_optimizer_state(state))
     }
 
     pub fn q_values(&mut self, x: &GoalObs, act: &[f32], q1: &mut [f32], q2: &mut [f32]) {

@@ -327,7 +327,17 @@ fn check_permutation_symmetry(arch: Arch) {
 /// As [`check_permutation_symmetry`], pooling with `pooling`; with `zero_goal` the batch has
 /// `g = ag` (deep sets is invariant only then).
 pub(super) fn check_permutation_symmetry_with(arch: Arch, pooling: Pooling, zero_goal: bool) {
-    let d = Dims::default();
+    check_permutation_symmetry_in(Dims::default(), arch, pooling, zero_goal);
+}
+
+/// As [`check_permutation_symmetry_with`], for the networks built from `d` (5 blocks,
+/// semantic goals).
+pub(super) fn check_permutation_symmetry_in(
+    d: Dims,
+    arch: Arch,
+    pooling: Pooling,
+    zero_goal: bool,
+) {
     let mut rng = Rng::new(11);
     let batch = 16;
     let mut b = random_batch(d, batch, &mut rng);
@@ -368,7 +378,7 @@ pub(super) fn check_permutation_symmetry_with(arch: Arch, pooling: Pooling, zero
         let (ea, eq1, eq2) = (err(&a1, &a0), err(&q11, &q10), err(&q21, &q20));
         assert!(
             ea < 1e-5 && eq1 < 1e-5 && eq2 < 1e-5,
-            "{arch:?} {pooling:?} {perm:?}: action {ea:.1e}, q1 {eq1:.1e}, q2 {eq2:.1e}"
+            "{arch:?} {pooling:?} {d:?} {perm:?}: action {ea:.1e}, q1 {eq1:.1e}, q2 {eq2:.1e}"
         );
     }
 }

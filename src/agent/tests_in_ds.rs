@@ -8,27 +8,27 @@ use super::*;
 use crate::rng::Rng;
 
 /// Parameters of a Linear(i, o) with bias.
-fn lin(i: usize, o: usize) -> usize {
+pub(super) fn lin(i: usize, o: usize) -> usize {
     i * o + o
 }
 
 /// Linear(i, 256) - ReLU - Linear(256, o).
-fn mlp2(i: usize, o: usize) -> usize {
+pub(super) fn mlp2(i: usize, o: usize) -> usize {
     lin(i, HIDDEN) + lin(HIDDEN, o)
 }
 
 /// One-head attention of width h: q, k, v and the output Linear.
-fn att(h: usize) -> usize {
+pub(super) fn att(h: usize) -> usize {
     4 * lin(h, h)
 }
 
 /// Actor readout: Linear(h, 256) - ReLU, then mean and log-std Linear(256, 4).
-fn actor_head(h: usize) -> usize {
+pub(super) fn actor_head(h: usize) -> usize {
     lin(h, HIDDEN) + 2 * lin(HIDDEN, DIM_ACT)
 }
 
 /// Q head: Linear(h, 256) - ReLU - Linear(256, 1).
-fn q_head(h: usize) -> usize {
+pub(super) fn q_head(h: usize) -> usize {
     lin(h, HIDDEN) + lin(HIDDEN, 1)
 }
 
@@ -313,7 +313,7 @@ fn fd_check_critic<C: Critic>(label: &str, critic: C, seed: u64) -> (f64, f64) {
     (e, ea)
 }
 
-fn check_backward<A: Actor, C: Critic>(label: &str, actor: A, critic: C) {
+pub(super) fn check_backward<A: Actor, C: Critic>(label: &str, actor: A, critic: C) {
     let ea = fd_check_actor(label, actor, 31);
     let (ec, eact) = fd_check_critic(label, critic, 37);
     assert!(

@@ -66,12 +66,22 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
-    /// Train a SAC + MC-HER agent on semantic goals and write its trace.
+    /// Train a SAC + MC-HER agent (semantic or continuous goals) and write its trace.
     ///
     /// Writes OUT/trace.mcap (run header, every evaluation episode in full, a sample of training
-    /// episodes, per-epoch metrics), OUT/config.toml (the configuration used) and
+    /// episodes, per-epoch metrics with the curriculum state), OUT/checkpoint.safetensors (the
+    /// whole learner after the last epoch), OUT/config.toml (the configuration used) and
     /// OUT/metrics.csv (per-epoch success rates). Every evaluation episode replays bit-exactly
     /// in `autotelic-report OUT/trace.mcap`.
+    ///
+    /// A run stopped at any moment (Ctrl-C, a kill, a crash) continues with
+    /// `autotelic train --resume OUT`: from the last checkpoint, with the trace cut back to it,
+    /// giving the same bytes as a run never stopped.
+    ///
+    /// Examples:
+    ///   autotelic train --config configs/s-rn.toml --seed 0 --out runs/s-rn-0
+    ///   autotelic train --config configs/c-gn.toml --workers 2 --out runs/c-gn-0
+    ///   autotelic train --resume runs/s-rn-0 --epochs 200
     Train {
         /// TOML configuration (see configs/); defaults to the paper's schedule for RN.
         #[arg(long)]
@@ -100,6 +110,13 @@ enum Command {
         /// Override: blocks.
         #[arg(long)]
         n_blocks: Option<usize>,
+        /// Override: worker threads (gradients summed over them before each step).
+        #[arg(long)]
+        workers: Option<usize>,
+        /// Continue the run in this directory from its checkpoint (with --epochs: up to that
+        /// many epochs in all); no other option applies.
+        #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "out", "seed", "arch", "cycles", "updates", "eval_goals", "n_blocks", "workers"])]
+        resume: Option<PathBuf>,
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
@@ -109,6 +126,15 @@ enum Command {
         #[command(subcommand)]
         what: Bench,
     },
+    /// Print every architecture's actor and critic parameter counts as a Markdown table.
+    ///
+    /// Five blocks; Flat, RN, GN, IN and DS under the width settings of the reference: semantic
+    /// goals with block positions on the edges and node width 2x (the PyTorch peer's), semantic
+    /// with all 15 block features and 3x (the paper's semantic runs), continuous goals with
+    /// positions and 2x; each with and without matched capacity (RN a second edge MLP, DS a
+    /// second node MLP, Flat a third hidden layer) and pooling with attention or a sum. A `-`
+    /// marks a setting the architecture does not depend on.
+    Nets,
 }
 
 #[derive(Subcommand)]
@@ -290,8 +316,24 @@ fn main() -> ExitCode {
             updates,
             eval_goals,
             n_blocks,
+            workers,
+            resume,
             quiet,
         } => {
+            if let Some(dir) = resume {
+                let mut bar = TrainBar::new(quiet);
+                return match autotelic::train::session::resume(&dir, epochs, &mut bar) {
+                    Ok(()) => {
+                        bar.finish();
+                        say!("wrote {}", dir.join("trace.mcap").display());
+                        ExitCode::SUCCESS
+                    }
+                    Err(e) => {
+                        eprintln!("autotelic: {e}");
+                        ExitCode::from(1)
+                    }
+                };
+            }
             let mut cfg = match &config {
                 None => autotelic::train::config::TrainConfig::default(),
                 Some(path) => {
@@ -332,11 +374,23 @@ fn main() -> ExitCode {
             if let Some(v) = n_blocks {
                 cfg.n_blocks = v;
             }
+            if let Some(v) = workers {
+                cfg.workers = v;
+            }
             if let Err(e) = cfg.validate("command line") {
                 return usage(e.to_string());
             }
-            match train(cfg, seed, &out, quiet) {
-                Ok(()) => ExitCode::SUCCESS,
+            let command = std::env::args_os()
+                .map(|a| a.to_string_lossy().into_owned())
+                .collect::<Vec<_>>()
+                .join(" ");
+            let mut bar = TrainBar::new(quiet);
+            match autotelic::train::session::start(cfg, seed, &out, &command, &mut bar) {
+                Ok(()) => {
+                    bar.finish();
+                    say!("wrote {}", out.join("trace.mcap").display());
+                    ExitCode::SUCCESS
+                }
                 Err(e) => {
                     eprintln!("autotelic: {}: {e}", out.display());
                     ExitCode::from(1)
@@ -416,89 +470,87 @@ fn main() -> ExitCode {
                 ExitCode::from(1)
             }
         },
+        Command::Nets => {
+            say!("{}", autotelic::agent::parameter_table().trim_end());
+            ExitCode::SUCCESS
+        }
     }
 }
 
-/// `autotelic train`: the loop of `autotelic::train::run` with a progress bar and the files.
-fn train(
-    cfg: autotelic::train::config::TrainConfig,
-    seed: u64,
-    out: &std::path::Path,
+/// The progress bar of `autotelic train`: epoch, last success rates, throughput.
+struct TrainBar {
+    bar: indicatif::ProgressBar,
     quiet: bool,
-) -> Result<(), Box<dyn std::error::Error>> {
-    use autotelic::train::run::Trainer;
-    std::fs::create_dir_all(out)?;
-    std::fs::write(out.join("config.toml"), cfg.to_toml())?;
-    let command = std::env::args_os()
-        .map(|a| a.to_string_lossy().into_owned())
-        .collect::<Vec<_>>()
-        .join(" ");
-    let mut trainer = Trainer::new(cfg.clone(), seed)?;
-    let mut writer = TraceWriter::create(out.join("trace.mcap"))?;
-    writer.write_header(&trainer.header(&command))?;
-    let mut csv = String::from("epoch,global_success_rate");
-    let classes = autotelic::goals::classes_for(cfg.n_blocks);
-    for c in &classes {
-        csv.push(',');
-        csv.push_str(c.name());
-    }
-    csv.push_str(",critic_loss,policy_loss,train_episodes,discovered_goals\n");
-    let total = u64::from(cfg.epochs) * u64::from(cfg.cycles_per_epoch);
-    let bar = if quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        indicatif::ProgressBar::new(total)
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{bar:30} epoch {msg} {elapsed}/{eta}")
-            .expect("template"),
-    );
-    let mut last = String::from("-");
-    for epoch in 0..cfg.epochs {
-        bar.set_message(format!("{}/{} SR {last}", epoch + 1, cfg.epochs));
-        let r = trainer.epoch(epoch, &mut writer, |_| bar.inc(1))?;
-        if let Some(g) = r.global_success_rate {
-            last = format!("{g:.3}");
+    epochs: u32,
+    last: String,
+}
+
+impl TrainBar {
+    fn new(quiet: bool) -> TrainBar {
+        let bar = if quiet {
+            indicatif::ProgressBar::hidden()
+        } else {
+            indicatif::ProgressBar::new(0)
+        };
+        bar.set_style(
+            indicatif::ProgressStyle::with_template("{bar:30} epoch {msg} {elapsed}/{eta}")
+                .expect("template"),
+        );
+        TrainBar {
+            bar,
+            quiet,
+            epochs: 0,
+            last: "-".into(),
         }
-        bar.set_message(format!(
-            "{}/{} SR {last} | {:.0} steps/s {:.1} updates/s",
-            epoch + 1,
-            cfg.epochs,
-            r.env_steps_per_sec,
-            r.updates_per_sec
-        ));
-        csv.push_str(&format!(
-            "{},{}",
-            r.epoch,
-            r.global_success_rate
-                .map(|g| g.to_string())
-                .unwrap_or_default()
-        ));
-        for c in &classes {
-            let v = r
+    }
+
+    fn finish(&self) {
+        self.bar.finish_and_clear();
+    }
+}
+
+impl autotelic::train::session::Progress for TrainBar {
+    fn begin(&mut self, done: u32, epochs: u32, cycles: u32) {
+        self.epochs = epochs;
+        self.bar
+            .set_length(u64::from(epochs.saturating_sub(done)) * u64::from(cycles));
+        self.bar
+            .set_message(format!("{}/{} SR -", done + 1, epochs));
+    }
+
+    fn cycle(&mut self) {
+        self.bar.inc(1);
+    }
+
+    fn epoch(&mut self, r: &autotelic::train::run::EpochReport) {
+        if let Some(g) = r.global_success_rate {
+            let best = r
                 .class_rates
                 .iter()
-                .find(|(n, _)| n == c.name())
-                .map(|(_, v)| v.to_string())
-                .unwrap_or_default();
-            csv.push_str(&format!(",{v}"));
+                .filter(|(_, v)| *v > 0.0)
+                .map(|(c, v)| format!("{c} {v:.2}"))
+                .collect::<Vec<_>>()
+                .join(" ");
+            self.last = format!("{g:.3} [{best}]");
         }
-        csv.push_str(&format!(
-            ",{},{},{},{}\n",
-            r.critic_loss, r.policy_loss, r.train_episodes, r.discovered_goals
-        ));
-        std::fs::write(out.join("metrics.csv"), &csv)?;
-        if quiet {
+        let msg = format!(
+            "{}/{} SR {} | {:.0} steps/s {:.1} updates/s",
+            r.epoch + 1,
+            self.epochs,
+            self.last,
+            r.env_steps_per_sec,
+            r.updates_per_sec
+        );
+        self.bar.set_message(msg.clone());
+        if self.quiet {
             say!(
-                "epoch {} global SR {last} critic {:.4} policy {:.4}",
+                "epoch {} SR {} critic {:.4} policy {:.4} alpha {:.3}",
                 r.epoch,
+                self.last,
                 r.critic_loss,
-                r.policy_loss
+                r.policy_loss,
+                r.alpha
             );
         }
     }
-    bar.finish_and_clear();
-    writer.finish()?;
-    say!("wrote {}", out.join("trace.mcap").display());
-    Ok(())
 }

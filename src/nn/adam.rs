@@ -42,6 +42,20 @@ impl<T: Real> Adam<T> {
         }
     }
 
+    /// First and second moments (checkpoints).
+    pub fn moments(&self) -> (&[T], &[T]) {
+        (&self.m, &self.v)
+    }
+
+    /// Restores the step count and both moments (checkpoints); panics on a length mismatch.
+    pub fn set_moments(&mut self, t: u64, m: &[T], v: &[T]) {
+        assert_eq!(m.len(), self.m.len(), "adam m");
+        assert_eq!(v.len(), self.v.len(), "adam v");
+        self.t = t;
+        self.m.copy_from_slice(m);
+        self.v.copy_from_slice(v);
+    }
+
     /// One step, as `torch.optim.Adam` (single-tensor path):
     /// `m = lerp(m, g, 1 - b1)`, `v = b2 v + (1 - b2) g^2`,
     /// `p -= lr / (1 - b1^t) * m / (sqrt(v) / sqrt(1 - b2^t) + eps)`.

@@ -132,6 +132,25 @@ impl ReplayBuffer {
         &self.episodes[i]
     }
 
+    /// A buffer holding `episodes` (in slot order) after `stored_total` stores: a
+    /// checkpoint's buffer.
+    pub fn from_parts(
+        shape: EpisodeShape,
+        capacity_episodes: usize,
+        episodes: Vec<StoredEpisode>,
+        stored_total: u64,
+    ) -> Result<ReplayBuffer, BufferError> {
+        for e in &episodes {
+            e.check(&shape)?;
+        }
+        Ok(ReplayBuffer {
+            shape,
+            capacity_episodes: capacity_episodes.max(1),
+            episodes,
+            stored_total,
+        })
+    }
+
     /// Stores an episode; when full, it replaces a stored episode drawn uniformly from `rng`.
     pub fn store(&mut self, episode: StoredEpisode, rng: &mut Rng) -> Result<(), BufferError> {
         episode.check(&self.shape)?;

@@ -4,6 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::agent::EdgeFeatures;
 use crate::goals::{GoalKind, TransferScenario};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -11,8 +12,25 @@ use crate::goals::{GoalKind, TransferScenario};
 pub struct TrainConfig {
     /// Actor-critic architecture: "flat", "rn", "gn", "in" or "ds".
     pub arch: String,
-    /// Goal space. Only "semantic" is trained so far.
+    /// Goal space: "semantic" (close / above predicates, goal discovery) or "continuous"
+    /// (target coordinates, the learning-progress curriculum).
     pub goal_kind: GoalKind,
+    /// What the edge network sees of its two blocks: "positions" (3 values each, the public
+    /// refactor and the PyTorch peer) or "all" (the 15 features, the paper's semantic runs).
+    pub edge_features: EdgeFeatures,
+    /// NN_node output width as a multiple of its input, 2 or 3 (GN, IN, DS; the paper's
+    /// semantic runs used 3).
+    pub node_factor: usize,
+    /// Pooling of every set: "attention" (the paper's) or "sum" (the ablation).
+    pub pooling: String,
+    /// The "matched capacity" option: an extra stacked edge MLP for RN, an extra node MLP for
+    /// DS, a third hidden layer for Flat (GN and IN unchanged); `autotelic nets` lists the
+    /// parameter counts.
+    pub matched: bool,
+    /// Worker threads, each with its own world, replay buffer and random streams; their
+    /// gradients are summed before each Adam step (paper: 24 MPI processes). A seed gives one
+    /// run for a given number of workers.
+    pub workers: usize,
     /// Blocks in the world, 2..=6.
     pub n_blocks: usize,
     /// Transfer scenario whose held-out goals are never trained on: "none", "combinations"
@@ -34,8 +52,10 @@ pub struct TrainConfig {
     pub episode_steps: u32,
     /// Discount (the original code's 0.98; the paper's table says 0.99).
     pub gamma: f64,
-    /// Entropy weight, fixed (automatic tuning is not implemented yet).
+    /// Entropy weight; the initial one when `tune_alpha`.
     pub alpha: f64,
+    /// Tune the entropy weight towards the target entropy -4 (off in the paper).
+    pub tune_alpha: bool,
     /// Adam learning rate of actor and critics.
     pub lr: f64,
     /// Polyak factor of the target critics: target <- polyak target + (1 - polyak) online.
@@ -51,6 +71,16 @@ pub struct TrainConfig {
     /// Write every this many-th training episode to the trace in full (0: none). Evaluation
     /// episodes are always written.
     pub trace_train_every: u32,
+    /// Continuous goals: draw training classes by learning progress (REFERENCE section 8);
+    /// false draws them uniformly (the ablation).
+    pub curriculum: bool,
+    /// Continuous goals: probability that a cycle is a self-evaluation feeding the curriculum.
+    pub self_eval_p: f64,
+    /// Continuous goals: probability that a training episode starts from an exact stack of
+    /// 2..5 blocks (the biased reset; 0 is the ablation).
+    pub biased_reset_p: f64,
+    /// Write a checkpoint every this many epochs (0: only at the end).
+    pub checkpoint_every_epochs: u32,
 }
 
 impl Default for TrainConfig {
@@ -58,6 +88,11 @@ impl Default for TrainConfig {
         TrainConfig {
             arch: "rn".into(),
             goal_kind: GoalKind::Semantic,
+            edge_features: EdgeFeatures::Positions,
+            node_factor: 2,
+            pooling: "attention".into(),
+            matched: false,
+            workers: 1,
             n_blocks: 5,
             scenario: TransferScenario::None,
             epochs: 150,
@@ -69,6 +104,7 @@ impl Default for TrainConfig {
             episode_steps: 200,
             gamma: 0.98,
             alpha: 0.2,
+            tune_alpha: false,
             lr: 1e-3,
             polyak: 0.95,
             target_update_every: 2,
@@ -76,6 +112,10 @@ impl Default for TrainConfig {
             eval_every_epochs: 1,
             eval_goals_per_class: 24,
             trace_train_every: 50,
+            curriculum: true,
+            self_eval_p: 0.1,
+            biased_reset_p: 0.2,
+            checkpoint_every_epochs: 1,
         }
     }
 }
@@ -127,12 +167,35 @@ impl TrainConfig {
         if self.arch.parse::<crate::agent::Arch>().is_err() {
             return bad("arch", self.arch.clone(), "one of flat, rn, gn, in, ds");
         }
-        if self.goal_kind != GoalKind::Semantic {
+        if self.goal_kind == GoalKind::Continuous && self.scenario != TransferScenario::None {
             return bad(
-                "goal_kind",
-                self.goal_kind.as_str().into(),
-                "only semantic goals are trained so far",
+                "scenario",
+                format!("{:?}", self.scenario),
+                "the transfer scenarios use semantic goals",
             );
+        }
+        if !(2..=3).contains(&self.node_factor) {
+            return bad("node_factor", self.node_factor.to_string(), "2 or 3");
+        }
+        if self.pooling.parse::<crate::agent::Pooling>().is_err() {
+            return bad("pooling", self.pooling.clone(), "attention or sum");
+        }
+        if !(1..=256).contains(&self.workers) {
+            return bad("workers", self.workers.to_string(), "1..=256");
+        }
+        for (field, p) in [
+            ("self_eval_p", self.self_eval_p),
+            ("biased_reset_p", self.biased_reset_p),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return bad(field, p.to_string(), "a probability");
+            }
+        }
+        if self.cycles_per_epoch == 0 {
+            return bad("cycles_per_epoch", "0".into(), "at least 1");
+        }
+        if self.buffer_episodes == 0 {
+            return bad("buffer_episodes", "0".into(), "at least 1");
         }
         if !(2..=6).contains(&self.n_blocks) {
             return bad("n_blocks", self.n_blocks.to_string(), "2..=6");

@@ -3,6 +3,8 @@
 //! learning-progress curriculum. The training loop, workers and checkpoints build on these.
 
 pub mod buffer;
+pub mod checkpoint;
+pub mod collective;
 pub mod config;
 pub mod curriculum;
 pub mod discovery;
@@ -10,6 +12,7 @@ pub mod her;
 pub mod learner;
 pub mod normalizer;
 pub mod run;
+pub mod session;
 
 #[cfg(test)]
 mod point_mass;

@@ -65,6 +65,27 @@ impl Normalizer {
         self.count += other.count;
     }
 
+    /// The raw sums and the count as f64, in one vector `[sum.., sum_sq.., count]`: what
+    /// workers all-reduce.
+    pub fn sums(&self) -> Vec<f64> {
+        let mut v = Vec::with_capacity(2 * self.len() + 1);
+        v.extend_from_slice(&self.sum);
+        v.extend_from_slice(&self.sum_sq);
+        v.push(self.count as f64);
+        v
+    }
+
+    /// Adds sums in the layout of [`Normalizer::sums`].
+    pub fn add_sums(&mut self, sums: &[f64]) {
+        let n = self.len();
+        assert_eq!(sums.len(), 2 * n + 1, "normaliser sums");
+        for i in 0..n {
+            self.sum[i] += sums[i];
+            self.sum_sq[i] += sums[n + i];
+        }
+        self.count += sums[2 * n] as u64;
+    }
+
     /// Refreshes the mean and std from the sums.
     pub fn recompute(&mut self) {
         if self.count == 0 {

@@ -70,3 +70,107 @@ fn unknown_architecture_on_the_command_line_is_a_usage_error() {
     assert_eq!(run.code, 2, "{}", run.stderr);
     assert!(run.stderr.contains("arch"), "{}", run.stderr);
 }
+
+/// The arguments of a tiny run of `epochs` epochs into `out` (RN, 3 blocks, 2 workers).
+fn tiny_run<'a>(epochs: &'a str, out: &'a str) -> Vec<&'a str> {
+    vec![
+        "train",
+        "--arch",
+        "rn",
+        "--n-blocks",
+        "3",
+        "--epochs",
+        epochs,
+        "--cycles",
+        "2",
+        "--updates",
+        "2",
+        "--eval-goals",
+        "1",
+        "--workers",
+        "2",
+        "--out",
+        out,
+        "--quiet",
+    ]
+}
+
+#[test]
+fn a_resumed_run_writes_the_bytes_of_a_run_never_stopped() {
+    let dir = TempDir::new("train_resume");
+    let whole = autotelic(dir.path(), &tiny_run("2", "whole"));
+    assert_eq!(whole.code, 0, "{}", whole.stderr);
+    let first = autotelic(dir.path(), &tiny_run("1", "split"));
+    assert_eq!(first.code, 0, "{}", first.stderr);
+    assert!(dir.join("split/checkpoint.safetensors").is_file());
+    let rest = autotelic(
+        dir.path(),
+        &["train", "--resume", "split", "--epochs", "2", "--quiet"],
+    );
+    assert_eq!(rest.code, 0, "{}", rest.stderr);
+    // The headers differ only in the command line and the epochs asked for; every episode,
+    // step and metrics record is the same.
+    let a = autotelic::trace::read_trace_file(dir.join("whole/trace.mcap")).unwrap();
+    let b = autotelic::trace::read_trace_file(dir.join("split/trace.mcap")).unwrap();
+    assert!(a.loss.is_none() && b.loss.is_none());
+    assert_eq!(a.episodes.len(), b.episodes.len());
+    assert!(a.episodes == b.episodes, "resumed episodes differ");
+    assert!(a.metrics == b.metrics, "resumed metrics differ");
+    assert_eq!(a.header.seeds, b.header.seeds);
+    let (ca, cb) = (
+        std::fs::read(dir.join("whole/checkpoint.safetensors")).unwrap(),
+        std::fs::read(dir.join("split/checkpoint.safetensors")).unwrap(),
+    );
+    assert!(ca == cb, "final checkpoints differ");
+    assert_eq!(
+        std::fs::read_to_string(dir.join("whole/metrics.csv")).unwrap(),
+        std::fs::read_to_string(dir.join("split/metrics.csv")).unwrap()
+    );
+}
+
+#[test]
+fn a_killed_run_leaves_a_trace_that_verifies_and_a_checkpoint_that_resumes() {
+    let dir = TempDir::new("train_killed");
+    // Two quick epochs, then a slow third one in which the run is killed.
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_autotelic"))
+        .current_dir(dir.path())
+        .args(tiny_run("40", "run"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait for the second epoch's line, then kill without warning.
+    use std::io::BufRead;
+    let stdout = child.stdout.take().unwrap();
+    let mut lines = std::io::BufReader::new(stdout).lines();
+    let mut epochs = 0;
+    while epochs < 2 {
+        let line = lines.next().expect("the run prints every epoch").unwrap();
+        epochs += line.starts_with("epoch ") as usize;
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let verified = report(dir.path(), &["run/trace.mcap", "--quiet"]);
+    assert!(
+        verified.code == 0 || verified.code == 3,
+        "code {}: {}",
+        verified.code,
+        verified.stdout
+    );
+    assert!(!verified.stdout.contains("DIVERGED"), "{}", verified.stdout);
+    let resumed = autotelic(
+        dir.path(),
+        &["train", "--resume", "run", "--epochs", "3", "--quiet"],
+    );
+    assert_eq!(resumed.code, 0, "{}", resumed.stderr);
+    let after = report(dir.path(), &["run/trace.mcap", "--quiet"]);
+    assert_eq!(after.code, 0, "{}", after.stdout);
+}
+
+#[test]
+fn resume_without_a_checkpoint_exits_1_naming_it() {
+    let dir = TempDir::new("train_resume_missing");
+    std::fs::create_dir_all(dir.join("run")).unwrap();
+    let run = autotelic(dir.path(), &["train", "--resume", "run"]);
+    assert_one_line_error_of("autotelic", &run, 1, "checkpoint.safetensors", "");
+}
