@@ -210,6 +210,38 @@ pub fn bench_world(config: &WorldConfig, steps: u64, seed: u64) -> Result<f64, A
     Ok(steps as f64 / start.elapsed().as_secs_f64())
 }
 
+/// Rollout throughput: control steps per second of `episodes` 200-step episodes with an
+/// untrained `arch` policy (deterministic), 5 blocks, semantic goals: the world, the
+/// observation, the achieved goal and a batch-1 actor forward every step, as in training.
+pub fn bench_rollout(arch: crate::agent::Arch, episodes: u32) -> Result<f64, AppError> {
+    use crate::agent::{AnySac, Dims, SacConfig};
+    let config = WorldConfig::default();
+    let layout = GoalLayout::new(config.n_blocks)?;
+    let sac = AnySac::new(
+        arch,
+        Dims::semantic(config.n_blocks),
+        SacConfig::default(),
+        0,
+    );
+    let mut learner =
+        crate::train::learner::Learner::new(sac, GoalKind::Semantic, layout, config.obs_len());
+    let mut rng = Rng::new(3);
+    let start = Instant::now();
+    let mut steps = 0u64;
+    for _ in 0..episodes.max(1) {
+        let goal = goals::random_semantic_goal(layout, &mut rng);
+        let mut world = World::new(&config, ResetKind::Semantic, rng.next_u64())?;
+        for _ in 0..EPISODE_STEPS {
+            let obs = world.observation();
+            let ag = goals::semantic_achieved(layout, &world.block_positions());
+            let a = learner.act(&obs, &ag, &goal, None);
+            world.step(a);
+            steps += 1;
+        }
+    }
+    Ok(steps as f64 / start.elapsed().as_secs_f64())
+}
+
 /// Replay throughput: verified steps per second over a whole trace, on the calling thread.
 pub fn bench_replay(path: &Path) -> Result<(f64, u64), AppError> {
     let trace = trace::read_trace_file(path)?;

@@ -2,7 +2,7 @@
 
 use std::time::Instant;
 
-use super::{AnySac, Arch, Batch, Dims, SacConfig, DIM_ACT};
+use super::{AnySac, Arch, Batch, Dims, GoalObs, Pooling, SacConfig, DIM_ACT};
 use crate::rng::Rng;
 
 /// A batch that owns its arrays (see [`Batch`] for the shapes).
@@ -64,13 +64,17 @@ pub fn random_batch(dims: Dims, batch: usize, rng: &mut Rng) -> OwnedBatch {
 /// `seconds` after 3 warm-up updates. Like the peer, it cycles through 8 pre-made batches;
 /// the policy noise is drawn inside the timed loop.
 pub fn bench_sac_updates(arch: Arch, seconds: f64) -> f64 {
-    let dims = Dims::default();
+    bench_sac_updates_with(arch, Dims::default(), Pooling::Attention, seconds)
+}
+
+/// [`bench_sac_updates`] for any network settings.
+pub fn bench_sac_updates_with(arch: Arch, dims: Dims, pooling: Pooling, seconds: f64) -> f64 {
     let batch = 256;
     let mut rng = Rng::new(1);
     let pool: Vec<OwnedBatch> = (0..8)
         .map(|_| random_batch(dims, batch, &mut rng))
         .collect();
-    let mut sac = AnySac::new(arch, dims, SacConfig::default(), 0);
+    let mut sac = AnySac::with_pooling(arch, dims, pooling, SacConfig::default(), 0);
     let mut eps_next = vec![0.0f32; batch * DIM_ACT];
     let mut eps_pi = vec![0.0f32; batch * DIM_ACT];
     let mut step = |i: usize, sac: &mut AnySac, rng: &mut Rng| {
@@ -86,6 +90,37 @@ pub fn bench_sac_updates(arch: Arch, seconds: f64) -> f64 {
     let mut done = 0usize;
     while done == 0 || start.elapsed().as_secs_f64() < seconds {
         step(done, &mut sac, &mut rng);
+        done += 1;
+    }
+    done as f64 / start.elapsed().as_secs_f64()
+}
+
+/// Deterministic actor forward passes of batch 1 per second (a rollout's cost per step), over
+/// at least `seconds`, as the peer's `actor forward, batch 1`.
+pub fn bench_actor_forward(arch: Arch, dims: Dims, pooling: Pooling, seconds: f64) -> f64 {
+    let mut rng = Rng::new(2);
+    let b = random_batch(dims, 16, &mut rng);
+    let mut sac = AnySac::with_pooling(arch, dims, pooling, SacConfig::default(), 0);
+    let (d_obs, d_goal) = (dims.obs(), dims.goal());
+    let mut out = [0.0f32; DIM_ACT];
+    let mut run = |i: usize, sac: &mut AnySac| {
+        let r = i % b.batch;
+        let x = GoalObs {
+            obs: &b.obs[r * d_obs..(r + 1) * d_obs],
+            ag: &b.ag[r * d_goal..(r + 1) * d_goal],
+            g: &b.g[r * d_goal..(r + 1) * d_goal],
+            batch: 1,
+        };
+        sac.act(&x, None, &mut out);
+        std::hint::black_box(out);
+    };
+    for i in 0..10 {
+        run(i, &mut sac);
+    }
+    let start = Instant::now();
+    let mut done = 0usize;
+    while done < 10 || start.elapsed().as_secs_f64() < seconds {
+        run(done, &mut sac);
         done += 1;
     }
     done as f64 / start.elapsed().as_secs_f64()

@@ -45,7 +45,9 @@ mod pool;
 mod rn;
 mod sac;
 
-pub use bench::{bench_sac_updates, random_batch, OwnedBatch};
+pub use bench::{
+    bench_actor_forward, bench_sac_updates, bench_sac_updates_with, random_batch, OwnedBatch,
+};
 pub use ds::{DsActor, DsCritic};
 pub use flat::{FlatActor, FlatCritic};
 pub use gn::{GnActor, GnCritic};

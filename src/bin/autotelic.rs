@@ -151,6 +151,42 @@ enum Bench {
     },
     /// Verified steps per second replaying a trace on one thread.
     Replay { trace: PathBuf },
+    /// SAC updates per second (batch 256: actor, twin critics, targets, Adam; one thread) and
+    /// batch-1 actor forward passes per second, 5 blocks, for each architecture.
+    ///
+    /// The PyTorch peer (`gnn_sac_update.py`) measures the same with position-only edges and
+    /// node width 2x, the defaults here; `--edge-features all --node-factor 3` gives the
+    /// paper's semantic networks.
+    Sac {
+        /// Architectures, comma-separated.
+        #[arg(long, default_value = "gn,rn,flat", value_delimiter = ',')]
+        arch: Vec<String>,
+        /// positions (3 values per block on the edges) or all (15).
+        #[arg(long, default_value = "positions")]
+        edge_features: String,
+        /// NN_node output width as a multiple of its input (2 or 3).
+        #[arg(long, default_value_t = 2)]
+        node_factor: usize,
+        /// semantic or continuous goals.
+        #[arg(long, default_value = "semantic")]
+        goal_kind: String,
+        /// attention or sum.
+        #[arg(long, default_value = "attention")]
+        pooling: String,
+        /// Seconds timed per figure.
+        #[arg(long, default_value_t = 5.0)]
+        seconds: f64,
+    },
+    /// Control steps per second of policy rollouts (the world and a batch-1 actor forward
+    /// each step, deterministic policy), 5 blocks, for each architecture.
+    Rollout {
+        /// Architectures, comma-separated.
+        #[arg(long, default_value = "gn,rn,flat", value_delimiter = ',')]
+        arch: Vec<String>,
+        /// Episodes of 200 steps per architecture.
+        #[arg(long, default_value_t = 10)]
+        episodes: u32,
+    },
     /// Success per evaluation class of uniform random actions (the floor of a learning curve).
     RandomPolicy {
         #[arg(long, default_value_t = 24)]
@@ -456,6 +492,73 @@ fn main() -> ExitCode {
                     ExitCode::from(1)
                 }
             }
+        }
+        Command::Bench {
+            what:
+                Bench::Sac {
+                    arch,
+                    edge_features,
+                    node_factor,
+                    goal_kind,
+                    pooling,
+                    seconds,
+                },
+        } => {
+            use autotelic::agent::{Arch, Dims, EdgeFeatures, Pooling};
+            let edge_features = match edge_features.as_str() {
+                "positions" => EdgeFeatures::Positions,
+                "all" => EdgeFeatures::All,
+                other => return usage(format!("--edge-features {other}: positions or all")),
+            };
+            let goal_kind: autotelic::goals::GoalKind = match goal_kind.parse() {
+                Ok(k) => k,
+                Err(e) => return usage(format!("--goal-kind: {e}")),
+            };
+            let pooling: Pooling = match pooling.parse() {
+                Ok(p) => p,
+                Err(e) => return usage(format!("--pooling: {e}")),
+            };
+            if !(2..=3).contains(&node_factor) {
+                return usage(format!("--node-factor {node_factor}: 2 or 3"));
+            }
+            let dims = Dims {
+                goal_kind,
+                edge_features,
+                node_factor,
+                ..Dims::semantic(5)
+            };
+            say!("# matmul kernel {}", autotelic::nn::matmul_kernel());
+            for name in &arch {
+                let a: Arch = match name.parse() {
+                    Ok(a) => a,
+                    Err(e) => return usage(format!("--arch: {e}")),
+                };
+                let (pa, pc) = autotelic::agent::param_counts(a, dims, pooling);
+                say!("# {}: actor {pa} / critic {pc} parameters", a.name());
+                let ups = autotelic::agent::bench_sac_updates_with(a, dims, pooling, seconds);
+                say!("sac_updates_per_sec_{} {ups:.2} updates/s", a.name());
+                let fps = autotelic::agent::bench_actor_forward(a, dims, pooling, seconds.min(2.0));
+                say!("actor_forward_per_sec_{} {fps:.0} forwards/s", a.name());
+            }
+            ExitCode::SUCCESS
+        }
+        Command::Bench {
+            what: Bench::Rollout { arch, episodes },
+        } => {
+            for name in &arch {
+                let a: autotelic::agent::Arch = match name.parse() {
+                    Ok(a) => a,
+                    Err(e) => return usage(format!("--arch: {e}")),
+                };
+                match app::bench_rollout(a, episodes) {
+                    Ok(v) => say!("rollout_steps_per_sec_{} {v:.0} control_steps/s", a.name()),
+                    Err(e) => {
+                        eprintln!("autotelic: {e}");
+                        return ExitCode::from(1);
+                    }
+                }
+            }
+            ExitCode::SUCCESS
         }
         Command::Bench {
             what: Bench::Replay { trace },

@@ -13,6 +13,7 @@
 //!   3. `updates_per_cycle` synchronous updates: every worker computes the SAC gradients of an
 //!      MC-HER batch from its own buffer, the gradients are summed in worker order (then over
 //!      processes, [`Collective`]), one Adam step, the parameters copied to every worker;
+//!
 //! then every `eval_every_epochs`: `eval_goals_per_class` goals of every evaluation class with
 //! the deterministic policy from fresh unbiased resets, every one written to the trace in full,
 //! and the epoch's metrics with the curriculum state.
