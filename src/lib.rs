@@ -8,6 +8,7 @@ pub mod demo;
 pub mod eval;
 pub mod goals;
 pub mod nn;
+pub mod plots;
 pub mod replay;
 pub mod report;
 pub mod rng;
@@ -15,6 +16,7 @@ pub mod rollout;
 pub mod stats;
 pub mod trace;
 pub mod train;
+pub mod viz;
 pub mod world;
 
 /// Prints a line to stdout, for the binaries: a closed pipe (`| head`) ends the output quietly

@@ -7,10 +7,11 @@ use std::process::ExitCode;
 
 use autotelic::compare::{agent_name, compare, comparison_csv, render_comparison, RunOutcomes};
 use autotelic::eval::evaluate_episode;
+use autotelic::plots;
 use autotelic::replay::world_config;
 use autotelic::report::{render_text, summarise, write_report};
 use autotelic::say;
-use autotelic::trace::{read_trace_file, TraceError};
+use autotelic::trace::{TraceError, TraceReader};
 use clap::Parser;
 use rayon::prelude::*;
 
@@ -27,8 +28,10 @@ use rayon::prelude::*;
     every verified failed episode is given a kind (top-first-carry, knocked-off-table, never-grasped,\n\
     reached-then-undone, one-predicate-short, other) by rules on the replayed states, which the\n\
     summary prints.\n\n\
-    Writes <OUT>/summary.json and <OUT>/episodes.csv (default OUT: reports/<trace stem>). Given several\n\
-    traces, also compares the runs (reports/comparison/ by default): comparison.csv and comparison.json.\n\n\
+    Writes <OUT>/summary.json, <OUT>/episodes.csv and <OUT>/plots/ (success per epoch and class, the\n\
+    curriculum, failure counts; SVG and PNG) (default OUT: reports/<trace stem>). Given several traces,\n\
+    also compares the runs (reports/comparison/ by default): comparison.csv, comparison.json and plots/\n\
+    with mean +- std bands over seeds and a star where an agent differs from --reference (p < 0.05).\n\n\
     Exit codes:\n  0  every episode verified bit-exact, nothing lost\n  1  error: the file is missing, unreadable, not an autotelic trace, or of an unknown format version\n  2  usage error\n  3  divergence or data loss: a replay parted from the recording, the file was cut short\n     (the episodes before the cut are still verified and reported), a CRC failed, or a chunk\n     does not decompress (damaged bytes)"
 )]
 struct Cli {
@@ -101,6 +104,11 @@ fn main() -> ExitCode {
             .out
             .clone()
             .unwrap_or_else(|| PathBuf::from("reports").join("comparison"));
+        if let Err(e) = plots::write_charts(&dir.join("plots"), &plots::success_charts(&comparison))
+        {
+            eprintln!("autotelic-report: {e}");
+            worst = worst.max(1);
+        }
         let written = std::fs::create_dir_all(&dir)
             .and_then(|_| std::fs::write(dir.join("comparison.csv"), comparison_csv(&comparison)))
             .and_then(|_| {
@@ -137,37 +145,61 @@ fn verify(
         Ok(m) if m.is_dir() => return Err(fail(&"is a directory, not a trace file", 1)),
         Ok(_) => {}
     }
-    let trace = match read_trace_file(path) {
-        Ok(t) => t,
+    let reader = match TraceReader::open(path) {
+        Ok(r) => r,
         Err(e) if is_damage(&e) => return Err(fail(&e, 3)),
         Err(e) => return Err(fail(&e, 1)),
     };
-    let config = world_config(&trace.header).map_err(|e| fail(&e, 1))?;
+    let header = reader.header().clone();
+    let config = world_config(&header).map_err(|e| fail(&e, 1))?;
     let bar = if cli.quiet {
         indicatif::ProgressBar::hidden()
     } else {
-        indicatif::ProgressBar::new(trace.episodes.len() as u64)
+        indicatif::ProgressBar::new_spinner()
     };
     bar.set_style(
         indicatif::ProgressStyle::with_template(
-            "replaying {bar:40} {pos}/{len} episodes {elapsed}",
+            "replaying {spinner} {pos} episodes {elapsed} ({per_sec})",
         )
         .expect("template"),
     );
-    // Keeping every episode's trajectory costs about 1% of the replay, so each episode is
+    // The trace streams through in batches: memory holds one batch of decoded episodes (a few
+    // per thread) and one small outcome per episode, whatever the file's size. Each episode is
     // replayed once and a failure classified right away (its trajectory then dropped).
-    let outcomes: Vec<_> = pool.install(|| {
-        trace
-            .episodes
-            .par_iter()
-            .map(|ep| {
-                let o = evaluate_episode(&config, ep);
-                bar.inc(1);
-                o
-            })
-            .collect()
-    });
+    let batch_len = 4 * pool.current_num_threads().max(1);
+    let mut stream = reader.episodes();
+    let mut outcomes: Vec<(u64, _)> = Vec::new();
+    loop {
+        let mut batch = Vec::with_capacity(batch_len);
+        for item in stream.by_ref().take(batch_len) {
+            match item {
+                Ok(ep) => batch.push(ep),
+                Err(e) if is_damage(&e) => return Err(fail(&e, 3)),
+                Err(e) => return Err(fail(&e, 1)),
+            }
+        }
+        if batch.is_empty() {
+            break;
+        }
+        let done: Vec<_> = pool.install(|| {
+            batch
+                .par_iter()
+                .map(|ep| {
+                    let o = evaluate_episode(&config, ep);
+                    bar.inc(1);
+                    (ep.start.episode_id, o)
+                })
+                .collect()
+        });
+        outcomes.extend(done);
+    }
     bar.finish_and_clear();
+    // Episodes in the order of their ids (the stream yields them as they end).
+    outcomes.sort_by_key(|(id, _)| *id);
+    let outcomes: Vec<_> = outcomes.into_iter().map(|(_, o)| o).collect();
+    let integrity = stream.integrity().clone();
+    let loss = stream.loss().cloned();
+    let metrics = stream.metrics().to_vec();
     let file_bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
     let name = path
         .file_name()
@@ -176,9 +208,9 @@ fn verify(
     let summary = summarise(
         &name,
         file_bytes,
-        &trace.header,
-        &trace.integrity,
-        trace.loss.as_ref(),
+        &header,
+        &integrity,
+        loss.as_ref(),
         &outcomes,
     );
     say!("{}", render_text(&summary).trim_end());
@@ -200,9 +232,17 @@ fn verify(
     say!("wrote {}", out.join("summary.json").display());
     let run = RunOutcomes {
         trace: name,
-        agent: agent_name(&trace.header),
-        seed: trace.header.run_seed,
+        agent: agent_name(&header),
+        seed: header.run_seed,
         outcomes,
     };
+    // Plots of this run: success per epoch and class, the curriculum, the failures.
+    let mut charts = plots::success_charts(&compare(std::slice::from_ref(&run), ""));
+    charts.extend(plots::curriculum_charts(&metrics));
+    charts.extend(plots::failure_chart(&summary));
+    if let Err(e) = plots::write_charts(&out.join("plots"), &charts) {
+        eprintln!("autotelic-report: {e}");
+        return Err(1);
+    }
     Ok((if summary.all_verified { 0 } else { 3 }, run))
 }
