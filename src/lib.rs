@@ -5,6 +5,7 @@ pub mod agent;
 pub mod app;
 pub mod compare;
 pub mod demo;
+pub mod document;
 pub mod eval;
 pub mod goals;
 pub mod nn;

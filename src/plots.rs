@@ -219,8 +219,15 @@ pub fn failure_chart(s: &Summary) -> Option<(String, Chart)> {
     ))
 }
 
-/// Writes every chart as `dir/<stem>.svg` and `dir/<stem>.png`; returns the SVG paths.
-pub fn write_charts(dir: &Path, charts: &[(String, Chart)]) -> Result<Vec<PathBuf>, PlotError> {
+/// One written plot: its file stem under `plots/`, its title and its SVG text.
+pub struct Figure {
+    pub stem: String,
+    pub title: String,
+    pub svg: String,
+}
+
+/// Writes every chart as `dir/<stem>.svg` and `dir/<stem>.png`.
+pub fn write_charts(dir: &Path, charts: &[(String, Chart)]) -> Result<Vec<Figure>, PlotError> {
     std::fs::create_dir_all(dir).map_err(|source| PlotError::Io {
         path: dir.to_path_buf(),
         source,
@@ -237,7 +244,11 @@ pub fn write_charts(dir: &Path, charts: &[(String, Chart)]) -> Result<Vec<PathBu
                 source,
             })?;
         }
-        written.push(svg_path);
+        written.push(Figure {
+            stem: name.clone(),
+            title: chart.title().to_string(),
+            svg,
+        });
     }
     Ok(written)
 }

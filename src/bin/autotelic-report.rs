@@ -7,11 +7,11 @@ use std::process::ExitCode;
 
 use autotelic::compare::{agent_name, compare, comparison_csv, render_comparison, RunOutcomes};
 use autotelic::eval::evaluate_episode;
-use autotelic::plots;
 use autotelic::replay::world_config;
 use autotelic::report::{render_text, summarise, write_report};
 use autotelic::say;
 use autotelic::trace::{TraceError, TraceReader};
+use autotelic::{document, plots};
 use clap::Parser;
 use rayon::prelude::*;
 
@@ -240,9 +240,28 @@ fn verify(
     let mut charts = plots::success_charts(&compare(std::slice::from_ref(&run), ""));
     charts.extend(plots::curriculum_charts(&metrics));
     charts.extend(plots::failure_chart(&summary));
-    if let Err(e) = plots::write_charts(&out.join("plots"), &charts) {
-        eprintln!("autotelic-report: {e}");
-        return Err(1);
+    let figures = match plots::write_charts(&out.join("plots"), &charts) {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("autotelic-report: {e}");
+            return Err(1);
+        }
+    };
+    for (file, text) in [
+        (
+            "index.html",
+            document::html(&summary, &header.config_json, &figures),
+        ),
+        (
+            "report.md",
+            document::markdown(&summary, &header.config_json, &figures),
+        ),
+    ] {
+        if let Err(e) = std::fs::write(out.join(file), text) {
+            eprintln!("autotelic-report: {}: {e}", out.join(file).display());
+            return Err(1);
+        }
     }
+    say!("wrote {}", out.join("index.html").display());
     Ok((if summary.all_verified { 0 } else { 3 }, run))
 }

@@ -6,6 +6,7 @@
 //! `golden` the committed fixtures and cross-process determinism of `autotelic demo`.
 
 mod bad_input;
+mod document;
 mod failure;
 mod golden;
 mod helpers;

@@ -1,0 +1,38 @@
+//! The human-readable report: `index.html` is self-contained, `report.md` links the plots, and
+//! every plot exists as SVG and PNG.
+
+use crate::helpers::{report, TempDir};
+
+#[test]
+fn the_report_is_self_contained_html_markdown_and_plots() {
+    let dir = TempDir::new("document_s4");
+    let fixture =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/s4-top-first.mcap");
+    let run = report(
+        dir.path(),
+        &[fixture.to_str().unwrap(), "--out", "out", "--quiet"],
+    );
+    assert_eq!(run.code, 0, "{}", run.stdout);
+    let html = std::fs::read_to_string(dir.join("out/index.html")).unwrap();
+    assert!(html.contains("<svg"), "plots are inline");
+    assert!(html.contains("@font-face"), "the font is embedded");
+    for external in ["src=\"http", "href=\"http", "url(http", "<img"] {
+        assert!(!html.contains(external), "external resource {external}");
+    }
+    assert!(
+        html.contains("top-first-carry"),
+        "the failure cases are listed"
+    );
+    let md = std::fs::read_to_string(dir.join("out/report.md")).unwrap();
+    assert!(
+        md.contains("## Failure cases") && md.contains("| S4 | demo | 2 |"),
+        "{md}"
+    );
+    for stem in ["global-success", "class-s4", "failures"] {
+        for ext in ["svg", "png"] {
+            let p = dir.join(format!("out/plots/{stem}.{ext}"));
+            assert!(p.is_file(), "{} missing", p.display());
+        }
+        assert!(md.contains(&format!("plots/{stem}.png")));
+    }
+}
