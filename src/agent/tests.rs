@@ -433,3 +433,34 @@ fn bench_updates_per_second() {
         println!("sac_update_{} {ups:.1} updates/s", arch.name());
     }
 }
+
+#[test]
+fn tuned_entropy_moves_alpha_towards_the_target_entropy() {
+    // With the target far above the policy's entropy (-log pi), alpha must grow; far below,
+    // shrink. Fixed alpha never moves.
+    let d = Dims::default();
+    let mut rng = Rng::new(5);
+    let b = random_batch(d, 16, &mut rng);
+    let eps: Vec<f32> = (0..16 * DIM_ACT).map(|_| rng.normal_f32()).collect();
+    for (target, grows) in [(100.0, true), (-100.0, false)] {
+        let config = SacConfig {
+            tune_alpha: true,
+            target_entropy: target,
+            ..SacConfig::default()
+        };
+        let mut sac = AnySac::new(Arch::Flat, d, config, 1);
+        let before = sac.alpha();
+        for _ in 0..5 {
+            sac.update(&b.view(), &eps, &eps);
+        }
+        let after = sac.alpha();
+        assert_eq!(
+            after > before,
+            grows,
+            "target {target}: alpha {before} -> {after}"
+        );
+    }
+    let mut fixed = AnySac::new(Arch::Flat, d, SacConfig::default(), 1);
+    fixed.update(&b.view(), &eps, &eps);
+    assert_eq!(fixed.alpha(), 0.2);
+}

@@ -647,12 +647,14 @@ impl autotelic::train::session::Progress for TrainBar {
         self.bar.set_message(msg.clone());
         if self.quiet {
             say!(
-                "epoch {} SR {} critic {:.4} policy {:.4} alpha {:.3}",
+                "epoch {} SR {} critic {:.4} policy {:.4} alpha {:.3} | {:.0} rollout steps/s, {:.2} updates/s",
                 r.epoch,
                 self.last,
                 r.critic_loss,
                 r.policy_loss,
-                r.alpha
+                r.alpha,
+                r.env_steps_per_sec,
+                r.updates_per_sec
             );
         }
     }
