@@ -5,6 +5,7 @@ pub mod agent;
 pub mod app;
 pub mod compare;
 pub mod demo;
+pub mod diagnose;
 pub mod document;
 pub mod eval;
 pub mod goals;

@@ -32,6 +32,7 @@ use rayon::prelude::*;
     curriculum, failure counts; SVG and PNG) (default OUT: reports/<trace stem>). Given several traces,\n\
     also compares the runs (reports/comparison/ by default): comparison.csv, comparison.json and plots/\n\
     with mean +- std bands over seeds and a star where an agent differs from --reference (p < 0.05).\n\n\
+    `autotelic-report diagnose TRACE...` finds the seeds that part from the others (see its --help).\n\n\
     Exit codes:\n  0  every episode verified bit-exact, nothing lost\n  1  error: the file is missing, unreadable, not an autotelic trace, or of an unknown format version\n  2  usage error\n  3  divergence or data loss: a replay parted from the recording, the file was cut short\n     (the episodes before the cut are still verified and reported), a CRC failed, or a chunk\n     does not decompress (damaged bytes)"
 )]
 struct Cli {
@@ -65,7 +66,99 @@ fn is_damage(e: &TraceError) -> bool {
     )
 }
 
+/// `autotelic-report diagnose TRACE...`.
+#[derive(Parser)]
+#[command(
+    name = "autotelic-report diagnose",
+    about = "Find the seeds whose success curves fall outside the others', and where they part.",
+    long_about = "Find the seeds whose success curves fall outside the others', and where they part.\n\n\
+    Verifies every trace (as autotelic-report does, writing each trace's report), groups the runs by\n\
+    agent, and for every agent with at least 3 seeds finds each seed that parts from the others: the\n\
+    first evaluation epoch from which its last-step success in some class stays outside the other\n\
+    seeds' (|x - mean| >= max(0.25, 2 std), two evaluations running), the classes, its first failed\n\
+    episodes there with their failure kinds, the other seeds' failure kinds, and a succeeding episode\n\
+    of another seed to set beside it. Writes OUT/diagnosis.json and OUT/diagnosis.txt (default OUT:\n\
+    reports/diagnosis). Exit codes as autotelic-report."
+)]
+struct DiagnoseCli {
+    #[arg(required = true)]
+    traces: Vec<PathBuf>,
+    /// Directory for diagnosis.json and diagnosis.txt.
+    #[arg(long, default_value = "reports/diagnosis")]
+    out: PathBuf,
+    /// Episodes replayed in parallel (default: all cores).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn diagnose_main() -> ExitCode {
+    let args = std::env::args_os().skip(1).collect::<Vec<_>>();
+    let dcli = match DiagnoseCli::try_parse_from(
+        std::iter::once(std::ffi::OsString::from("autotelic-report diagnose"))
+            .chain(args.into_iter().skip(1)),
+    ) {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    let cli = Cli {
+        traces: dcli.traces.clone(),
+        out: None,
+        reference: "gn".into(),
+        jobs: dcli.jobs,
+        quiet: dcli.quiet,
+    };
+    let pool = match rayon::ThreadPoolBuilder::new()
+        .num_threads(cli.jobs.unwrap_or(0))
+        .build()
+    {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("autotelic-report: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let mut worst = 0u8;
+    let mut runs = Vec::new();
+    for path in &cli.traces {
+        match verify(path, None, &cli, &pool) {
+            Ok((code, run)) => {
+                worst = worst.max(code);
+                runs.push(run);
+            }
+            Err(code) => worst = worst.max(code),
+        }
+    }
+    let d = autotelic::diagnose::diagnose(&runs);
+    let text = autotelic::diagnose::render(&d);
+    say!("{}", text.trim_end());
+    let dir = &dcli.out;
+    let written = std::fs::create_dir_all(dir)
+        .and_then(|_| std::fs::write(dir.join("diagnosis.txt"), &text))
+        .and_then(|_| {
+            let json = serde_json::to_string_pretty(&d).map_err(std::io::Error::other)?;
+            std::fs::write(dir.join("diagnosis.json"), json + "\n")
+        });
+    match written {
+        Ok(()) => say!("wrote {}", dir.join("diagnosis.json").display()),
+        Err(e) => {
+            eprintln!("autotelic-report: {}: {e}", dir.display());
+            worst = worst.max(1);
+        }
+    }
+    ExitCode::from(worst)
+}
+
 fn main() -> ExitCode {
+    if std::env::args_os().nth(1).is_some_and(|a| a == "diagnose") {
+        return diagnose_main();
+    }
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
