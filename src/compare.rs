@@ -210,6 +210,169 @@ pub fn render_comparison(c: &Comparison) -> String {
     out
 }
 
+/// One row of the paper's transfer tables: an agent's success on a scenario's held-out test
+/// classes at its last evaluated epoch, mean +- std over seeds.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TransferRow {
+    /// The agent without its scenario suffix ("S-GN").
+    pub agent: String,
+    /// The paper's scenario number, 1..=3.
+    pub scenario: u8,
+    pub epoch: u32,
+    /// Scenario global SR: per seed, the mean of the test classes' rates; then over seeds.
+    pub global_mean: f64,
+    pub global_std: f64,
+    /// (class, mean, std) per test class.
+    pub classes: Vec<(String, f64, f64)>,
+    pub seeds: usize,
+}
+
+/// The transfer tables (the paper's Tables 2 and 3) of every transfer agent in `runs`: agents
+/// named "<agent>/combinations" give scenario 1, "<agent>/pyramids-and-stacks" scenarios 2
+/// and 3 (the same runs).
+pub fn transfer_rows(runs: &[RunOutcomes]) -> Vec<TransferRow> {
+    use crate::goals::paper_test_classes;
+    use crate::goals::TransferScenario;
+    let mut out = Vec::new();
+    let mut by_agent: BTreeMap<&str, Vec<&RunOutcomes>> = BTreeMap::new();
+    for r in runs {
+        by_agent.entry(&r.agent).or_default().push(r);
+    }
+    for (agent, group) in by_agent {
+        let Some((base, scenario)) = agent.split_once('/') else {
+            continue;
+        };
+        let scenario = match scenario {
+            "combinations" => TransferScenario::Combinations,
+            "pyramids-and-stacks" => TransferScenario::PyramidsAndStacks,
+            _ => continue,
+        };
+        let rates: Vec<BTreeMap<(u32, String), f64>> =
+            group.iter().map(|r| class_rates(r)).collect();
+        let Some(epoch) = rates
+            .iter()
+            .filter_map(|r| r.keys().map(|(e, _)| *e).max())
+            .min()
+        else {
+            continue;
+        };
+        for &number in scenario.paper_scenarios() {
+            let classes: Vec<&str> = paper_test_classes(number)
+                .iter()
+                .map(|c| c.name())
+                .collect();
+            let per_seed: Vec<Vec<f64>> = rates
+                .iter()
+                .map(|r| {
+                    classes
+                        .iter()
+                        .filter_map(|c| r.get(&(epoch, c.to_string())).copied())
+                        .collect()
+                })
+                .filter(|v: &Vec<f64>| v.len() == classes.len())
+                .collect();
+            if per_seed.is_empty() {
+                continue;
+            }
+            let globals: Vec<f64> = per_seed
+                .iter()
+                .map(|v| v.iter().sum::<f64>() / v.len() as f64)
+                .collect();
+            let (global_mean, global_std) = mean_std(&globals);
+            let class_stats = classes
+                .iter()
+                .enumerate()
+                .map(|(k, c)| {
+                    let v: Vec<f64> = per_seed.iter().map(|s| s[k]).collect();
+                    let (m, sd) = mean_std(&v);
+                    (c.to_string(), m, sd)
+                })
+                .collect();
+            out.push(TransferRow {
+                agent: base.to_string(),
+                scenario: number,
+                epoch,
+                global_mean,
+                global_std,
+                classes: class_stats,
+                seeds: per_seed.len(),
+            });
+        }
+    }
+    out.sort_by(|a, b| (a.scenario, &a.agent).cmp(&(b.scenario, &b.agent)));
+    out
+}
+
+/// The transfer tables as Markdown: Table 2 (scenario global SR per agent) and Table 3 (per
+/// class).
+pub fn render_transfer(rows: &[TransferRow]) -> String {
+    let mut out = String::new();
+    if rows.is_empty() {
+        return out;
+    }
+    let mut agents: Vec<&str> = rows.iter().map(|r| r.agent.as_str()).collect();
+    agents.sort();
+    agents.dedup();
+    let cell = |agent: &str, scenario: u8| {
+        rows.iter()
+            .find(|r| r.agent == agent && r.scenario == scenario)
+            .map(|r| {
+                format!(
+                    "{:.2} +- {:.2} ({} seeds, epoch {})",
+                    r.global_mean, r.global_std, r.seeds, r.epoch
+                )
+            })
+            .unwrap_or_else(|| "-".into())
+    };
+    let _ = writeln!(
+        out,
+        "Transfer, global success rate of the held-out test classes:\n"
+    );
+    let _ = writeln!(
+        out,
+        "| agent | scenario 1 | scenario 2 | scenario 3 |\n| --- | --- | --- | --- |"
+    );
+    for a in &agents {
+        let _ = writeln!(
+            out,
+            "| {a} | {} | {} | {} |",
+            cell(a, 1),
+            cell(a, 2),
+            cell(a, 3)
+        );
+    }
+    let _ = writeln!(out, "\nTransfer, per class:\n");
+    let _ = write!(out, "| class |");
+    for a in &agents {
+        let _ = write!(out, " {a} |");
+    }
+    let _ = writeln!(out, "\n|{}", " --- |".repeat(agents.len() + 1));
+    for number in 1..=3u8 {
+        let mut classes: Vec<&str> = Vec::new();
+        for r in rows.iter().filter(|r| r.scenario == number) {
+            for (c, _, _) in &r.classes {
+                if !classes.contains(&c.as_str()) {
+                    classes.push(c);
+                }
+            }
+        }
+        for c in classes {
+            let _ = write!(out, "| {number}: {c} |");
+            for a in &agents {
+                let v = rows
+                    .iter()
+                    .find(|r| &r.agent == a && r.scenario == number)
+                    .and_then(|r| r.classes.iter().find(|(k, _, _)| k == c))
+                    .map(|(_, m, s)| format!("{m:.2} +- {s:.2}"))
+                    .unwrap_or_else(|| "-".into());
+                let _ = write!(out, " {v} |");
+            }
+            out.push('\n');
+        }
+    }
+    out
+}
+
 /// CSV of the class cells and the global rows.
 pub fn comparison_csv(c: &Comparison) -> String {
     let mut out = String::from("agent,epoch,class,mean,std,seeds,welch_t,welch_dof,welch_p,star\n");
@@ -310,6 +473,44 @@ mod tests {
             .is_none());
         let text = render_comparison(&c);
         assert!(text.contains("S-DS") && text.contains(" *"), "{text}");
+    }
+
+    #[test]
+    fn transfer_tables_average_the_held_out_classes_per_seed() {
+        let held = |agent: &str, seed: u64, rate: [usize; 3]| {
+            let mut outcomes = Vec::new();
+            for (class, r) in ["P3", "P3&S2", "S3"].iter().zip(rate) {
+                for k in 0..4 {
+                    outcomes.push(outcome(4, class, k < r));
+                }
+            }
+            RunOutcomes {
+                trace: format!("{agent}{seed}"),
+                agent: agent.into(),
+                seed,
+                outcomes,
+            }
+        };
+        let runs = vec![
+            held("S-GN/pyramids-and-stacks", 0, [4, 2, 1]),
+            held("S-GN/pyramids-and-stacks", 1, [2, 2, 3]),
+            held("S-GN", 0, [4, 4, 4]),
+        ];
+        let rows = transfer_rows(&runs);
+        assert_eq!(rows.len(), 2, "scenarios 2 and 3 from one run: {rows:?}");
+        let s2 = &rows[0];
+        assert_eq!(
+            (s2.agent.as_str(), s2.scenario, s2.epoch, s2.seeds),
+            ("S-GN", 2, 4, 2)
+        );
+        // Seed 0: (1.0 + 0.5) / 2 = 0.75; seed 1: (0.5 + 0.5) / 2 = 0.5.
+        assert!((s2.global_mean - 0.625).abs() < 1e-12);
+        let s3 = &rows[1];
+        assert_eq!(s3.scenario, 3);
+        assert!((s3.global_mean - 0.5).abs() < 1e-12, "S3: 0.25 and 0.75");
+        let text = render_transfer(&rows);
+        assert!(text.contains("| S-GN | - | 0.62 +- 0.18"), "{text}");
+        assert!(text.contains("| 3: S3 | 0.50 +- 0.35 |"), "{text}");
     }
 
     #[test]

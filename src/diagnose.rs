@@ -314,7 +314,10 @@ mod tests {
         assert_eq!(p.classes[0].class, "C1");
         assert_eq!(p.cases.len(), 4);
         assert_eq!(p.cases[0].kind, "never-grasped");
-        assert_eq!(p.contrast.as_ref().map(|c| c.0.as_str()), Some("seed0.mcap"));
+        assert_eq!(
+            p.contrast.as_ref().map(|c| c.0.as_str()),
+            Some("seed0.mcap")
+        );
     }
 
     #[test]

@@ -177,6 +177,42 @@ pub fn curriculum_charts(metrics: &[EpochMetrics]) -> Vec<(String, Chart)> {
     out
 }
 
+/// The transfer table as a chart: scenario global success per agent, std as error bars.
+pub fn transfer_chart(rows: &[crate::compare::TransferRow]) -> Option<(String, Chart)> {
+    if rows.is_empty() {
+        return None;
+    }
+    let mut agents: Vec<&str> = rows.iter().map(|r| r.agent.as_str()).collect();
+    agents.sort();
+    agents.dedup();
+    let series = agents
+        .iter()
+        .map(|a| {
+            let (mut v, mut e) = (Vec::new(), Vec::new());
+            for number in 1..=3u8 {
+                let r = rows.iter().find(|r| &r.agent == a && r.scenario == number);
+                v.push(r.map_or(0.0, |r| r.global_mean));
+                e.push(r.map_or(0.0, |r| r.global_std));
+            }
+            (a.to_string(), v, e)
+        })
+        .collect();
+    Some((
+        "transfer".into(),
+        Chart::Bars(BarChart {
+            title: "Transfer: success on the held-out test classes".into(),
+            y_label: "global success rate".into(),
+            categories: vec![
+                "1: combinations".into(),
+                "2: pyramids".into(),
+                "3: stacks of 3".into(),
+            ],
+            series,
+            y_range: Some((0.0, 1.0)),
+        }),
+    ))
+}
+
 /// Failed episodes per class and kind.
 pub fn failure_chart(s: &Summary) -> Option<(String, Chart)> {
     let classes: Vec<_> = s

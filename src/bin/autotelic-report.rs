@@ -5,7 +5,10 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use autotelic::compare::{agent_name, compare, comparison_csv, render_comparison, RunOutcomes};
+use autotelic::compare::{
+    agent_name, compare, comparison_csv, render_comparison, render_transfer, transfer_rows,
+    RunOutcomes,
+};
 use autotelic::eval::evaluate_episode;
 use autotelic::replay::world_config;
 use autotelic::report::{render_text, summarise, write_report};
@@ -197,10 +200,22 @@ fn main() -> ExitCode {
             .out
             .clone()
             .unwrap_or_else(|| PathBuf::from("reports").join("comparison"));
-        if let Err(e) = plots::write_charts(&dir.join("plots"), &plots::success_charts(&comparison))
-        {
+        let transfer = transfer_rows(&runs);
+        let mut charts = plots::success_charts(&comparison);
+        charts.extend(plots::transfer_chart(&transfer));
+        if let Err(e) = plots::write_charts(&dir.join("plots"), &charts) {
             eprintln!("autotelic-report: {e}");
             worst = worst.max(1);
+        }
+        if !transfer.is_empty() {
+            let text = render_transfer(&transfer);
+            say!("{}", text.trim_end());
+            if let Err(e) = std::fs::create_dir_all(&dir)
+                .and_then(|_| std::fs::write(dir.join("transfer.md"), &text))
+            {
+                eprintln!("autotelic-report: {}: {e}", dir.display());
+                worst = worst.max(1);
+            }
         }
         let written = std::fs::create_dir_all(&dir)
             .and_then(|_| std::fs::write(dir.join("comparison.csv"), comparison_csv(&comparison)))
