@@ -6,7 +6,7 @@
 use std::fmt::Write as _;
 
 use crate::plots::Figure;
-use crate::report::Summary;
+use crate::report::{EpochClassRow, Summary};
 
 /// At most this many failed episodes are listed one by one (all are in episodes.csv).
 pub const MAX_LISTED_FAILURES: usize = 200;
@@ -92,7 +92,12 @@ fn verification_lines(s: &Summary) -> Vec<String> {
 }
 
 /// `report.md`.
-pub fn markdown(s: &Summary, config_json: &str, figures: &[Figure]) -> String {
+pub fn markdown(
+    s: &Summary,
+    epochs: &[EpochClassRow],
+    config_json: &str,
+    figures: &[Figure],
+) -> String {
     let mut m = String::new();
     let _ = writeln!(m, "# Report: {}\n", s.trace);
     let _ = writeln!(m, "## What was run\n");
@@ -126,6 +131,14 @@ pub fn markdown(s: &Summary, config_json: &str, figures: &[Figure]) -> String {
     let _ = writeln!(m, "|{}", " --- |".repeat(CLASS_HEAD.len()));
     for row in class_rows(s) {
         let _ = writeln!(m, "| {} |", row.join(" | "));
+    }
+    if let Some((head, body)) = epoch_grid(epochs) {
+        let _ = writeln!(m, "\n## Success per evaluation epoch (replayed)\n");
+        let _ = writeln!(m, "| {} |", head.join(" | "));
+        let _ = writeln!(m, "|{}", " --- |".repeat(head.len()));
+        for row in body {
+            let _ = writeln!(m, "| {} |", row.join(" | "));
+        }
     }
     let _ = writeln!(m, "\n## Plots\n");
     for f in figures {
@@ -167,6 +180,45 @@ fn failures_md(m: &mut String, s: &Summary) {
     }
 }
 
+/// The per-epoch table: one row per evaluation epoch, global last-step and ever, then each
+/// class's last-step success; empty with fewer than two epochs.
+fn epoch_grid(rows: &[EpochClassRow]) -> Option<(Vec<String>, Vec<Vec<String>>)> {
+    let mut classes: Vec<&str> = Vec::new();
+    let mut epochs: Vec<u32> = Vec::new();
+    for r in rows {
+        if r.class != "global" && !classes.contains(&r.class.as_str()) {
+            classes.push(&r.class);
+        }
+        if !epochs.contains(&r.epoch) {
+            epochs.push(r.epoch);
+        }
+    }
+    if epochs.len() < 2 {
+        return None;
+    }
+    let mut head = vec![
+        "epoch".to_string(),
+        "global (last step)".into(),
+        "global (ever)".into(),
+    ];
+    head.extend(classes.iter().map(|c| c.to_string()));
+    let body = epochs
+        .iter()
+        .map(|&e| {
+            let find = |c: &str| rows.iter().find(|r| r.epoch == e && r.class == c);
+            let mut row = vec![e.to_string()];
+            let g = find("global");
+            row.push(g.map_or("-".into(), |g| pct(g.success_last_step)));
+            row.push(g.map_or("-".into(), |g| pct(g.success_ever)));
+            for c in &classes {
+                row.push(find(c).map_or("-".into(), |r| pct(r.success_last_step)));
+            }
+            row
+        })
+        .collect();
+    Some((head, body))
+}
+
 fn pretty(json: &str) -> String {
     serde_json::from_str::<serde_json::Value>(json)
         .and_then(|v| serde_json::to_string_pretty(&v))
@@ -174,7 +226,12 @@ fn pretty(json: &str) -> String {
 }
 
 /// `index.html`: one file, no external resources.
-pub fn html(s: &Summary, config_json: &str, figures: &[Figure]) -> String {
+pub fn html(
+    s: &Summary,
+    epochs: &[EpochClassRow],
+    config_json: &str,
+    figures: &[Figure],
+) -> String {
     let mut h = String::new();
     let _ = write!(
         h,
@@ -247,7 +304,26 @@ pub fn html(s: &Summary, config_json: &str, figures: &[Figure]) -> String {
         }
         let _ = writeln!(h, "</tr>");
     }
-    let _ = writeln!(h, "</table><h2>Plots</h2>");
+    let _ = writeln!(h, "</table>");
+    if let Some((head, body)) = epoch_grid(epochs) {
+        let _ = writeln!(
+            h,
+            "<h2>Success per evaluation epoch (replayed)</h2><table><tr>"
+        );
+        for c in &head {
+            let _ = write!(h, "<th>{}</th>", esc(c));
+        }
+        let _ = writeln!(h, "</tr>");
+        for row in body {
+            let _ = write!(h, "<tr>");
+            for cell in row {
+                let _ = write!(h, "<td>{}</td>", esc(&cell));
+            }
+            let _ = writeln!(h, "</tr>");
+        }
+        let _ = writeln!(h, "</table>");
+    }
+    let _ = writeln!(h, "<h2>Plots</h2>");
     for f in figures {
         // Inline SVG: drop the XML prolog if any.
         let svg = f.svg.trim_start_matches(|c| c != '<');

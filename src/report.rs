@@ -399,7 +399,100 @@ fn csv_field(s: &str) -> String {
     }
 }
 
-/// Writes `summary.json` and `episodes.csv` into `dir` (created if needed).
+/// Success of one class (or "global": the mean of the class rates) at one evaluation epoch,
+/// replayed and recorded.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EpochClassRow {
+    pub epoch: u32,
+    pub class: String,
+    pub episodes: usize,
+    pub success_last_step: f64,
+    pub success_ever: f64,
+    /// From the end records.
+    pub recorded_success_last_step: f64,
+    /// Episodes whose recorded and replayed last-step success disagree.
+    pub disagreements: usize,
+}
+
+/// Per evaluation epoch (evaluation and demonstration episodes that verified), per class and
+/// global, in epoch then class order.
+pub fn epoch_table(outcomes: &[EpisodeOutcome]) -> Vec<EpochClassRow> {
+    // (epoch, class) -> (n, last, ever, recorded, disagreements)
+    let mut t: std::collections::BTreeMap<(u32, String), [usize; 5]> = Default::default();
+    for o in outcomes {
+        let v = &o.verdict;
+        if !(v.verified() && (v.phase == "eval" || v.phase == "demo")) || v.goal_class.is_empty() {
+            continue;
+        }
+        let e = t.entry((v.epoch, v.goal_class.clone())).or_default();
+        let recorded = v.recorded_success_last_step.unwrap_or(false);
+        e[0] += 1;
+        e[1] += v.success_last_step as usize;
+        e[2] += v.success_ever as usize;
+        e[3] += recorded as usize;
+        e[4] += (recorded != v.success_last_step) as usize;
+    }
+    let mut rows: Vec<EpochClassRow> = Vec::new();
+    let mut epoch_rows: Vec<EpochClassRow> = Vec::new();
+    let flush = |epoch_rows: &mut Vec<EpochClassRow>, rows: &mut Vec<EpochClassRow>| {
+        if epoch_rows.is_empty() {
+            return;
+        }
+        let k = epoch_rows.len() as f64;
+        let mean = |f: fn(&EpochClassRow) -> f64| epoch_rows.iter().map(f).sum::<f64>() / k;
+        let global = EpochClassRow {
+            epoch: epoch_rows[0].epoch,
+            class: "global".into(),
+            episodes: epoch_rows.iter().map(|r| r.episodes).sum(),
+            success_last_step: mean(|r| r.success_last_step),
+            success_ever: mean(|r| r.success_ever),
+            recorded_success_last_step: mean(|r| r.recorded_success_last_step),
+            disagreements: epoch_rows.iter().map(|r| r.disagreements).sum(),
+        };
+        rows.append(epoch_rows);
+        rows.push(global);
+    };
+    for ((epoch, class), [n, last, ever, rec, dis]) in t {
+        if epoch_rows.first().is_some_and(|r| r.epoch != epoch) {
+            flush(&mut epoch_rows, &mut rows);
+        }
+        let f = n as f64;
+        epoch_rows.push(EpochClassRow {
+            epoch,
+            class,
+            episodes: n,
+            success_last_step: last as f64 / f,
+            success_ever: ever as f64 / f,
+            recorded_success_last_step: rec as f64 / f,
+            disagreements: dis,
+        });
+    }
+    flush(&mut epoch_rows, &mut rows);
+    rows
+}
+
+/// [`epoch_table`] as CSV.
+pub fn epoch_table_csv(rows: &[EpochClassRow]) -> String {
+    let mut s = String::from(
+        "epoch,class,episodes,success_last_step,success_ever,recorded_success_last_step,disagreements\n",
+    );
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{}",
+            r.epoch,
+            r.class,
+            r.episodes,
+            r.success_last_step,
+            r.success_ever,
+            r.recorded_success_last_step,
+            r.disagreements
+        );
+    }
+    s
+}
+
+/// Writes `summary.json`, `episodes.csv` and `epochs.csv` into `dir` (created if needed).
 pub fn write_report(
     dir: &Path,
     summary: &Summary,
@@ -409,5 +502,9 @@ pub fn write_report(
     let json = serde_json::to_string_pretty(summary).map_err(std::io::Error::other)?;
     std::fs::write(dir.join("summary.json"), json + "\n")?;
     std::fs::write(dir.join("episodes.csv"), episodes_csv(outcomes))?;
+    std::fs::write(
+        dir.join("epochs.csv"),
+        epoch_table_csv(&epoch_table(outcomes)),
+    )?;
     Ok(())
 }

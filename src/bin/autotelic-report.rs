@@ -348,6 +348,7 @@ fn verify(
     let mut charts = plots::success_charts(&compare(std::slice::from_ref(&run), ""));
     charts.extend(plots::curriculum_charts(&metrics));
     charts.extend(plots::failure_chart(&summary));
+    let epochs = autotelic::report::epoch_table(&run.outcomes);
     let figures = match plots::write_charts(&out.join("plots"), &charts) {
         Ok(f) => f,
         Err(e) => {
@@ -358,11 +359,11 @@ fn verify(
     for (file, text) in [
         (
             "index.html",
-            document::html(&summary, &header.config_json, &figures),
+            document::html(&summary, &epochs, &header.config_json, &figures),
         ),
         (
             "report.md",
-            document::markdown(&summary, &header.config_json, &figures),
+            document::markdown(&summary, &epochs, &header.config_json, &figures),
         ),
     ] {
         if let Err(e) = std::fs::write(out.join(file), text) {
