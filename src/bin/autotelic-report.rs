@@ -141,21 +141,34 @@ fn diagnose_main() -> ExitCode {
     let d = autotelic::diagnose::diagnose(&runs);
     let text = autotelic::diagnose::render(&d);
     say!("{}", text.trim_end());
-    let dir = &dcli.out;
-    let written = std::fs::create_dir_all(dir)
-        .and_then(|_| std::fs::write(dir.join("diagnosis.txt"), &text))
-        .and_then(|_| {
-            let json = serde_json::to_string_pretty(&d).map_err(std::io::Error::other)?;
-            std::fs::write(dir.join("diagnosis.json"), json + "\n")
-        });
+    let json = serde_json::to_string_pretty(&d).expect("a diagnosis serialises") + "\n";
+    worst = worst.max(write_files(
+        &dcli.out,
+        &[("diagnosis.txt", text), ("diagnosis.json", json)],
+    ));
+    ExitCode::from(worst)
+}
+
+/// Writes each (file name, contents) into `dir` (created if needed) and says the last one;
+/// on failure prints the error and returns exit code 1, else 0.
+fn write_files(dir: &std::path::Path, files: &[(&str, String)]) -> u8 {
+    let written = std::fs::create_dir_all(dir).and_then(|_| {
+        files
+            .iter()
+            .try_for_each(|(name, text)| std::fs::write(dir.join(name), text))
+    });
     match written {
-        Ok(()) => say!("wrote {}", dir.join("diagnosis.json").display()),
+        Ok(()) => {
+            if let Some((name, _)) = files.last() {
+                say!("wrote {}", dir.join(name).display());
+            }
+            0
+        }
         Err(e) => {
             eprintln!("autotelic-report: {}: {e}", dir.display());
-            worst = worst.max(1);
+            1
         }
     }
-    ExitCode::from(worst)
 }
 
 fn main() -> ExitCode {
@@ -207,30 +220,15 @@ fn main() -> ExitCode {
             eprintln!("autotelic-report: {e}");
             worst = worst.max(1);
         }
+        let json = serde_json::to_string_pretty(&comparison).expect("a comparison serialises");
+        let mut files = vec![("comparison.json", json + "\n")];
         if !transfer.is_empty() {
             let text = render_transfer(&transfer);
             say!("{}", text.trim_end());
-            if let Err(e) = std::fs::create_dir_all(&dir)
-                .and_then(|_| std::fs::write(dir.join("transfer.md"), &text))
-            {
-                eprintln!("autotelic-report: {}: {e}", dir.display());
-                worst = worst.max(1);
-            }
+            files.push(("transfer.md", text));
         }
-        let written = std::fs::create_dir_all(&dir)
-            .and_then(|_| std::fs::write(dir.join("comparison.csv"), comparison_csv(&comparison)))
-            .and_then(|_| {
-                let json =
-                    serde_json::to_string_pretty(&comparison).map_err(std::io::Error::other)?;
-                std::fs::write(dir.join("comparison.json"), json + "\n")
-            });
-        match written {
-            Ok(()) => say!("wrote {}", dir.join("comparison.csv").display()),
-            Err(e) => {
-                eprintln!("autotelic-report: {}: {e}", dir.display());
-                worst = worst.max(1);
-            }
-        }
+        files.push(("comparison.csv", comparison_csv(&comparison)));
+        worst = worst.max(write_files(&dir, &files));
     }
     ExitCode::from(worst)
 }
