@@ -74,6 +74,7 @@ pub fn success_charts(c: &Comparison) -> Vec<(String, Chart)> {
             classes.push(cell.class.clone());
         }
     }
+    classes.sort_by_key(|c| (crate::goals::class_order(c), c.clone()));
     for class in classes {
         let series = agents
             .iter()

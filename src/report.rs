@@ -438,6 +438,7 @@ pub fn epoch_table(outcomes: &[EpisodeOutcome]) -> Vec<EpochClassRow> {
         if epoch_rows.is_empty() {
             return;
         }
+        epoch_rows.sort_by_key(|r| (crate::goals::class_order(&r.class), r.class.clone()));
         let k = epoch_rows.len() as f64;
         let mean = |f: fn(&EpochClassRow) -> f64| epoch_rows.iter().map(f).sum::<f64>() / k;
         let global = EpochClassRow {

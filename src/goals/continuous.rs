@@ -43,6 +43,18 @@ pub fn continuous_class_name(k: usize) -> Option<&'static str> {
     CONTINUOUS_CLASS_NAMES.get(k).copied()
 }
 
+/// Where a class name sorts in tables: the semantic classes in the paper's order, then the
+/// continuous ones, then any other name (alphabetically, by the caller's tie-break).
+pub fn class_order(name: &str) -> usize {
+    if let Some(c) = super::SemanticClass::from_name(name) {
+        return c.index();
+    }
+    match CONTINUOUS_CLASS_NAMES.iter().position(|&n| n == name) {
+        Some(k) => 100 + k,
+        None => 1000,
+    }
+}
+
 fn xy_distance(a: [f32; 2], b: [f32; 2]) -> f32 {
     let (dx, dy) = (a[0] - b[0], a[1] - b[1]);
     (dx * dx + dy * dy).sqrt()
