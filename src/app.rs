@@ -256,18 +256,19 @@ pub fn bench_replay(path: &Path) -> Result<(f64, u64), AppError> {
 }
 
 /// Last-step success rate per evaluation class of a policy drawing uniform random actions: the
-/// floor a learning curve is read against.
+/// floor a learning curve is read against; with the mean reward at the last step.
 pub fn random_policy_success(
     config: &WorldConfig,
     goals_per_class: usize,
     seed: u64,
-) -> Result<Vec<(String, f64)>, AppError> {
+) -> Result<Vec<(String, f64, f64)>, AppError> {
     let layout = GoalLayout::new(config.n_blocks)?;
     let mut out = Vec::new();
     let mut episode_id = 0u64;
     for class in goals::classes_for(config.n_blocks) {
         let mut rng = Rng::derive(seed, "goals", class.index() as u64);
         let mut successes = 0usize;
+        let mut reward = 0.0f64;
         for goal in goals::sample_class(layout, class, &mut rng, goals_per_class) {
             let spec = EpisodeSpec {
                 episode_id,
@@ -286,12 +287,15 @@ pub fn random_policy_success(
             let mut sink = crate::rollout::Recorded::default();
             successes +=
                 run_episode(config, &spec, &mut policy, &mut sink)?.success_last_step as usize;
+            reward += sink
+                .steps
+                .last()
+                .and_then(|s| s.reward)
+                .map_or(0.0, f64::from);
             episode_id += 1;
         }
-        out.push((
-            class.name().to_string(),
-            successes as f64 / goals_per_class.max(1) as f64,
-        ));
+        let n = goals_per_class.max(1) as f64;
+        out.push((class.name().to_string(), successes as f64 / n, reward / n));
     }
     Ok(out)
 }

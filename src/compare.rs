@@ -373,30 +373,6 @@ pub fn render_transfer(rows: &[TransferRow]) -> String {
     out
 }
 
-/// CSV of the class cells and the global rows.
-pub fn comparison_csv(c: &Comparison) -> String {
-    let mut out = String::from("agent,epoch,class,mean,std,seeds,welch_t,welch_dof,welch_p,star\n");
-    for g in &c.global {
-        let (t, d, p) = g
-            .welch_vs_reference
-            .map(|w| (w.t.to_string(), w.dof.to_string(), w.p.to_string()))
-            .unwrap_or_default();
-        let _ = writeln!(
-            out,
-            "{},{},global,{},{},{},{t},{d},{p},{}",
-            g.agent, g.epoch, g.mean, g.std, g.seeds, g.star
-        );
-    }
-    for cell in &c.classes {
-        let _ = writeln!(
-            out,
-            "{},{},{},{},{},{},,,,",
-            cell.agent, cell.epoch, cell.class, cell.mean, cell.std, cell.seeds
-        );
-    }
-    out
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

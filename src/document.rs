@@ -200,6 +200,7 @@ fn epoch_grid(rows: &[EpochClassRow]) -> Option<(Vec<String>, Vec<Vec<String>>)>
         "epoch".to_string(),
         "global (last step)".into(),
         "global (ever)".into(),
+        "final reward".into(),
     ];
     head.extend(classes.iter().map(|c| c.to_string()));
     let body = epochs
@@ -210,6 +211,7 @@ fn epoch_grid(rows: &[EpochClassRow]) -> Option<(Vec<String>, Vec<Vec<String>>)>
             let g = find("global");
             row.push(g.map_or("-".into(), |g| pct(g.success_last_step)));
             row.push(g.map_or("-".into(), |g| pct(g.success_ever)));
+            row.push(g.map_or("-".into(), |g| format!("{:.2}", g.final_reward)));
             for c in &classes {
                 row.push(find(c).map_or("-".into(), |r| pct(r.success_last_step)));
             }

@@ -16,6 +16,7 @@ pub mod report;
 pub mod rng;
 pub mod rollout;
 pub mod stats;
+pub mod tables;
 pub mod trace;
 pub mod train;
 pub mod viz;

@@ -412,25 +412,29 @@ pub struct EpochClassRow {
     pub recorded_success_last_step: f64,
     /// Episodes whose recorded and replayed last-step success disagree.
     pub disagreements: usize,
+    /// Mean reward at the last step (blocks whose goal entries match, or blocks placed):
+    /// progress that success, all or nothing, does not show.
+    pub final_reward: f64,
 }
 
 /// Per evaluation epoch (evaluation and demonstration episodes that verified), per class and
 /// global, in epoch then class order.
 pub fn epoch_table(outcomes: &[EpisodeOutcome]) -> Vec<EpochClassRow> {
-    // (epoch, class) -> (n, last, ever, recorded, disagreements)
-    let mut t: std::collections::BTreeMap<(u32, String), [usize; 5]> = Default::default();
+    // (epoch, class) -> (n, last, ever, recorded, disagreements), reward sum
+    let mut t: std::collections::BTreeMap<(u32, String), ([usize; 5], f64)> = Default::default();
     for o in outcomes {
         let v = &o.verdict;
         if !(v.verified() && (v.phase == "eval" || v.phase == "demo")) || v.goal_class.is_empty() {
             continue;
         }
-        let e = t.entry((v.epoch, v.goal_class.clone())).or_default();
+        let (e, reward) = t.entry((v.epoch, v.goal_class.clone())).or_default();
         let recorded = v.recorded_success_last_step.unwrap_or(false);
         e[0] += 1;
         e[1] += v.success_last_step as usize;
         e[2] += v.success_ever as usize;
         e[3] += recorded as usize;
         e[4] += (recorded != v.success_last_step) as usize;
+        *reward += f64::from(v.final_reward);
     }
     let mut rows: Vec<EpochClassRow> = Vec::new();
     let mut epoch_rows: Vec<EpochClassRow> = Vec::new();
@@ -449,11 +453,12 @@ pub fn epoch_table(outcomes: &[EpisodeOutcome]) -> Vec<EpochClassRow> {
             success_ever: mean(|r| r.success_ever),
             recorded_success_last_step: mean(|r| r.recorded_success_last_step),
             disagreements: epoch_rows.iter().map(|r| r.disagreements).sum(),
+            final_reward: mean(|r| r.final_reward),
         };
         rows.append(epoch_rows);
         rows.push(global);
     };
-    for ((epoch, class), [n, last, ever, rec, dis]) in t {
+    for ((epoch, class), ([n, last, ever, rec, dis], reward)) in t {
         if epoch_rows.first().is_some_and(|r| r.epoch != epoch) {
             flush(&mut epoch_rows, &mut rows);
         }
@@ -466,34 +471,15 @@ pub fn epoch_table(outcomes: &[EpisodeOutcome]) -> Vec<EpochClassRow> {
             success_ever: ever as f64 / f,
             recorded_success_last_step: rec as f64 / f,
             disagreements: dis,
+            final_reward: reward / f,
         });
     }
     flush(&mut epoch_rows, &mut rows);
     rows
 }
 
-/// [`epoch_table`] as CSV.
-pub fn epoch_table_csv(rows: &[EpochClassRow]) -> String {
-    let mut s = String::from(
-        "epoch,class,episodes,success_last_step,success_ever,recorded_success_last_step,disagreements\n",
-    );
-    for r in rows {
-        let _ = writeln!(
-            s,
-            "{},{},{},{},{},{},{}",
-            r.epoch,
-            r.class,
-            r.episodes,
-            r.success_last_step,
-            r.success_ever,
-            r.recorded_success_last_step,
-            r.disagreements
-        );
-    }
-    s
-}
-
-/// Writes `summary.json`, `episodes.csv` and `epochs.csv` into `dir` (created if needed).
+/// Writes `summary.json` and `episodes.csv` into `dir` (created if needed); the tables go
+/// through [`crate::tables`].
 pub fn write_report(
     dir: &Path,
     summary: &Summary,
@@ -503,9 +489,5 @@ pub fn write_report(
     let json = serde_json::to_string_pretty(summary).map_err(std::io::Error::other)?;
     std::fs::write(dir.join("summary.json"), json + "\n")?;
     std::fs::write(dir.join("episodes.csv"), episodes_csv(outcomes))?;
-    std::fs::write(
-        dir.join("epochs.csv"),
-        epoch_table_csv(&epoch_table(outcomes)),
-    )?;
     Ok(())
 }

@@ -6,15 +6,14 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use autotelic::compare::{
-    agent_name, compare, comparison_csv, render_comparison, render_transfer, transfer_rows,
-    RunOutcomes,
+    agent_name, compare, render_comparison, render_transfer, transfer_rows, RunOutcomes,
 };
 use autotelic::eval::evaluate_episode;
 use autotelic::replay::world_config;
 use autotelic::report::{render_text, summarise, write_report};
 use autotelic::say;
 use autotelic::trace::{TraceError, TraceReader};
-use autotelic::{document, plots};
+use autotelic::{document, plots, tables};
 use clap::Parser;
 use rayon::prelude::*;
 
@@ -31,10 +30,12 @@ use rayon::prelude::*;
     every verified failed episode is given a kind (top-first-carry, knocked-off-table, never-grasped,\n\
     reached-then-undone, one-predicate-short, other) by rules on the replayed states, which the\n\
     summary prints.\n\n\
-    Writes <OUT>/summary.json, <OUT>/episodes.csv and <OUT>/plots/ (success per epoch and class, the\n\
-    curriculum, failure counts; SVG and PNG) (default OUT: reports/<trace stem>). Given several traces,\n\
-    also compares the runs (reports/comparison/ by default): comparison.csv, comparison.json and plots/\n\
-    with mean +- std bands over seeds and a star where an agent differs from --reference (p < 0.05).\n\n\
+    Writes to OUT (default reports/<trace stem>): index.html (self-contained) and report.md, summary.json,\n\
+    episodes.csv, the per-epoch table epochs.csv and epochs.parquet, and plots/ (success per epoch and\n\
+    class, the curriculum, failure counts; SVG and PNG). Given several traces, also compares the runs\n\
+    (reports/comparison/ by default): comparison.json, the classes, global and transfer tables (CSV\n\
+    and Parquet) and plots/ with mean +- std bands over seeds and a star where an agent differs from\n\
+    --reference (p < 0.05).\n\n\
     `autotelic-report diagnose TRACE...` finds the seeds that part from the others (see its --help).\n\n\
     Exit codes:\n  0  every episode verified bit-exact, nothing lost\n  1  error: the file is missing, unreadable, not an autotelic trace, or of an unknown format version\n  2  usage error\n  3  divergence or data loss: a replay parted from the recording, the file was cut short\n     (the episodes before the cut are still verified and reported), a CRC failed, or a chunk\n     does not decompress (damaged bytes)"
 )]
@@ -227,8 +228,19 @@ fn main() -> ExitCode {
             say!("{}", text.trim_end());
             files.push(("transfer.md", text));
         }
-        files.push(("comparison.csv", comparison_csv(&comparison)));
         worst = worst.max(write_files(&dir, &files));
+        let written = tables::comparison_frames(&comparison).and_then(|(mut c, mut g)| {
+            tables::write_frame(&mut c, &dir, "classes")?;
+            tables::write_frame(&mut g, &dir, "global")?;
+            if !transfer.is_empty() {
+                tables::write_frame(&mut tables::transfer_frame(&transfer)?, &dir, "transfer")?;
+            }
+            Ok(())
+        });
+        if let Err(e) = written {
+            eprintln!("autotelic-report: {e}");
+            worst = worst.max(1);
+        }
     }
     ExitCode::from(worst)
 }
@@ -347,6 +359,12 @@ fn verify(
     charts.extend(plots::curriculum_charts(&metrics));
     charts.extend(plots::failure_chart(&summary));
     let epochs = autotelic::report::epoch_table(&run.outcomes);
+    if let Err(e) = tables::epochs_frame(&epochs)
+        .and_then(|mut df| tables::write_frame(&mut df, &out, "epochs"))
+    {
+        eprintln!("autotelic-report: {e}");
+        return Err(1);
+    }
     let figures = match plots::write_charts(&out.join("plots"), &charts) {
         Ok(f) => f,
         Err(e) => {

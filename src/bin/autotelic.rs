@@ -479,11 +479,12 @@ fn main() -> ExitCode {
             };
             match app::random_policy_success(&config, goals, seed) {
                 Ok(rates) => {
-                    for (class, r) in &rates {
-                        say!("{class:8} {r:.3}");
+                    say!("# class    success  final reward (blocks whose entries match)");
+                    for (class, r, reward) in &rates {
+                        say!("{class:8} {r:.3}  {reward:.2}");
                     }
                     let global =
-                        rates.iter().map(|(_, r)| r).sum::<f64>() / rates.len().max(1) as f64;
+                        rates.iter().map(|(_, r, _)| r).sum::<f64>() / rates.len().max(1) as f64;
                     say!("random_policy_global_sr {global:.3} success_rate");
                     ExitCode::SUCCESS
                 }
