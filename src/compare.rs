@@ -76,6 +76,21 @@ pub struct Comparison {
     pub reference: String,
     pub classes: Vec<ClassCell>,
     pub global: Vec<GlobalRow>,
+    /// Per agent, every seed's global success at its own last evaluated epoch (runs stopped by
+    /// a time budget end at different epochs), with the test against the reference's.
+    pub last: Vec<LastRow>,
+}
+
+/// The final global success of one agent over seeds, each seed at its last evaluated epoch.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LastRow {
+    pub agent: String,
+    /// (seed, last epoch, global success there).
+    pub per_seed: Vec<(u64, u32, f64)>,
+    pub mean: f64,
+    pub std: f64,
+    pub welch_vs_reference: Option<Welch>,
+    pub star: bool,
 }
 
 /// Per seed: (epoch, class) -> last-step success rate of the run's evaluation (or demo)
@@ -175,16 +190,80 @@ pub fn compare(runs: &[RunOutcomes], reference: &str) -> Comparison {
             });
         }
     }
+    // Each seed at its own last epoch.
+    let finals: BTreeMap<&String, Vec<(u64, u32, f64)>> = by_agent
+        .iter()
+        .map(|(agent, seeds)| {
+            let v = seeds
+                .iter()
+                .filter_map(|(&seed, rates)| {
+                    let last = rates.keys().map(|(e, _)| *e).max()?;
+                    let at: Vec<f64> = rates
+                        .iter()
+                        .filter(|((e, _), _)| *e == last)
+                        .map(|(_, &r)| r)
+                        .collect();
+                    Some((seed, last, at.iter().sum::<f64>() / at.len() as f64))
+                })
+                .collect();
+            (agent, v)
+        })
+        .collect();
+    let values = |v: &[(u64, u32, f64)]| v.iter().map(|x| x.2).collect::<Vec<f64>>();
+    let last = finals
+        .iter()
+        .map(|(agent, per_seed)| {
+            let (mean, std) = mean_std(&values(per_seed));
+            let welch = if **agent == ref_agent {
+                None
+            } else {
+                finals
+                    .get(&ref_agent)
+                    .and_then(|r| welch_t_test(&values(per_seed), &values(r)))
+            };
+            LastRow {
+                agent: (*agent).clone(),
+                per_seed: per_seed.clone(),
+                mean,
+                std,
+                star: welch.is_some_and(|w| w.significant(ALPHA)),
+                welch_vs_reference: welch,
+            }
+        })
+        .collect();
     Comparison {
         reference: ref_agent,
         classes,
         global,
+        last,
     }
 }
 
 /// The comparison at each agent's last epoch, as text.
 pub fn render_comparison(c: &Comparison) -> String {
     let mut out = String::new();
+    let _ = writeln!(out, "agents (global success rate of each seed at its own last evaluated epoch, mean +- std; Welch's t-test against {})", if c.reference.is_empty() { "no reference" } else { &c.reference });
+    for row in &c.last {
+        let p = row
+            .welch_vs_reference
+            .map(|w| format!("t = {:.3}, dof = {:.2}, p = {:.4}", w.t, w.dof, w.p))
+            .unwrap_or_else(|| "-".into());
+        let seeds: Vec<String> = row
+            .per_seed
+            .iter()
+            .map(|(s, e, g)| format!("seed {s} epoch {e}: {g:.3}"))
+            .collect();
+        let _ = writeln!(
+            out,
+            "  {:24} {:.3} +- {:.3}  {}{}\n    {}",
+            row.agent,
+            row.mean,
+            row.std,
+            p,
+            if row.star { " *" } else { "" },
+            seeds.join("; ")
+        );
+    }
     let _ = writeln!(out, "agents (global success rate at the last evaluated epoch, mean +- std over seeds; * p < {ALPHA} against {})", if c.reference.is_empty() { "no reference" } else { &c.reference });
     let mut last: BTreeMap<&str, &GlobalRow> = BTreeMap::new();
     for row in &c.global {
@@ -449,6 +528,35 @@ mod tests {
             .is_none());
         let text = render_comparison(&c);
         assert!(text.contains("S-DS") && text.contains(" *"), "{text}");
+    }
+
+    #[test]
+    fn final_rows_take_each_seed_at_its_own_last_epoch() {
+        let at = |agent: &str, seed: u64, epoch: u32, wins: usize| RunOutcomes {
+            trace: String::new(),
+            agent: agent.into(),
+            seed,
+            outcomes: (0..4)
+                .flat_map(|k| [outcome(0, "C1", false), outcome(epoch, "C1", k < wins)])
+                .collect(),
+        };
+        let runs = vec![
+            at("S-RN", 0, 60, 4),
+            at("S-RN", 1, 65, 3),
+            at("S-RN", 2, 61, 4),
+            at("S-FLAT", 0, 108, 0),
+            at("S-FLAT", 1, 110, 1),
+            at("S-FLAT", 2, 99, 0),
+        ];
+        let c = compare(&runs, "rn");
+        let flat = c.last.iter().find(|r| r.agent == "S-FLAT").unwrap();
+        assert_eq!(
+            flat.per_seed,
+            vec![(0, 108, 0.0), (1, 110, 0.25), (2, 99, 0.0)]
+        );
+        assert!(flat.star, "{:?}", flat.welch_vs_reference);
+        let rn = c.last.iter().find(|r| r.agent == "S-RN").unwrap();
+        assert!((rn.mean - 11.0 / 12.0).abs() < 1e-12 && rn.welch_vs_reference.is_none());
     }
 
     #[test]

@@ -59,7 +59,10 @@ pub fn epochs_frame(rows: &[EpochClassRow]) -> Result<DataFrame, TableError> {
                 "disagreements",
                 rows.iter().map(|r| r.disagreements as u64).collect(),
             ),
-            col("final_reward", rows.iter().map(|r| r.final_reward).collect()),
+            col(
+                "final_reward",
+                rows.iter().map(|r| r.final_reward).collect(),
+            ),
         ],
     )
 }
@@ -99,6 +102,40 @@ pub fn comparison_frames(c: &Comparison) -> Result<(DataFrame, DataFrame), Table
         ],
     )?;
     Ok((classes, global))
+}
+
+/// Every seed's global success at its own last evaluated epoch, with its agent's test
+/// against the reference.
+pub fn final_frame(c: &Comparison) -> Result<DataFrame, TableError> {
+    let mut cols: (
+        Vec<String>,
+        Vec<u64>,
+        Vec<u32>,
+        Vec<f64>,
+        Vec<Option<f64>>,
+        Vec<bool>,
+    ) = Default::default();
+    for row in &c.last {
+        for &(seed, epoch, g) in &row.per_seed {
+            cols.0.push(row.agent.clone());
+            cols.1.push(seed);
+            cols.2.push(epoch);
+            cols.3.push(g);
+            cols.4.push(row.welch_vs_reference.map(|w| w.p));
+            cols.5.push(row.star);
+        }
+    }
+    frame(
+        "final",
+        vec![
+            col("agent", cols.0),
+            col("seed", cols.1),
+            col("last_epoch", cols.2),
+            col("global_success", cols.3),
+            col("agent_welch_p", cols.4),
+            col("agent_significant", cols.5),
+        ],
+    )
 }
 
 /// The transfer tables, one row per (agent, scenario, class) plus a "global" class per

@@ -232,6 +232,7 @@ fn main() -> ExitCode {
         let written = tables::comparison_frames(&comparison).and_then(|(mut c, mut g)| {
             tables::write_frame(&mut c, &dir, "classes")?;
             tables::write_frame(&mut g, &dir, "global")?;
+            tables::write_frame(&mut tables::final_frame(&comparison)?, &dir, "final")?;
             if !transfer.is_empty() {
                 tables::write_frame(&mut tables::transfer_frame(&transfer)?, &dir, "transfer")?;
             }
