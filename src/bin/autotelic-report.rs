@@ -118,15 +118,9 @@ fn diagnose_main() -> ExitCode {
         jobs: dcli.jobs,
         quiet: dcli.quiet,
     };
-    let pool = match rayon::ThreadPoolBuilder::new()
-        .num_threads(cli.jobs.unwrap_or(0))
-        .build()
-    {
+    let pool = match thread_pool(cli.jobs) {
         Ok(p) => p,
-        Err(e) => {
-            eprintln!("autotelic-report: {e}");
-            return ExitCode::from(1);
-        }
+        Err(code) => return code,
     };
     let mut worst = 0u8;
     let mut runs = Vec::new();
@@ -148,6 +142,17 @@ fn diagnose_main() -> ExitCode {
         &[("diagnosis.txt", text), ("diagnosis.json", json)],
     ));
     ExitCode::from(worst)
+}
+
+/// The replay threads: `jobs`, or all cores.
+fn thread_pool(jobs: Option<usize>) -> Result<rayon::ThreadPool, ExitCode> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs.unwrap_or(0))
+        .build()
+        .map_err(|e| {
+            eprintln!("autotelic-report: {e}");
+            ExitCode::from(1)
+        })
 }
 
 /// Writes each (file name, contents) into `dir` (created if needed) and says the last one;
@@ -184,15 +189,9 @@ fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
-    let pool = match rayon::ThreadPoolBuilder::new()
-        .num_threads(cli.jobs.unwrap_or(0))
-        .build()
-    {
+    let pool = match thread_pool(cli.jobs) {
         Ok(p) => p,
-        Err(e) => {
-            eprintln!("autotelic-report: {e}");
-            return ExitCode::from(1);
-        }
+        Err(code) => return code,
     };
     let single = cli.traces.len() == 1;
     let mut worst = 0u8;
