@@ -15,8 +15,6 @@ use crate::rng::Rng;
 pub const WINDOW: usize = 1000;
 /// Outcomes a class needs before its competence and progress count.
 pub const MIN_OUTCOMES: usize = 42;
-/// Probability that a cycle is a self-evaluation.
-pub const SELF_EVAL_P: f64 = 0.1;
 /// Share of the replay class distribution that is uniform.
 pub const REPLAY_EPSILON: f64 = 0.1;
 
