@@ -53,17 +53,55 @@ fn export_locked_versions() {
     const CRATES: [&str; 6] = ["rapier3d", "parry3d", "glamx", "mcap", "prost", "blake3"];
     println!("cargo:rerun-if-changed=Cargo.lock");
     let lock = fs::read_to_string("Cargo.lock").unwrap_or_default();
-    let mut found: Vec<String> = Vec::new();
+    // Every locked version of each crate, and this package's own dependency entries (where a
+    // crate is locked in several versions, Cargo.lock writes "name version" there).
+    let mut versions: Vec<(String, String)> = Vec::new();
+    let mut own_deps: Vec<String> = Vec::new();
     let mut name: Option<&str> = None;
+    let mut in_own = false;
     for line in lock.lines() {
-        if let Some(n) = line.strip_prefix("name = ") {
-            name = Some(n.trim_matches('"'));
+        if line.starts_with("[[package]]") {
+            in_own = false;
+        } else if let Some(n) = line.strip_prefix("name = ") {
+            let n = n.trim_matches('"');
+            in_own = n == env!("CARGO_PKG_NAME");
+            name = Some(n);
         } else if let (Some(v), Some(n)) = (line.strip_prefix("version = "), name) {
             if CRATES.contains(&n) {
-                found.push(format!("{n}={}", v.trim_matches('"')));
+                versions.push((n.to_string(), v.trim_matches('"').to_string()));
             }
             name = None;
+        } else if in_own && line.starts_with(" \"") {
+            own_deps.push(
+                line.trim()
+                    .trim_matches(|c| c == '"' || c == ',')
+                    .to_string(),
+            );
         }
+    }
+    let mut found: Vec<String> = Vec::new();
+    for krate in CRATES {
+        let all: Vec<&String> = versions
+            .iter()
+            .filter(|(n, _)| n == krate)
+            .map(|(_, v)| v)
+            .collect();
+        // Several versions in the tree (another dependency's copy): the one this crate uses.
+        let chosen = match all.as_slice() {
+            [] => continue,
+            [one] => (*one).clone(),
+            many => many
+                .iter()
+                .find(|v| own_deps.contains(&format!("{krate} {v}")))
+                .map(|v| (*v).clone())
+                .unwrap_or_else(|| {
+                    many.iter()
+                        .map(|v| v.as_str())
+                        .collect::<Vec<_>>()
+                        .join("|")
+                }),
+        };
+        found.push(format!("{krate}={chosen}"));
     }
     found.sort();
     println!(

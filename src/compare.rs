@@ -476,6 +476,7 @@ mod tests {
                 recorded_success_ever: Some(success),
                 final_reward: 0.0,
                 final_positions: Vec::new(),
+                goal_key: 0,
             },
             failure: None,
         }

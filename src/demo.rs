@@ -338,7 +338,35 @@ pub fn plan(
 ) -> Result<Vec<Move>, PlanError> {
     let g = read_goal(layout, goal)?;
     let level = levels(&g)?;
-    let comps = components(&g);
+    let (target, moved) = layout_targets(layout, goal, &g, &level, current, rng)?;
+    Ok(order_moves(&g, &level, &target, &moved, strategy))
+}
+
+/// A configuration of block centres (m) that satisfies the semantic `goal`, reached from
+/// `current` with as few moves and as little carrying as the search finds: the goal's target
+/// configuration, as the scripted demonstrations build it. Deterministic given `rng`'s state.
+pub fn target_configuration(
+    layout: GoalLayout,
+    goal: &[f32],
+    current: &[[f32; 3]],
+    rng: &mut Rng,
+) -> Result<Vec<[f32; 3]>, PlanError> {
+    let g = read_goal(layout, goal)?;
+    let level = levels(&g)?;
+    Ok(layout_targets(layout, goal, &g, &level, current, rng)?.0)
+}
+
+/// The search behind [`plan`] and [`target_configuration`]: target centres and which blocks
+/// move.
+fn layout_targets(
+    layout: GoalLayout,
+    goal: &[f32],
+    g: &GoalGraph,
+    level: &[usize],
+    current: &[[f32; 3]],
+    rng: &mut Rng,
+) -> Result<(Vec<[f32; 3]>, Vec<bool>), PlanError> {
+    let comps = components(g);
     const ATTEMPTS: usize = 4000;
     let mut best: Option<(f32, Vec<[f32; 3]>, Vec<bool>)> = None;
     let mut found = 0;
@@ -347,7 +375,7 @@ pub fn plan(
         let mut moved = vec![false; g.n];
         let mut ok = true;
         for members in &comps {
-            let Some(rel) = component_layout(&g, &level, members, rng) else {
+            let Some(rel) = component_layout(g, level, members, rng) else {
                 ok = false;
                 break;
             };
@@ -379,7 +407,7 @@ pub fn plan(
             (0..g.n).all(|o| {
                 o == m
                     || g.below[m].contains(&o)
-                    || is_support_chain(&g, m, o)
+                    || is_support_chain(g, m, o)
                     || dist_xy(target[m], current[o]) > 0.085
             }) && (0..g.n).all(|o| {
                 // Picking m up where it stands must not put a finger on a placed block.
@@ -405,7 +433,7 @@ pub fn plan(
         }
     }
     match best {
-        Some((_, target, moved)) => Ok(order_moves(&g, &level, &target, &moved, strategy)),
+        Some((_, target, moved)) => Ok((target, moved)),
         None => Err(PlanError::NoLayout { attempts: ATTEMPTS }),
     }
 }

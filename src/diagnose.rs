@@ -54,9 +54,12 @@ pub struct Departure {
     pub cases: Vec<Case>,
     /// Failure kinds of the other seeds' episodes of those classes at that epoch: kind -> count.
     pub others_failures: Vec<(String, usize)>,
-    /// A succeeding episode of another seed with the same class at that epoch (trace, episode
-    /// id), for a side-by-side.
+    /// A succeeding episode of another seed at that epoch (trace, episode id), for a
+    /// side-by-side with the first case: one with the same goal when there is one, else one of
+    /// the same class.
     pub contrast: Option<(String, u64)>,
+    /// Whether the contrast has the first case's very goal (else only its class).
+    pub contrast_same_goal: bool,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -160,6 +163,13 @@ pub fn diagnose(runs: &[RunOutcomes]) -> Diagnosis {
                 .collect();
             let mut others_failures: BTreeMap<String, usize> = BTreeMap::new();
             let mut contrast = None;
+            let mut contrast_same_goal = false;
+            let first_goal = cases.first().and_then(|c| {
+                run.outcomes
+                    .iter()
+                    .find(|o| o.verdict.episode_id == c.episode_id)
+                    .map(|o| o.verdict.goal_key)
+            });
             for (j, other) in group.iter().enumerate() {
                 if j == i {
                     continue;
@@ -171,9 +181,12 @@ pub fn diagnose(runs: &[RunOutcomes]) -> Diagnosis {
                     }
                     if let Some(f) = o.failure {
                         *others_failures.entry(f.name().to_string()).or_default() += 1;
-                    } else if v.verified() && v.success_last_step && contrast.is_none() {
+                    } else if v.verified() && v.success_last_step && !contrast_same_goal {
                         let same_class = cases.first().is_none_or(|c| c.class == v.goal_class);
-                        if same_class {
+                        if first_goal == Some(v.goal_key) {
+                            contrast = Some((other.trace.clone(), v.episode_id));
+                            contrast_same_goal = true;
+                        } else if same_class && contrast.is_none() {
                             contrast = Some((other.trace.clone(), v.episode_id));
                         }
                     }
@@ -189,6 +202,7 @@ pub fn diagnose(runs: &[RunOutcomes]) -> Diagnosis {
                 cases,
                 others_failures: others_failures.into_iter().collect(),
                 contrast,
+                contrast_same_goal,
             });
         }
     }
@@ -244,7 +258,12 @@ pub fn render(d: &Diagnosis) -> String {
             let _ = writeln!(s, "  the other seeds' failures there: {}", kinds.join(", "));
         }
         if let Some((trace, id)) = &p.contrast {
-            let _ = writeln!(s, "  a success of the same class: {trace} episode {id}");
+            let what = if p.contrast_same_goal {
+                "the same goal"
+            } else {
+                "the same class"
+            };
+            let _ = writeln!(s, "  a success of {what}: {trace} episode {id}");
         }
     }
     s
@@ -256,7 +275,7 @@ mod tests {
     use crate::eval::{EpisodeOutcome, FailureKind};
     use crate::replay::EpisodeVerdict;
 
-    fn outcome(id: u64, epoch: u32, class: &str, success: bool) -> EpisodeOutcome {
+    fn outcome(id: u64, epoch: u32, class: &str, success: bool, goal_key: u64) -> EpisodeOutcome {
         EpisodeOutcome {
             verdict: EpisodeVerdict {
                 episode_id: id,
@@ -275,6 +294,7 @@ mod tests {
                 recorded_success_ever: Some(success),
                 final_reward: 0.0,
                 final_positions: vec![],
+                goal_key,
             },
             failure: (!success).then_some(FailureKind::NeverGrasped),
         }
@@ -286,7 +306,9 @@ mod tests {
         for epoch in 0..4 {
             for k in 0..4 {
                 let id = u64::from(epoch) * 4 + k as u64;
-                outcomes.push(outcome(id, epoch, "C1", k < rate(epoch)));
+                // Each seed meets the same four goals in a different order.
+                let goal = (k as u64 + seed) % 4;
+                outcomes.push(outcome(id, epoch, "C1", k < rate(epoch), goal));
             }
         }
         RunOutcomes {
@@ -314,10 +336,11 @@ mod tests {
         assert_eq!(p.classes[0].class, "C1");
         assert_eq!(p.cases.len(), 4);
         assert_eq!(p.cases[0].kind, "never-grasped");
-        assert_eq!(
-            p.contrast.as_ref().map(|c| c.0.as_str()),
-            Some("seed0.mcap")
-        );
+        // The first case (episode 12, goal 3) is set beside seed 0's success with goal 3
+        // (episode 15), not its first success of the class (episode 12, goal 0).
+        assert_eq!(p.cases[0].episode_id, 12);
+        assert_eq!(p.contrast, Some(("seed0.mcap".to_string(), 15)));
+        assert!(p.contrast_same_goal);
     }
 
     #[test]

@@ -178,6 +178,29 @@ fn failures_md(m: &mut String, s: &Summary) {
             f.episode_id, f.phase, f.class, f.kind
         );
     }
+    if let Some(line) = rerun_line(s) {
+        let _ = writeln!(m, "\n{line}");
+    }
+}
+
+/// Where the failure cases went in rerun, in one sentence.
+fn rerun_line(s: &Summary) -> Option<String> {
+    let r = s.rerun.as_ref()?;
+    let ids: Vec<String> = r.episodes.iter().map(|id| id.to_string()).collect();
+    let open = if r.destination.ends_with(".rrd") {
+        format!(" (open it with `rerun {}`)", r.destination)
+    } else {
+        String::new()
+    };
+    Some(format!(
+        "{} failure cases (at most {} per kind) went to rerun, {}{open}: one tab per episode, \
+         the 3-D world with the goal's target configuration, the goal predicates and reward \
+         over the steps, and the log with the classification. Episodes: {}.",
+        r.episodes.len(),
+        r.per_kind,
+        r.destination,
+        ids.join(", ")
+    ))
 }
 
 /// The per-epoch table: one row per evaluation epoch, global last-step and ever, then each
@@ -361,6 +384,10 @@ pub fn html(
             esc(&f.kind)
         );
     }
-    let _ = writeln!(h, "</table></body></html>");
+    let _ = writeln!(h, "</table>");
+    if let Some(line) = rerun_line(s) {
+        let _ = writeln!(h, "<p>{}</p>", esc(&line));
+    }
+    let _ = writeln!(h, "</body></html>");
     h
 }

@@ -64,6 +64,20 @@ pub struct EpisodeVerdict {
     /// Block positions after the last replayed step (m).
     #[serde(skip)]
     pub final_positions: Vec<[f32; 3]>,
+    /// A hash of the desired goal's bits ([`goal_key`]): equal for episodes with the same goal.
+    #[serde(skip)]
+    pub goal_key: u64,
+}
+
+/// A 64-bit hash of a goal's float bits: two episodes have the same goal exactly when their
+/// keys match (up to hash collisions).
+pub fn goal_key(goal: &[f32]) -> u64 {
+    let mut h = blake3::Hasher::new();
+    for v in goal {
+        h.update(&v.to_bits().to_le_bytes());
+    }
+    let b = h.finalize();
+    u64::from_le_bytes(b.as_bytes()[..8].try_into().expect("8 bytes"))
 }
 
 impl EpisodeVerdict {
@@ -84,6 +98,10 @@ pub struct TrajectoryStep {
     pub fingers: [f32; 2],
     /// The achieved goal (semantic or continuous, as the episode's goal).
     pub achieved: Vec<f32>,
+    /// Block orientations, unit quaternions [x, y, z, w], block i at index i.
+    pub rotations: Vec<[f32; 4]>,
+    /// The reward recomputed from `achieved` and the episode's desired goal.
+    pub reward: f32,
 }
 
 /// Every re-simulated state of an episode, one per verified step, in step order. Kept only on
@@ -93,6 +111,9 @@ pub struct TrajectoryStep {
 pub struct Trajectory {
     /// The kind of the achieved goals in `steps`.
     pub goal_kind: GoalKind,
+    /// The state the episode starts from, before its first action (`None` when the start did
+    /// not replay).
+    pub start: Option<TrajectoryStep>,
     pub steps: Vec<TrajectoryStep>,
 }
 
@@ -157,7 +178,8 @@ fn first_float_difference(
         })
 }
 
-fn phase_name(phase: i32) -> &'static str {
+/// The trace's phase enum as the reports name it: `train`, `eval`, `demo`, `self-eval`.
+pub fn phase_name(phase: i32) -> &'static str {
     match pb::Phase::try_from(phase) {
         Ok(pb::Phase::Train) => "train",
         Ok(pb::Phase::Eval) => "eval",
@@ -184,6 +206,7 @@ pub fn replay_episode_with(
 ) -> (EpisodeVerdict, Option<Trajectory>) {
     let mut trajectory = keep_trajectory.then(|| Trajectory {
         goal_kind: goal_kind_of(&episode.start),
+        start: None,
         steps: Vec::with_capacity(episode.steps.len()),
     });
     let verdict = replay_into(config, episode, trajectory.as_mut());
@@ -222,6 +245,7 @@ fn replay_into(
         recorded_success_ever: episode.end.as_ref().map(|e| e.success_ever),
         final_reward: 0.0,
         final_positions: Vec::new(),
+        goal_key: goal_key(&start.desired_goal),
     };
     let diverge =
         |step: Option<u32>, quantity: String, recorded: String, replayed: String| Divergence {
@@ -303,6 +327,17 @@ fn replay_into(
     }
     let desired = &start.desired_goal;
     let mut positions = world.block_positions();
+    if let Some(trajectory) = trajectory.as_deref_mut() {
+        let achieved = achieved_goal(kind, layout, &positions);
+        trajectory.start = Some(TrajectoryStep {
+            blocks: positions.clone(),
+            grip: world.grip_position(),
+            fingers: world.finger_openings(),
+            reward: goals::reward(kind, layout, &achieved, desired),
+            achieved,
+            rotations: world.block_rotations(),
+        });
+    }
     for (t, step) in episode.steps.iter().enumerate() {
         let t = t as u32;
         if step.t != t || step.episode_id != start.episode_id {
@@ -375,6 +410,8 @@ fn replay_into(
                 grip: world.grip_position(),
                 fingers: world.finger_openings(),
                 achieved,
+                rotations: world.block_rotations(),
+                reward,
             });
         }
     }

@@ -86,6 +86,19 @@ pub struct Summary {
     pub failure_rules: Vec<FailureRule>,
     /// Everything replayed bit-exactly and nothing was lost.
     pub all_verified: bool,
+    /// The failure cases streamed to rerun, when they were.
+    pub rerun: Option<RerunCases>,
+}
+
+/// Failure cases sent to rerun by the report.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RerunCases {
+    /// The `.rrd` file (relative to the report) or the viewer they went to.
+    pub destination: String,
+    /// At most this many per failure kind (evaluation episodes, latest epochs first).
+    pub per_kind: usize,
+    /// The episodes shown, by id, in the order of their tabs.
+    pub episodes: Vec<u64>,
 }
 
 /// Builds the summary. `outcomes` in trace order.
@@ -208,6 +221,7 @@ pub fn summarise(
         classes,
         failed_episodes,
         failure_rules,
+        rerun: None,
     }
 }
 

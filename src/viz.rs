@@ -6,6 +6,9 @@
 //! (falling back to sans-serif); the HTML report embeds the font once for all its inline SVGs
 //! ([`font_face_css`]).
 
+pub mod rrd;
+pub mod scene;
+
 use plotters::coord::Shift;
 use plotters::prelude::*;
 

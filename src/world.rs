@@ -111,7 +111,7 @@ impl Default for WorldConfig {
 
 /// Half-extents of a finger pad (m): x across the pad, y its thickness, z its height. Shorter
 /// than a cube so its tips stay above the grasped cube's bottom face.
-const PAD_HALF_M: [f32; 3] = [0.02, 0.006, 0.016];
+pub const PAD_HALF_M: [f32; 3] = [0.02, 0.006, 0.016];
 const GROUP_FINGER: Group = Group::GROUP_2;
 
 /// Why a world could not be built or restored.

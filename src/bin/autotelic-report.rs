@@ -8,11 +8,15 @@ use std::process::ExitCode;
 use autotelic::compare::{
     agent_name, compare, render_comparison, render_transfer, transfer_rows, RunOutcomes,
 };
+use autotelic::eval::cases::CaseSelection;
 use autotelic::eval::evaluate_episode;
 use autotelic::replay::world_config;
+use autotelic::report::RerunCases;
 use autotelic::report::{render_text, summarise, write_report};
 use autotelic::say;
 use autotelic::trace::{TraceError, TraceReader};
+use autotelic::viz::rrd::{self, RerunSink, RrdError};
+use autotelic::viz::scene;
 use autotelic::{document, plots, tables};
 use clap::Parser;
 use rayon::prelude::*;
@@ -32,7 +36,10 @@ use rayon::prelude::*;
     summary prints.\n\n\
     Writes to OUT (default reports/<trace stem>): index.html (self-contained) and report.md, summary.json,\n\
     episodes.csv, the per-epoch table epochs.csv and epochs.parquet, and plots/ (success per epoch and\n\
-    class, the curriculum, failure counts; SVG and PNG). Given several traces, also compares the runs\n\
+    class, the curriculum, failure counts; SVG and PNG), and failures.rrd: up to --rerun-cases failed\n\
+    episodes per kind for the rerun viewer (`rerun OUT/failures.rrd`), one tab each with the 3-D world,\n\
+    the goal's target configuration, the goal predicates and reward over the steps and the classification\n\
+    in a text log; --rerun connect or --rerun spawn streams them to a live viewer instead. Given several traces, also compares the runs\n\
     (reports/comparison/ by default): comparison.json, the classes, global and transfer tables (CSV\n\
     and Parquet) and plots/ with mean +- std bands over seeds and a star where an agent differs from\n\
     --reference (p < 0.05).\n\n\
@@ -58,6 +65,25 @@ struct Cli {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Where the failure cases go in rerun: `file [PATH]` (the default, OUT/failures.rrd),
+    /// `connect [ADDR]` (a running viewer; ADDR is host:port or a rerun+http:// URL, default
+    /// 127.0.0.1:9876), `spawn` (starts `rerun` from the PATH), or `off`. Give it after the
+    /// traces, or as --rerun=MODE.
+    #[arg(long, num_args = 1..=2, value_names = ["MODE", "ADDR"])]
+    rerun: Vec<String>,
+    /// Failure cases sent to rerun per failure kind: evaluation episodes first, then the
+    /// latest epochs, then the smallest episode ids.
+    #[arg(long, default_value_t = 4)]
+    rerun_cases: usize,
+}
+
+/// `--rerun spawn run.mcap` would swallow the trace as an address: a second word that names a
+/// trace (ends in .mcap) goes back to the traces.
+fn split_rerun_words(words: &mut Vec<String>, traces: &mut Vec<PathBuf>) {
+    if words.len() == 2 && words[1].ends_with(".mcap") {
+        let trace = words.pop().expect("two words");
+        traces.insert(0, PathBuf::from(trace));
+    }
 }
 
 /// Damaged bytes in the data: a CRC mismatch, or a chunk that does not decompress (a flipped
@@ -81,8 +107,10 @@ fn is_damage(e: &TraceError) -> bool {
     first evaluation epoch from which its last-step success in some class stays outside the other\n\
     seeds' (|x - mean| >= max(0.25, 2 std), two evaluations running), the classes, its first failed\n\
     episodes there with their failure kinds, the other seeds' failure kinds, and a succeeding episode\n\
-    of another seed to set beside it. Writes OUT/diagnosis.json and OUT/diagnosis.txt (default OUT:\n\
-    reports/diagnosis). Exit codes as autotelic-report."
+    of another seed to set beside it (one with the same goal when there is one). Writes OUT/diagnosis.json,\n\
+    OUT/diagnosis.txt and OUT/diagnosis.rrd (default OUT: reports/diagnosis): for rerun, one tab per\n\
+    departing seed with its first failed episode and the other seed's success side by side (3-D world,\n\
+    goal predicates and reward, text log; see --rerun). Exit codes as autotelic-report."
 )]
 struct DiagnoseCli {
     #[arg(required = true)]
@@ -96,11 +124,17 @@ struct DiagnoseCli {
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
+    /// Where the side-by-sides go in rerun (each departing seed's first failed episode beside
+    /// another seed's success of the same goal, or of the same class): `file [PATH]` (the
+    /// default, OUT/diagnosis.rrd), `connect [ADDR]`, `spawn`, or `off`, as for
+    /// autotelic-report.
+    #[arg(long, num_args = 1..=2, value_names = ["MODE", "ADDR"])]
+    rerun: Vec<String>,
 }
 
 fn diagnose_main() -> ExitCode {
     let args = std::env::args_os().skip(1).collect::<Vec<_>>();
-    let dcli = match DiagnoseCli::try_parse_from(
+    let mut dcli = match DiagnoseCli::try_parse_from(
         std::iter::once(std::ffi::OsString::from("autotelic-report diagnose"))
             .chain(args.into_iter().skip(1)),
     ) {
@@ -111,12 +145,22 @@ fn diagnose_main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
+    split_rerun_words(&mut dcli.rerun, &mut dcli.traces);
+    let sink = match RerunSink::parse(&dcli.rerun, &dcli.out.join("diagnosis.rrd")) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("autotelic-report diagnose: {e}");
+            return ExitCode::from(2);
+        }
+    };
     let cli = Cli {
         traces: dcli.traces.clone(),
         out: None,
         reference: "gn".into(),
         jobs: dcli.jobs,
         quiet: dcli.quiet,
+        rerun: vec!["file".into()],
+        rerun_cases: 4,
     };
     let pool = match thread_pool(cli.jobs) {
         Ok(p) => p,
@@ -141,7 +185,121 @@ fn diagnose_main() -> ExitCode {
         &dcli.out,
         &[("diagnosis.txt", text), ("diagnosis.json", json)],
     ));
+    if let Some(sink) = sink {
+        if let Err(e) = stream_side_by_sides(&d, &sink) {
+            eprintln!("autotelic-report diagnose: {e}");
+            worst = worst.max(1);
+        }
+    }
     ExitCode::from(worst)
+}
+
+/// The episodes `ids` of the trace at `path`, read by streaming it once.
+fn fetch_episodes(
+    path: &std::path::Path,
+    ids: &std::collections::BTreeSet<u64>,
+) -> Result<std::collections::BTreeMap<u64, autotelic::trace::Episode>, String> {
+    let fail = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
+    let reader = TraceReader::open(path).map_err(|e| fail(&e))?;
+    let mut found = std::collections::BTreeMap::new();
+    for ep in reader.episodes() {
+        let ep = ep.map_err(|e| fail(&e))?;
+        if ids.contains(&ep.start.episode_id) {
+            found.insert(ep.start.episode_id, ep);
+            if found.len() == ids.len() {
+                break;
+            }
+        }
+    }
+    Ok(found)
+}
+
+/// Streams, per departure with a contrast, its first failed episode beside the other seed's
+/// success, one tab each.
+fn stream_side_by_sides(
+    d: &autotelic::diagnose::Diagnosis,
+    sink: &RerunSink,
+) -> Result<(), String> {
+    use std::collections::{BTreeMap, BTreeSet};
+    let pairs: Vec<(&autotelic::diagnose::Departure, u64, &str, u64)> = d
+        .departures
+        .iter()
+        .filter_map(|p| {
+            let case = p.cases.first()?;
+            let (trace, id) = p.contrast.as_ref()?;
+            Some((p, case.episode_id, trace.as_str(), *id))
+        })
+        .collect();
+    if pairs.is_empty() {
+        if let RerunSink::File(p) = sink {
+            let _ = std::fs::remove_file(p);
+        }
+        say!("no side-by-side for rerun: no departing seed has both a failure and a contrast");
+        return Ok(());
+    }
+    let mut wanted: BTreeMap<&str, BTreeSet<u64>> = BTreeMap::new();
+    for (p, fail_id, trace, ok_id) in &pairs {
+        wanted.entry(p.trace.as_str()).or_default().insert(*fail_id);
+        wanted.entry(trace).or_default().insert(*ok_id);
+    }
+    let mut episodes: BTreeMap<(&str, u64), autotelic::trace::Episode> = BTreeMap::new();
+    for (trace, ids) in &wanted {
+        for (id, ep) in fetch_episodes(std::path::Path::new(trace), ids)? {
+            episodes.insert((trace, id), ep);
+        }
+    }
+    let mut scenes = Vec::new();
+    let mut names = Vec::new();
+    for (k, (p, fail_id, trace, ok_id)) in pairs.iter().enumerate() {
+        let mut side = Vec::new();
+        for (which, tr, id) in [
+            ("failing", p.trace.as_str(), *fail_id),
+            ("succeeding", *trace, *ok_id),
+        ] {
+            let ep = episodes
+                .get(&(tr, id))
+                .ok_or_else(|| format!("{tr}: episode {id} not found"))?;
+            let reader =
+                TraceReader::open(std::path::Path::new(tr)).map_err(|e| format!("{tr}: {e}"))?;
+            let config = world_config(reader.header()).map_err(|e| format!("{tr}: {e}"))?;
+            let (_, trajectory) = autotelic::replay::replay_episode_with(&config, ep, true);
+            let trajectory =
+                trajectory.ok_or_else(|| format!("{tr}: episode {id} does not replay"))?;
+            let kind = if which == "failing" {
+                p.cases
+                    .first()
+                    .and_then(|c| autotelic::eval::FailureKind::from_name(&c.kind))
+            } else {
+                None
+            };
+            let name = std::path::Path::new(tr).display().to_string();
+            let root = format!("diagnose/{k:02}/{which}");
+            let s = scene::build(&root, &name, ep, &trajectory, kind)
+                .map_err(|e| format!("{tr}: {e}"))?;
+            side.push(s);
+        }
+        let ok = side.pop().expect("two sides");
+        let bad = side.pop().expect("two sides");
+        names.push(format!(
+            "{} seed {} epoch {} ({})",
+            p.agent,
+            p.seed,
+            p.epoch,
+            p.cases.first().map(|c| c.class.as_str()).unwrap_or("")
+        ));
+        scenes.push((bad, ok));
+    }
+    let refs: Vec<(&scene::Scene, &scene::Scene)> = scenes.iter().map(|(a, b)| (a, b)).collect();
+    let blueprint = rrd::side_by_side_blueprint(&refs, &names);
+    let mut recorder =
+        rrd::Recorder::open(sink, "diagnosis", blueprint).map_err(|e| e.to_string())?;
+    for (a, b) in &scenes {
+        recorder.log_scene(a).map_err(|e| e.to_string())?;
+        recorder.log_scene(b).map_err(|e| e.to_string())?;
+    }
+    let said = recorder.finish().map_err(|e| e.to_string())?;
+    say!("{said}");
+    Ok(())
 }
 
 /// The replay threads: `jobs`, or all cores.
@@ -181,7 +339,7 @@ fn main() -> ExitCode {
     if std::env::args_os().nth(1).is_some_and(|a| a == "diagnose") {
         return diagnose_main();
     }
-    let cli = match Cli::try_parse() {
+    let mut cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
             let code = if e.use_stderr() { 2 } else { 0 };
@@ -189,6 +347,12 @@ fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
+    split_rerun_words(&mut cli.rerun, &mut cli.traces);
+    // Checked before any replay, so a typo costs nothing.
+    if let Err(e) = RerunSink::parse(&cli.rerun, std::path::Path::new("failures.rrd")) {
+        eprintln!("autotelic-report: {e}");
+        return ExitCode::from(2);
+    }
     let pool = match thread_pool(cli.jobs) {
         Ok(p) => p,
         Err(code) => return code,
@@ -287,6 +451,7 @@ fn verify(
     let batch_len = 4 * pool.current_num_threads().max(1);
     let mut stream = reader.episodes();
     let mut outcomes: Vec<(u64, _)> = Vec::new();
+    let mut cases = CaseSelection::new(cli.rerun_cases);
     loop {
         let mut batch = Vec::with_capacity(batch_len);
         for item in stream.by_ref().take(batch_len) {
@@ -309,6 +474,9 @@ fn verify(
                 })
                 .collect()
         });
+        for (ep, (_, outcome)) in batch.iter().zip(&done) {
+            cases.offer(outcome, ep);
+        }
         outcomes.extend(done);
     }
     bar.finish_and_clear();
@@ -342,14 +510,24 @@ fn verify(
             stem = dir.to_string_lossy().into_owned();
         }
     }
-    let out = out.unwrap_or_else(|| PathBuf::from("reports").join(stem));
+    let out = out.unwrap_or_else(|| PathBuf::from("reports").join(stem.clone()));
+    let mut summary = summary;
+    let mut rerun_failed = false;
+    match stream_failures(&config, &name, &stem, &out, cli, cases) {
+        Ok(r) => summary.rerun = r,
+        Err(e) => {
+            eprintln!("autotelic-report: {}: {e}", path.display());
+            rerun_failed = true;
+        }
+    }
     if let Err(e) = write_report(&out, &summary, &outcomes) {
         eprintln!("autotelic-report: {}: {e}", out.display());
         return Err(1);
     }
     say!("wrote {}", out.join("summary.json").display());
     let run = RunOutcomes {
-        trace: name,
+        // The path as given: run directories often all hold a trace.mcap.
+        trace: path.display().to_string(),
         agent: agent_name(&header),
         seed: header.run_seed,
         outcomes,
@@ -388,5 +566,80 @@ fn verify(
         }
     }
     say!("wrote {}", out.join("index.html").display());
-    Ok((if summary.all_verified { 0 } else { 3 }, run))
+    let code = if !summary.all_verified {
+        3
+    } else if rerun_failed {
+        1
+    } else {
+        0
+    };
+    Ok((code, run))
+}
+
+/// Streams the selected failure cases to rerun as `--rerun` says (default OUT/failures.rrd);
+/// what went where, or `None` with nothing to show or `--rerun off`.
+fn stream_failures(
+    config: &autotelic::world::WorldConfig,
+    trace_name: &str,
+    stem: &str,
+    out: &std::path::Path,
+    cli: &Cli,
+    cases: CaseSelection,
+) -> Result<Option<RerunCases>, RrdError> {
+    let default_file = out.join("failures.rrd");
+    let Some(sink) = RerunSink::parse(&cli.rerun, &default_file)? else {
+        return Ok(None);
+    };
+    if cases.is_empty() {
+        // A stale file from an earlier report of this directory would mislead.
+        if let RerunSink::File(p) = &sink {
+            let _ = std::fs::remove_file(p);
+        }
+        say!("no failure cases for rerun");
+        return Ok(None);
+    }
+    let mut scenes = Vec::new();
+    let mut names = Vec::new();
+    for (k, (kind, ep)) in cases.into_cases().into_iter().enumerate() {
+        let (_, trajectory) = autotelic::replay::replay_episode_with(config, &ep, true);
+        let Some(trajectory) = trajectory else {
+            continue;
+        };
+        let root = format!(
+            "failures/{k:02}_{}_ep{}",
+            scene::path_part(kind.name()),
+            ep.start.episode_id
+        );
+        match scene::build(&root, trace_name, &ep, &trajectory, Some(kind)) {
+            Ok(s) => {
+                names.push(format!(
+                    "{} ep {} ({})",
+                    kind.name(),
+                    ep.start.episode_id,
+                    ep.start.goal_class
+                ));
+                scenes.push(s);
+            }
+            Err(e) => eprintln!("autotelic-report: {trace_name}: {e}"),
+        }
+    }
+    let refs: Vec<&scene::Scene> = scenes.iter().collect();
+    let blueprint = rrd::tabs_blueprint(&refs, &names);
+    let mut recorder = rrd::Recorder::open(&sink, &format!("failures-{stem}"), blueprint)?;
+    for s in &scenes {
+        recorder.log_scene(s)?;
+    }
+    let said = recorder.finish()?;
+    say!("{said}");
+    let destination = match &sink {
+        RerunSink::File(p) if p == &default_file => "failures.rrd".to_string(),
+        RerunSink::File(p) => p.display().to_string(),
+        RerunSink::Connect(url) => url.clone(),
+        RerunSink::Spawn => "a spawned viewer".to_string(),
+    };
+    Ok(Some(RerunCases {
+        destination,
+        per_kind: cli.rerun_cases,
+        episodes: scenes.iter().map(|s| s.episode_id).collect(),
+    }))
 }

@@ -269,17 +269,21 @@ mod tests {
 
     fn step(blocks: Vec<[f32; 3]>, grip: [f32; 3], fingers: [f32; 2]) -> TrajectoryStep {
         let achieved = goals::semantic_achieved(layout(), &blocks);
+        let rotations = vec![[0.0, 0.0, 0.0, 1.0]; blocks.len()];
         TrajectoryStep {
             blocks,
             grip,
             fingers,
             achieved,
+            rotations,
+            reward: 0.0,
         }
     }
 
     fn trajectory(steps: Vec<TrajectoryStep>) -> Trajectory {
         Trajectory {
             goal_kind: GoalKind::Semantic,
+            start: None,
             steps,
         }
     }

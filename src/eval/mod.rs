@@ -4,6 +4,7 @@
 //! names its kind ([`failure::classify`]). Only verified episodes are classified: after a
 //! divergence the replayed states are no longer the recorded episode's.
 
+pub mod cases;
 pub mod failure;
 
 pub use failure::{classify, FailureKind};

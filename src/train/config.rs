@@ -81,6 +81,10 @@ pub struct TrainConfig {
     pub biased_reset_p: f64,
     /// Write a checkpoint every this many epochs (0: only at the end).
     pub checkpoint_every_epochs: u32,
+    /// Probability that a training step takes a uniform random action in [-1, 1]^4 instead of
+    /// the policy's sample (the original HER code's `random_eps`, 0.3 there; not in the paper's
+    /// SAC, so 0 by default). Evaluation and self-evaluation never do.
+    pub random_action_p: f64,
 }
 
 impl Default for TrainConfig {
@@ -116,6 +120,7 @@ impl Default for TrainConfig {
             self_eval_p: 0.1,
             biased_reset_p: 0.2,
             checkpoint_every_epochs: 1,
+            random_action_p: 0.0,
         }
     }
 }
@@ -186,6 +191,7 @@ impl TrainConfig {
         for (field, p) in [
             ("self_eval_p", self.self_eval_p),
             ("biased_reset_p", self.biased_reset_p),
+            ("random_action_p", self.random_action_p),
         ] {
             if !(0.0..=1.0).contains(&p) {
                 return bad(field, p.to_string(), "a probability");

@@ -95,6 +95,9 @@ struct Job {
     worker: usize,
     spec: EpisodeSpec,
     deterministic: bool,
+    /// Probability of a uniform random action at each step instead of the policy's sample
+    /// (training episodes only).
+    random_action_p: f64,
     traced: bool,
     /// The curriculum class (continuous goals), else 0.
     class: usize,
@@ -136,11 +139,16 @@ impl Worker {
         };
         let (learner, noise) = (&mut self.learner, &mut self.noise_rng);
         let deterministic = job.deterministic;
+        let random_p = job.random_action_p;
         let mut policy = |w: &World| {
             let obs = w.observation();
             let ag = achieved_goal(kind, layout, &w.block_positions());
             if deterministic {
                 learner.act(&obs, &ag, &goal, None)
+            } else if random_p > 0.0 && noise.bernoulli(random_p) {
+                // Uniform exploration (the original HER code's random_eps); no draw at all
+                // when the probability is 0, so such runs keep their streams.
+                std::array::from_fn(|_| noise.range_f32(-1.0, 1.0))
             } else {
                 let eps: [f32; ACTION_LEN] = std::array::from_fn(|_| noise.normal_f32());
                 learner.act(&obs, &ag, &goal, Some(&eps))
@@ -532,6 +540,11 @@ impl Trainer {
                     worker: w,
                     spec,
                     deterministic: self_eval,
+                    random_action_p: if self_eval {
+                        0.0
+                    } else {
+                        self.config.random_action_p
+                    },
                     traced,
                     class,
                 });
@@ -655,6 +668,7 @@ impl Trainer {
                     worker: jobs.len() % self.workers.len(),
                     spec,
                     deterministic: true,
+                    random_action_p: 0.0,
                     traced: true,
                     class: *k,
                 });

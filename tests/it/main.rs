@@ -11,4 +11,5 @@ mod failure;
 mod golden;
 mod helpers;
 mod replay;
+mod rerun;
 mod train;
