@@ -24,7 +24,9 @@ use rerun::{RecordingStream, RecordingStreamBuilder};
 
 use super::scene::{NoteLevel, Scene};
 use crate::goals::GoalKind;
-use crate::world::{BLOCK_HALF_M, CONTROL_DT_SECS, PAD_HALF_M, TABLE_CENTRE_M, TABLE_HALF_M};
+use crate::world::{
+    BLOCK_HALF_M, CONTROL_DT_SECS, PAD_HALF_M, TABLE_CENTRE_M, TABLE_HALF_M, TABLE_TOP_Z_M,
+};
 
 /// The application id of every recording.
 pub const APP_ID: &str = "autotelic";
@@ -233,11 +235,18 @@ fn log_scene(rec: &RecordingStream, scene: &Scene) -> rerun::RecordingStreamResu
     let world = format!("{root}/world");
     rec.reset_time();
     rec.log_static(world.as_str(), &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
+    // The table's top slab only (2 cm): the whole table would dwarf the 5 cm blocks in the
+    // view's automatic framing.
+    let [tx, ty, _] = TABLE_CENTRE_M;
+    let [hx, hy, _] = TABLE_HALF_M;
     rec.log_static(
         format!("{world}/table"),
-        &rerun::Boxes3D::from_centers_and_half_sizes([TABLE_CENTRE_M], [TABLE_HALF_M])
-            .with_colors([rerun::Color::from_unmultiplied_rgba(150, 120, 90, 255)])
-            .with_fill_mode(rerun::FillMode::Solid),
+        &rerun::Boxes3D::from_centers_and_half_sizes(
+            [[tx, ty, TABLE_TOP_Z_M - 0.01]],
+            [[hx, hy, 0.01]],
+        )
+        .with_colors([rerun::Color::from_unmultiplied_rgba(150, 120, 90, 255)])
+        .with_fill_mode(rerun::FillMode::Solid),
     )?;
     let n = scene.layout.n_blocks;
     let labels: Vec<String> = (0..n).map(|b| b.to_string()).collect();
