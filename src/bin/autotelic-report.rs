@@ -452,7 +452,7 @@ fn verify(
     let mut stream = reader.episodes();
     let mut outcomes: Vec<(u64, _)> = Vec::new();
     let mut cases = CaseSelection::new(cli.rerun_cases);
-    loop {
+    let read_batch = |stream: &mut autotelic::trace::EpisodeStream<_>| {
         let mut batch = Vec::with_capacity(batch_len);
         for item in stream.by_ref().take(batch_len) {
             match item {
@@ -461,23 +461,32 @@ fn verify(
                 Err(e) => return Err(fail(&e, 1)),
             }
         }
-        if batch.is_empty() {
-            break;
-        }
-        let done: Vec<_> = pool.install(|| {
-            batch
-                .par_iter()
-                .map(|ep| {
-                    let o = evaluate_episode(&config, ep);
-                    bar.inc(1);
-                    (ep.start.episode_id, o)
-                })
-                .collect()
+        Ok(batch)
+    };
+    // The next batch is decoded on this thread while the pool replays the current one, so
+    // decompression and decoding overlap with replay; memory holds two batches.
+    let mut batch = read_batch(&mut stream)?;
+    while !batch.is_empty() {
+        let mut done: Vec<(u64, _)> = Vec::new();
+        let mut next = Ok(Vec::new());
+        pool.in_place_scope(|scope| {
+            scope.spawn(|_| {
+                done = batch
+                    .par_iter()
+                    .map(|ep| {
+                        let o = evaluate_episode(&config, ep);
+                        bar.inc(1);
+                        (ep.start.episode_id, o)
+                    })
+                    .collect();
+            });
+            next = read_batch(&mut stream);
         });
         for (ep, (_, outcome)) in batch.iter().zip(&done) {
             cases.offer(outcome, ep);
         }
         outcomes.extend(done);
+        batch = next?;
     }
     bar.finish_and_clear();
     // Episodes in the order of their ids (the stream yields them as they end).
