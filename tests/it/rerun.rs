@@ -233,6 +233,80 @@ fn connect_to_an_address_where_no_viewer_listens_fails_at_once() {
     assert!(dir.join("r/index.html").exists());
 }
 
+/// A rerun viewer binary to stream to: `AUTOTELIC_RERUN_BIN` (`.ci/run` installs rerun-sdk
+/// 0.36.3 and sets it). Without it the live test says so and checks nothing else.
+fn rerun_viewer() -> Option<PathBuf> {
+    std::env::var_os("AUTOTELIC_RERUN_BIN").map(PathBuf::from)
+}
+
+#[test]
+fn connect_streams_the_cases_live_to_a_running_rerun_server() {
+    let Some(viewer) = rerun_viewer() else {
+        eprintln!("AUTOTELIC_RERUN_BIN is not set: the live-streaming test is skipped");
+        return;
+    };
+    let dir = TempDir::new("rerun-live");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let saved = dir.join("received.rrd");
+    // A headless server that saves what it receives.
+    let mut server = std::process::Command::new(&viewer)
+        .args(["--port", &port.to_string(), "--save"])
+        .arg(&saved)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap_or_else(|e| panic!("{}: {e}", viewer.display()));
+    let addr = format!("127.0.0.1:{port}");
+    let t0 = std::time::Instant::now();
+    while std::net::TcpStream::connect(&addr).is_err() {
+        assert!(
+            t0.elapsed().as_secs() < 60,
+            "the rerun server never listened"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let trace = fixture("s4-top-first");
+    let run = report(
+        dir.path(),
+        &[
+            trace.to_str().unwrap(),
+            "--out",
+            "r",
+            "--quiet",
+            "--rerun",
+            "connect",
+            &addr,
+        ],
+    );
+    // Ctrl-C makes the server finish its file.
+    let _ = std::process::Command::new("kill")
+        .args(["-INT", &server.id().to_string()])
+        .status();
+    let _ = server.wait();
+    assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
+    assert!(
+        run.stdout.contains("sent 2 scenes to rerun"),
+        "{}",
+        run.stdout
+    );
+    let c = rrd(&saved);
+    assert!(c
+        .entities
+        .contains("failures/00_top-first-carry_ep0/world/blocks"));
+    assert!(c.timelines.contains("step"));
+    assert_eq!(
+        c.texts
+            .iter()
+            .filter(|t| t.starts_with("top-first-carry: "))
+            .count(),
+        2
+    );
+}
+
 #[test]
 fn a_scene_has_one_state_per_step_plus_the_start_and_the_goal_targets() {
     let trace = read_trace_file(fixture("s4-top-first")).unwrap();
