@@ -2,17 +2,13 @@
 //! greedy top-first failure of a fresh demo run.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use autotelic::eval::{evaluate_episode, FailureKind};
 use autotelic::replay::{replay_episode, replay_episode_with, world_config};
 use autotelic::trace::read_trace_file;
 
-use crate::helpers::{autotelic, report, summary_json, TempDir};
-
-fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("fixtures/{name}.mcap"))
-}
+use crate::helpers::{autotelic, fixture, report, summary_json, TempDir};
 
 /// Runs `autotelic-report` on `trace` into `dir/r` and returns the summary and the rows of
 /// episodes.csv as (episode id, failure column).

@@ -9,10 +9,23 @@ use autotelic::trace::{pb, read_trace_file};
 use autotelic::viz::rrd::{read_rrd, RrdContents};
 use autotelic::viz::scene;
 
-use crate::helpers::{autotelic, report, summary_json, write_trace, TempDir};
+use crate::helpers::{autotelic, fixture, report, summary_json, write_trace, TempDir};
 
-fn fixture(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("fixtures/{name}.mcap"))
+/// A port nothing listens on (just released by the OS).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// `autotelic-report` on the top-first fixture into `dir/r`, quiet, with `extra` arguments.
+fn report_top_first(dir: &TempDir, extra: &[&str]) -> crate::helpers::Run {
+    let trace = fixture("s4-top-first");
+    let mut args = vec![trace.to_str().unwrap(), "--out", "r", "--quiet"];
+    args.extend_from_slice(extra);
+    report(dir.path(), &args)
 }
 
 fn rrd(path: &Path) -> RrdContents {
@@ -202,27 +215,9 @@ fn spawn_without_a_viewer_on_the_path_fails_clearly_after_the_report() {
 #[test]
 fn connect_to_an_address_where_no_viewer_listens_fails_at_once() {
     let dir = TempDir::new("rerun-connect");
-    // A port just released by the OS: nothing listens there.
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let addr = format!("127.0.0.1:{port}");
-    let trace = fixture("s4-top-first");
+    let addr = format!("127.0.0.1:{}", free_port());
     let t0 = std::time::Instant::now();
-    let run = report(
-        dir.path(),
-        &[
-            trace.to_str().unwrap(),
-            "--out",
-            "r",
-            "--quiet",
-            "--rerun",
-            "connect",
-            &addr,
-        ],
-    );
+    let run = report_top_first(&dir, &["--rerun", "connect", &addr]);
     assert_eq!(run.code, 1, "{}", run.stderr);
     assert!(
         run.stderr.contains("no viewer listens at"),
@@ -246,11 +241,7 @@ fn connect_streams_the_cases_live_to_a_running_rerun_server() {
         return;
     };
     let dir = TempDir::new("rerun-live");
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
+    let port = free_port();
     let saved = dir.join("received.rrd");
     // A headless server that saves what it receives.
     let mut server = std::process::Command::new(&viewer)
@@ -269,19 +260,7 @@ fn connect_streams_the_cases_live_to_a_running_rerun_server() {
         );
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
-    let trace = fixture("s4-top-first");
-    let run = report(
-        dir.path(),
-        &[
-            trace.to_str().unwrap(),
-            "--out",
-            "r",
-            "--quiet",
-            "--rerun",
-            "connect",
-            &addr,
-        ],
-    );
+    let run = report_top_first(&dir, &["--rerun", "connect", &addr]);
     // Ctrl-C makes the server finish its file.
     let _ = std::process::Command::new("kill")
         .args(["-INT", &server.id().to_string()])
