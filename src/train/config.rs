@@ -85,6 +85,10 @@ pub struct TrainConfig {
     /// the policy's sample (the original HER code's `random_eps`, 0.3 there; not in the paper's
     /// SAC, so 0 by default). Evaluation and self-evaluation never do.
     pub random_action_p: f64,
+    /// Keep the fingers shut in every episode (the finger command is replaced by "close"), as
+    /// Fetch's Push task blocks its gripper: a diagnostic setting for pushing-only problems;
+    /// off in the paper.
+    pub fingers_closed: bool,
 }
 
 impl Default for TrainConfig {
@@ -121,6 +125,7 @@ impl Default for TrainConfig {
             biased_reset_p: 0.2,
             checkpoint_every_epochs: 1,
             random_action_p: 0.0,
+            fingers_closed: false,
         }
     }
 }

@@ -98,6 +98,8 @@ struct Job {
     /// Probability of a uniform random action at each step instead of the policy's sample
     /// (training episodes only).
     random_action_p: f64,
+    /// Override the finger command with "close" (`fingers_closed`).
+    fingers_closed: bool,
     traced: bool,
     /// The curriculum class (continuous goals), else 0.
     class: usize,
@@ -153,6 +155,15 @@ impl Worker {
                 let eps: [f32; ACTION_LEN] = std::array::from_fn(|_| noise.normal_f32());
                 learner.act(&obs, &ag, &goal, Some(&eps))
             }
+        };
+        let fingers_closed = job.fingers_closed;
+        let mut policy = |w: &World| {
+            let mut a = policy(w);
+            if fingers_closed {
+                // As Fetch's Push: the fingers stay shut whatever the policy's fourth output.
+                a[3] = -1.0;
+            }
+            a
         };
         run_episode(world, &job.spec, &mut policy, &mut sink)?;
         Ok(sink.kept)
@@ -545,6 +556,7 @@ impl Trainer {
                     } else {
                         self.config.random_action_p
                     },
+                    fingers_closed: self.config.fingers_closed,
                     traced,
                     class,
                 });
@@ -669,6 +681,7 @@ impl Trainer {
                     spec,
                     deterministic: true,
                     random_action_p: 0.0,
+                    fingers_closed: self.config.fingers_closed,
                     traced: true,
                     class: *k,
                 });
@@ -905,6 +918,43 @@ mod tests {
                 assert!(v.verified(), "{arch}: {:?}", v.divergence);
             }
         }
+    }
+
+    #[test]
+    fn exploration_and_closed_fingers_show_in_the_recorded_actions_and_replay() {
+        let plain = read_trace(&run(tiny("flat"), 3)).unwrap();
+        let mut config = tiny("flat");
+        config.trace_train_every = 1;
+        config.random_action_p = 1.0;
+        config.fingers_closed = true;
+        let bytes = run(config, 3);
+        let t = read_trace(&bytes).unwrap();
+        let world = world_config(&t.header).unwrap();
+        let train: Vec<&crate::trace::Episode> = t
+            .episodes
+            .iter()
+            .filter(|e| e.start.phase == pb::Phase::Train as i32)
+            .collect();
+        assert!(!train.is_empty());
+        for ep in &t.episodes {
+            assert!(replay_episode(&world, ep).verified());
+            // The finger command is "close" in every episode, evaluation included.
+            assert!(ep.steps.iter().all(|s| s.action[3] == -1.0));
+        }
+        // With p = 1 every training action is uniform in [-1, 1], independent of the policy:
+        // the first training episode's actions differ from the plain run's.
+        for ep in &train {
+            assert!(ep
+                .steps
+                .iter()
+                .all(|s| s.action[..3].iter().all(|a| a.abs() <= 1.0)));
+        }
+        let plain_first = plain
+            .episodes
+            .iter()
+            .find(|e| e.start.phase == pb::Phase::Train as i32)
+            .unwrap();
+        assert_ne!(plain_first.steps[0].action, train[0].steps[0].action);
     }
 
     #[test]
