@@ -60,7 +60,10 @@ pub struct WorldConfig {
     pub block_friction: f32,
     /// Friction coefficient of the finger pads.
     pub pad_friction: f32,
-    /// Mass of one finger (kg).
+    /// Mass of one finger (kg). 1 kg, not a real finger's 0.1-0.2: lighter pads, driven by
+    /// their joints from the kinematic hand, flung the 2 kg blocks faster than the hand moved
+    /// (with 0.2 kg a full-speed push launched a block at 1.8x the hand's speed, off the table;
+    /// see `contact_tests`). At 2 kg the fingers grew too slow for the scripted grasps.
     pub finger_mass_kg: f32,
     /// Finger motor stiffness (N/m) and damping (N s/m) of the position motor.
     pub finger_stiffness: f32,
@@ -94,7 +97,7 @@ impl Default for WorldConfig {
             block_mass_kg: 2.0,
             block_friction: 1.0,
             pad_friction: 1.2,
-            finger_mass_kg: 0.2,
+            finger_mass_kg: 1.0,
             finger_stiffness: 5000.0,
             finger_damping: 60.0,
             finger_max_force_n: 300.0,
@@ -705,7 +708,7 @@ mod determinism_tests {
     /// configuration defaults, the reset or the snapshot layout changes it; when that is
     /// intended, set it to the hash printed by `golden_world_hash_is_unchanged`.
     const GOLDEN_WORLD_HASH: &str =
-        "ababba14b4558e82bbe083c14c269b372f07e4f88cba160ae5ba6a0af341a683";
+        "2138855fd20874cee93fb3da9528ce24d2cf7a3fcea9f6286a75c97889f4863f";
 
     const STEPS: usize = 200;
 
@@ -999,5 +1002,92 @@ mod reset_tests {
                 ..
             })
         ));
+    }
+}
+
+#[cfg(test)]
+mod contact_tests {
+    use super::*;
+
+    /// Drives the grip point towards `target` with the finger command `fingers` for up to
+    /// `steps` control steps (proportional actions, clipped to [-1, 1]).
+    fn drive(w: &mut World, target: [f32; 3], fingers: f32, steps: usize) {
+        for _ in 0..steps {
+            let g = w.grip_position();
+            let scale = w.config().action_scale_m;
+            let a: [f32; 3] =
+                std::array::from_fn(|i| ((target[i] - g[i]) / scale).clamp(-1.0, 1.0));
+            w.step([a[0], a[1], a[2], fingers]);
+        }
+    }
+
+    /// A closed gripper lowered well behind block 0 pushes it along +x at `speed` (action
+    /// units) over 0.20 m of hand travel, then stops: block 0's displacement and the largest
+    /// block speed seen (m/s), with the hand's own speed.
+    fn push(config: &WorldConfig, speed: f32) -> (f32, f32, f32, f32) {
+        let z = BLOCK_REST_Z_M;
+        let mut w = World::with_blocks(config, &[[1.30, 0.75, z], [1.30, 1.00, z]]);
+        for _ in 0..20 {
+            let g = w.grip_position();
+            let a = [(1.15 - g[0]) / 0.05, 0.0, (0.43 - g[2]) / 0.05].map(|v| v.clamp(-0.3, 0.3));
+            w.step([a[0], a[1], a[2], -1.0]);
+        }
+        let before = w.block_positions()[0];
+        let hand = speed * config.action_scale_m / CONTROL_DT_SECS;
+        let steps = (0.20 / (speed * config.action_scale_m)).round() as usize;
+        let mut top = 0.0f32;
+        let mut prev = before;
+        for k in 0..steps + 40 {
+            let a = if k < steps { speed } else { 0.0 };
+            w.step([a, 0.0, 0.0, -1.0]);
+            let p = w.block_positions()[0];
+            top = top.max((p[0] - prev[0]) / CONTROL_DT_SECS);
+            prev = p;
+        }
+        let after = w.block_positions()[0];
+        (after[0] - before[0], top, hand, after[2])
+    }
+
+    /// The bug: with 0.2 kg pads a full-speed push (hand 1.25 m/s) launched the 2 kg block at
+    /// 2.3 m/s and 0.9 m, off the table, so a policy's first contacts scattered the blocks
+    /// (slower pushes were physical). 1 kg pads push it at the hand's speed.
+    #[test]
+    fn a_full_speed_push_moves_the_block_with_the_hand_not_off_the_table() {
+        let config = WorldConfig {
+            n_blocks: 2,
+            ..WorldConfig::default()
+        };
+        for action in [0.2f32, 0.5, 1.0] {
+            let (moved, top, hand, z) = push(&config, action);
+            assert!(
+                top <= 1.15 * hand,
+                "action {action}: block at {top:.2} m/s behind a hand at {hand:.2} m/s"
+            );
+            // 0.095 m of contact travel, then a short slide (mu = 1).
+            assert!(
+                (0.07..0.20).contains(&moved),
+                "action {action}: moved {moved:.3} m"
+            );
+            assert!(
+                (z - BLOCK_REST_Z_M).abs() < 0.01,
+                "action {action}: ends at z {z:.3}"
+            );
+        }
+    }
+
+    #[test]
+    fn open_fingers_lowered_around_a_block_and_closed_lift_it() {
+        let config = WorldConfig {
+            n_blocks: 2,
+            ..WorldConfig::default()
+        };
+        let z = BLOCK_REST_Z_M;
+        let mut w = World::with_blocks(&config, &[[1.30, 0.75, z], [1.30, 1.00, z]]);
+        drive(&mut w, [1.30, 0.75, 0.50], 1.0, 15);
+        drive(&mut w, [1.30, 0.75, z], 1.0, 15);
+        drive(&mut w, [1.30, 0.75, z], -1.0, 10);
+        drive(&mut w, [1.30, 0.75, 0.55], -1.0, 20);
+        let p = w.block_positions()[0];
+        assert!(p[2] > z + 0.08, "block 0 is lifted: {p:?}");
     }
 }

@@ -17,15 +17,15 @@ use crate::helpers::{autotelic, report, TempDir};
 const GOLDEN: &[(&str, &str)] = &[
     (
         "s2-bottom-up",
-        "9914a9a8bc9fc145d8b1cc8b0194f26e4ff0dfaa3eb8ec6ac354ffaf2cb9ab4d",
+        "46d3fb8ed930a3756fbd1331abae2f2e6f157809706cae15f54d4e0aab607310",
     ),
     (
         "s5-bottom-up",
-        "4105ebd81454de7110a6e714d8c6282c4bc87fe2ceb0c9d94795c461a3304e50",
+        "f057bdaa6762443d2bccb1f1bafa74c040175bef935ffe82fc844699be6da1c4",
     ),
     (
         "s4-top-first",
-        "c23e0e957a3f90c525cf1cc925569cfcffc55dae5c59e78daed8576415d6332e",
+        "0f521ce607f8fcd3acb1e2fbf351ae899df2a1507c8174f0a587d4a7c9eda56a",
     ),
 ];
 
@@ -79,7 +79,7 @@ const S4_TOP_FIRST: Fixture = Fixture {
     name: "s4-top-first",
     class: "S4",
     strategy: Strategy::TopFirst,
-    seed: 4,
+    seed: 5,
     args: &[
         "demo",
         "--class",
@@ -87,7 +87,7 @@ const S4_TOP_FIRST: Fixture = Fixture {
         "--episodes",
         "2",
         "--seed",
-        "4",
+        "5",
         "--strategy",
         "top-first",
         "--out",
