@@ -35,11 +35,7 @@ fn rrd(path: &Path) -> RrdContents {
 #[test]
 fn top_first_failures_go_to_failures_rrd_with_world_goal_series_and_log() {
     let dir = TempDir::new("rerun-top-first");
-    let trace = fixture("s4-top-first");
-    let run = report(
-        dir.path(),
-        &[trace.to_str().unwrap(), "--out", "r", "--quiet"],
-    );
+    let run = report_top_first(&dir, &[]);
     assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
     let summary = summary_json(&dir.join("r"));
     let shown: Vec<u64> = summary["rerun"]["episodes"]
