@@ -195,12 +195,22 @@ fn diagnose_main() -> ExitCode {
 }
 
 /// The episodes `ids` of the trace at `path`, read by streaming it once.
+/// The world configuration of the trace at `path` and its episodes `ids`, read by streaming
+/// it once.
+#[allow(clippy::type_complexity)]
 fn fetch_episodes(
     path: &std::path::Path,
     ids: &std::collections::BTreeSet<u64>,
-) -> Result<std::collections::BTreeMap<u64, autotelic::trace::Episode>, String> {
+) -> Result<
+    (
+        autotelic::world::WorldConfig,
+        std::collections::BTreeMap<u64, autotelic::trace::Episode>,
+    ),
+    String,
+> {
     let fail = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
     let reader = TraceReader::open(path).map_err(|e| fail(&e))?;
+    let config = world_config(reader.header()).map_err(|e| fail(&e))?;
     let mut found = std::collections::BTreeMap::new();
     for ep in reader.episodes() {
         let ep = ep.map_err(|e| fail(&e))?;
@@ -211,7 +221,7 @@ fn fetch_episodes(
             }
         }
     }
-    Ok(found)
+    Ok((config, found))
 }
 
 /// Streams, per departure with a contrast, its first failed episode beside the other seed's
@@ -221,13 +231,18 @@ fn stream_side_by_sides(
     sink: &RerunSink,
 ) -> Result<(), String> {
     use std::collections::{BTreeMap, BTreeSet};
-    let pairs: Vec<(&autotelic::diagnose::Departure, u64, &str, u64)> = d
+    let pairs: Vec<(
+        &autotelic::diagnose::Departure,
+        &autotelic::diagnose::Case,
+        &str,
+        u64,
+    )> = d
         .departures
         .iter()
         .filter_map(|p| {
             let case = p.cases.first()?;
             let (trace, id) = p.contrast.as_ref()?;
-            Some((p, case.episode_id, trace.as_str(), *id))
+            Some((p, case, trace.as_str(), *id))
         })
         .collect();
     if pairs.is_empty() {
@@ -238,54 +253,47 @@ fn stream_side_by_sides(
         return Ok(());
     }
     let mut wanted: BTreeMap<&str, BTreeSet<u64>> = BTreeMap::new();
-    for (p, fail_id, trace, ok_id) in &pairs {
-        wanted.entry(p.trace.as_str()).or_default().insert(*fail_id);
+    for (p, case, trace, ok_id) in &pairs {
+        wanted
+            .entry(p.trace.as_str())
+            .or_default()
+            .insert(case.episode_id);
         wanted.entry(trace).or_default().insert(*ok_id);
     }
+    let mut configs = BTreeMap::new();
     let mut episodes: BTreeMap<(&str, u64), autotelic::trace::Episode> = BTreeMap::new();
     for (trace, ids) in &wanted {
-        for (id, ep) in fetch_episodes(std::path::Path::new(trace), ids)? {
+        let (config, found) = fetch_episodes(std::path::Path::new(trace), ids)?;
+        configs.insert(*trace, config);
+        for (id, ep) in found {
             episodes.insert((trace, id), ep);
         }
     }
     let mut scenes = Vec::new();
     let mut names = Vec::new();
-    for (k, (p, fail_id, trace, ok_id)) in pairs.iter().enumerate() {
+    for (k, (p, case, trace, ok_id)) in pairs.iter().enumerate() {
+        let failing = autotelic::eval::FailureKind::from_name(&case.kind);
         let mut side = Vec::new();
-        for (which, tr, id) in [
-            ("failing", p.trace.as_str(), *fail_id),
-            ("succeeding", *trace, *ok_id),
+        for (which, tr, id, kind) in [
+            ("failing", p.trace.as_str(), case.episode_id, failing),
+            ("succeeding", *trace, *ok_id, None),
         ] {
             let ep = episodes
                 .get(&(tr, id))
                 .ok_or_else(|| format!("{tr}: episode {id} not found"))?;
-            let reader =
-                TraceReader::open(std::path::Path::new(tr)).map_err(|e| format!("{tr}: {e}"))?;
-            let config = world_config(reader.header()).map_err(|e| format!("{tr}: {e}"))?;
-            let (_, trajectory) = autotelic::replay::replay_episode_with(&config, ep, true);
+            let (_, trajectory) = autotelic::replay::replay_episode_with(&configs[tr], ep, true);
             let trajectory =
                 trajectory.ok_or_else(|| format!("{tr}: episode {id} does not replay"))?;
-            let kind = if which == "failing" {
-                p.cases
-                    .first()
-                    .and_then(|c| autotelic::eval::FailureKind::from_name(&c.kind))
-            } else {
-                None
-            };
-            let name = std::path::Path::new(tr).display().to_string();
             let root = format!("diagnose/{k:02}/{which}");
-            let s = scene::build(&root, &name, ep, &trajectory, kind)
-                .map_err(|e| format!("{tr}: {e}"))?;
+            let s =
+                scene::build(&root, tr, ep, &trajectory, kind).map_err(|e| format!("{tr}: {e}"))?;
             side.push(s);
         }
         let ok = side.pop().expect("two sides");
         let bad = side.pop().expect("two sides");
         names.push(format!(
             "{} seed {} epoch {} ({})",
-            p.agent,
-            p.seed,
-            p.epoch,
-            p.cases.first().map(|c| c.class.as_str()).unwrap_or("")
+            p.agent, p.seed, p.epoch, case.class
         ));
         scenes.push((bad, ok));
     }

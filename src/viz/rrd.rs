@@ -301,11 +301,7 @@ fn log_scene(rec: &RecordingStream, scene: &Scene) -> rerun::RecordingStreamResu
                 if scene.desired[i] <= 0.0 {
                     continue;
                 }
-                let (a, b) = if i < scene.layout.n_close() {
-                    scene.layout.close_pair(i)
-                } else {
-                    scene.layout.above_pair(i)
-                };
+                let (_, a, b) = super::scene::entry_pair(scene.layout, i);
                 strips.push(vec![s.blocks[a], s.blocks[b]]);
                 colors.push(if s.achieved[i] > 0.0 {
                     rerun::Color::from_rgb(40, 200, 60)

@@ -73,12 +73,19 @@ pub enum SceneError {
 /// Name of a semantic goal entry: `close_0_1` (blocks 0 and 1 close) or `above_2_0` (block 2
 /// directly above block 0).
 pub fn entry_name(layout: GoalLayout, index: usize) -> String {
+    let (predicate, a, b) = entry_pair(layout, index);
+    format!("{predicate}_{a}_{b}")
+}
+
+/// The predicate of semantic goal entry `index` and the two blocks it relates: `("close", a,
+/// b)` or `("above", a, b)` (block `a` directly above block `b`).
+pub fn entry_pair(layout: GoalLayout, index: usize) -> (&'static str, usize, usize) {
     if index < layout.n_close() {
         let (a, b) = layout.close_pair(index);
-        format!("close_{a}_{b}")
+        ("close", a, b)
     } else {
         let (a, b) = layout.above_pair(index);
-        format!("above_{a}_{b}")
+        ("above", a, b)
     }
 }
 
@@ -90,15 +97,8 @@ pub fn describe_goal(layout: GoalLayout, kind: GoalKind, desired: &[f32]) -> Str
             let words: Vec<String> = (0..layout.semantic_len())
                 .filter(|&i| desired.get(i).is_some_and(|&v| v > 0.0))
                 .map(|i| {
-                    let name = entry_name(layout, i);
-                    let mut parts = name.split('_');
-                    let (p, a, b) = (parts.next(), parts.next(), parts.next());
-                    format!(
-                        "{}({},{})",
-                        p.unwrap_or(""),
-                        a.unwrap_or(""),
-                        b.unwrap_or("")
-                    )
+                    let (predicate, a, b) = entry_pair(layout, i);
+                    format!("{predicate}({a},{b})")
                 })
                 .collect();
             if words.is_empty() {
