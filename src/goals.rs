@@ -76,8 +76,9 @@ pub const PLACED_DIST_M: f32 = 0.05;
 pub const BLOCK_HALF_M: f32 = 0.025;
 /// The z of a block's centre when it rests on the table (metres), the "height offset".
 pub const TABLE_BLOCK_Z_M: f32 = 0.425;
-/// The smallest number of blocks a layout supports.
-pub const MIN_BLOCKS: usize = 2;
+/// The smallest number of blocks a layout supports. One block has no semantic entries (they
+/// relate pairs): it serves continuous goals only, a push task like Fetch's Push.
+pub const MIN_BLOCKS: usize = 1;
 /// The largest number of blocks a layout supports.
 pub const MAX_BLOCKS: usize = 6;
 
@@ -90,7 +91,7 @@ pub const ENTRY_FALSE: f32 = -1.0;
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum GoalError {
     /// The number of blocks is not supported.
-    #[error("number of blocks {n_blocks} is outside 2..=6")]
+    #[error("number of blocks {n_blocks} is outside 1..=6")]
     BlockCount {
         /// The rejected number of blocks.
         n_blocks: usize,
@@ -223,12 +224,12 @@ impl FromStr for GoalKind {
 
 /// The shape of the goal vectors for a given number of blocks.
 ///
-/// Construct it with [`GoalLayout::new`], which checks `2 <= n_blocks <= 6`. The index
+/// Construct it with [`GoalLayout::new`], which checks `1 <= n_blocks <= 6`. The index
 /// functions panic on block indices outside `0..n_blocks` and on `a == b`, since those are
 /// programming errors, never data errors.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct GoalLayout {
-    /// Number of blocks, in `2..=6`.
+    /// Number of blocks, in `1..=6`.
     pub n_blocks: usize,
 }
 
@@ -237,7 +238,7 @@ static BLOCK_ENTRIES: [OnceLock<Vec<Vec<usize>>>; MAX_BLOCKS - MIN_BLOCKS + 1] =
     [const { OnceLock::new() }; MAX_BLOCKS - MIN_BLOCKS + 1];
 
 impl GoalLayout {
-    /// A layout for `n_blocks` blocks; [`GoalError::BlockCount`] outside `2..=6`.
+    /// A layout for `n_blocks` blocks; [`GoalError::BlockCount`] outside `1..=6`.
     pub fn new(n_blocks: usize) -> Result<Self, GoalError> {
         if (MIN_BLOCKS..=MAX_BLOCKS).contains(&n_blocks) {
             Ok(GoalLayout { n_blocks })
@@ -362,7 +363,7 @@ impl GoalLayout {
     fn entries_table(&self) -> &'static [Vec<usize>] {
         assert!(
             (MIN_BLOCKS..=MAX_BLOCKS).contains(&self.n_blocks),
-            "number of blocks {} is outside 2..=6",
+            "number of blocks {} is outside 1..=6",
             self.n_blocks
         );
         BLOCK_ENTRIES[self.n_blocks - MIN_BLOCKS].get_or_init(|| {

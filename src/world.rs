@@ -43,7 +43,7 @@ pub const SNAPSHOT_VERSION: u32 = 1;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WorldConfig {
-    /// Number of blocks, 2..=6.
+    /// Number of blocks, 1..=6 (one block: continuous goals only).
     pub n_blocks: usize,
     /// Engine steps per 0.04 s control step (each of `0.04 / substeps` seconds).
     pub substeps: u32,
@@ -120,7 +120,7 @@ const GROUP_FINGER: Group = Group::GROUP_2;
 /// Why a world could not be built or restored.
 #[derive(Debug, thiserror::Error)]
 pub enum WorldError {
-    #[error("number of blocks {n_blocks} is outside 2..=6")]
+    #[error("number of blocks {n_blocks} is outside 1..=6")]
     BlockCount { n_blocks: usize },
     #[error("substeps must be in 1..=64, found {substeps}")]
     Substeps { substeps: u32 },
@@ -140,7 +140,7 @@ pub enum WorldError {
 
 impl WorldConfig {
     pub fn validate(&self) -> Result<(), WorldError> {
-        if !(2..=6).contains(&self.n_blocks) {
+        if !(1..=6).contains(&self.n_blocks) {
             return Err(WorldError::BlockCount {
                 n_blocks: self.n_blocks,
             });

@@ -50,7 +50,7 @@ enum Command {
         /// bottom-up (every block onto its final support) or top-first (stack tops built first, then carried).
         #[arg(long, default_value = "bottom-up")]
         strategy: String,
-        /// Number of blocks, 2..=6.
+        /// Number of blocks, 1..=6.
         #[arg(long, default_value_t = 5)]
         n_blocks: usize,
         /// Carrying a stack: the largest action (x 0.05 m per step).

@@ -50,17 +50,17 @@ fn key(goal: &[f32]) -> Vec<i8> {
 // ---------------------------------------------------------------- layout and indices
 
 #[test]
-fn layout_accepts_only_two_to_six_blocks() {
+fn layout_accepts_only_one_to_six_blocks() {
     for n in 0..10 {
         let r = GoalLayout::new(n);
-        if (2..=6).contains(&n) {
+        if (1..=6).contains(&n) {
             assert_eq!(r.unwrap().n_blocks, n);
         } else {
             assert_eq!(r.unwrap_err(), GoalError::BlockCount { n_blocks: n });
         }
     }
     let msg = GoalLayout::new(7).unwrap_err().to_string();
-    assert_eq!(msg, "number of blocks 7 is outside 2..=6");
+    assert_eq!(msg, "number of blocks 7 is outside 1..=6");
 }
 
 #[test]

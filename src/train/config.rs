@@ -31,7 +31,7 @@ pub struct TrainConfig {
     /// gradients are summed before each Adam step (paper: 24 MPI processes). A seed gives one
     /// run for a given number of workers.
     pub workers: usize,
-    /// Blocks in the world, 2..=6.
+    /// Blocks in the world, 1..=6 (one block, a push task: continuous goals and the flat network only).
     pub n_blocks: usize,
     /// Transfer scenario whose held-out goals are never trained on: "none", "combinations"
     /// (scenario 1) or "pyramids-and-stacks" (scenarios 2 and 3).
@@ -208,8 +208,17 @@ impl TrainConfig {
         if self.buffer_episodes == 0 {
             return bad("buffer_episodes", "0".into(), "at least 1");
         }
-        if !(2..=6).contains(&self.n_blocks) {
-            return bad("n_blocks", self.n_blocks.to_string(), "2..=6");
+        if !(1..=6).contains(&self.n_blocks) {
+            return bad("n_blocks", self.n_blocks.to_string(), "1..=6");
+        }
+        // One block is a push task (Fetch's Push): no pairs, so no semantic entries and no
+        // edges for the graph networks.
+        if self.n_blocks == 1 && (self.goal_kind != GoalKind::Continuous || self.arch != "flat") {
+            return bad(
+                "n_blocks",
+                "1".into(),
+                "2..=6 (one block needs goal_kind = \"continuous\" and arch = \"flat\")",
+            );
         }
         if self.batch_size == 0 || self.batch_size > 65_536 {
             return bad("batch_size", self.batch_size.to_string(), "1..=65536");

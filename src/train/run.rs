@@ -384,13 +384,15 @@ impl Trainer {
                 let [gx, gy, _] = self.world.gripper_start_m;
                 let goal = goals::sample_continuous_goal(layout, k, [gx, gy], rng);
                 let max_height = layout.n_blocks.min(5);
-                let reset = if !self_eval && rng.bernoulli(self.config.biased_reset_p) {
-                    ResetKind::Stacked {
-                        height: 2 + rng.index(max_height - 1),
-                    }
-                } else {
-                    ResetKind::Semantic
-                };
+                // A stack needs two blocks: one block never draws (the draws of n >= 2 stand).
+                let reset =
+                    if !self_eval && max_height >= 2 && rng.bernoulli(self.config.biased_reset_p) {
+                        ResetKind::Stacked {
+                            height: 2 + rng.index(max_height - 1),
+                        }
+                    } else {
+                        ResetKind::Semantic
+                    };
                 let name = goals::continuous_class_name(k).unwrap_or("").to_string();
                 (k, name, goal, reset)
             }
@@ -1053,5 +1055,51 @@ mod tests {
             assert!(v.verified(), "{:?}", v.divergence);
         }
         let _ = stacked;
+    }
+
+    #[test]
+    fn one_block_push_trains_with_a_biased_reset_it_cannot_draw_and_replays() {
+        let config = TrainConfig {
+            goal_kind: GoalKind::Continuous,
+            n_blocks: 1,
+            biased_reset_p: 1.0,
+            self_eval_p: 0.0,
+            ..tiny("flat")
+        };
+        let mut trainer = Trainer::new(config, 4).unwrap();
+        let mut writer = TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
+        writer.write_header(&trainer.header("test")).unwrap();
+        let r = trainer.epoch(0, &mut writer, |_| {}).unwrap();
+        assert_eq!(r.class_rates.len(), 1, "one block: the no-stack class only");
+        assert_eq!(r.train_episodes, 4);
+        let trace = read_trace(&writer.finish().unwrap().into_inner()).unwrap();
+        let world = world_config(&trace.header).unwrap();
+        assert_eq!(world.n_blocks, 1);
+        for ep in &trace.episodes {
+            assert_eq!(ep.start.reset_kind, "semantic", "no stack of one block");
+            let v = replay_episode(&world, ep);
+            assert!(v.verified(), "{:?}", v.divergence);
+        }
+    }
+
+    #[test]
+    fn one_block_needs_continuous_goals_and_the_flat_network() {
+        let one = |arch: &str, kind| TrainConfig {
+            goal_kind: kind,
+            n_blocks: 1,
+            ..tiny(arch)
+        };
+        assert!(one("flat", GoalKind::Continuous).validate("t.toml").is_ok());
+        for (arch, kind) in [
+            ("flat", GoalKind::Semantic),
+            ("rn", GoalKind::Continuous),
+            ("gn", GoalKind::Continuous),
+        ] {
+            let e = one(arch, kind).validate("t.toml").unwrap_err().to_string();
+            assert!(
+                e.contains("n_blocks") && e.contains("one block"),
+                "{arch}: {e}"
+            );
+        }
     }
 }
