@@ -50,7 +50,7 @@ enum Command {
         /// bottom-up (every block onto its final support) or top-first (stack tops built first, then carried).
         #[arg(long, default_value = "bottom-up")]
         strategy: String,
-        /// Number of blocks, 1..=6.
+        /// Number of blocks, 2..=6.
         #[arg(long, default_value_t = 5)]
         n_blocks: usize,
         /// Carrying a stack: the largest action (x 0.05 m per step).
@@ -198,8 +198,14 @@ enum Bench {
     },
 }
 
-/// The default world with `n_blocks` blocks, or the usage error.
+/// The default world with `n_blocks` blocks for semantic goals, or the usage error. (One
+/// block has no semantic entries: it is a training world for continuous goals only.)
 fn world_with(n_blocks: usize) -> Result<WorldConfig, ExitCode> {
+    if !(2..=6).contains(&n_blocks) {
+        return Err(usage(format!(
+            "number of blocks {n_blocks} is outside 2..=6 (semantic goals relate pairs of blocks)"
+        )));
+    }
     let config = WorldConfig {
         n_blocks,
         ..WorldConfig::default()

@@ -334,6 +334,14 @@ fn autotelic_demo_usage_errors_exit_2_and_write_nothing() {
         ),
         (&["demo", "--n-blocks", "9", "--out", "x.mcap"][..], "2..=6"),
         (
+            &["demo", "--n-blocks", "1", "--out", "x.mcap"][..],
+            "semantic goals relate pairs of blocks",
+        ),
+        (
+            &["bench", "random-policy", "--n-blocks", "1"][..],
+            "semantic goals relate pairs of blocks",
+        ),
+        (
             &["demo", "--episodes", "lots", "--out", "x.mcap"][..],
             "lots",
         ),
