@@ -31,7 +31,8 @@ pub struct TrainConfig {
     /// gradients are summed before each Adam step (paper: 24 MPI processes). A seed gives one
     /// run for a given number of workers.
     pub workers: usize,
-    /// Blocks in the world, 1..=6 (one block, a push task: continuous goals and the flat network only).
+    /// Blocks in the world, 1..=6 (one block, a push task: continuous goals and the flat
+    /// network only).
     pub n_blocks: usize,
     /// Transfer scenario whose held-out goals are never trained on: "none", "combinations"
     /// (scenario 1) or "pyramids-and-stacks" (scenarios 2 and 3).
