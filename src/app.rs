@@ -256,25 +256,54 @@ pub fn bench_replay(path: &Path) -> Result<(f64, u64), AppError> {
 }
 
 /// Last-step success rate per evaluation class of a policy drawing uniform random actions: the
-/// floor a learning curve is read against; with the mean reward at the last step.
+/// floor a learning curve is read against; with the mean reward at the last step (blocks whose
+/// entries match, or blocks placed).
+///
+/// `kind` picks the classes: the semantic evaluation classes (C1 ... S5), or the continuous
+/// classes 0..=min(n - 1, 4) (no stack, S~2 ...) with their targets drawn around the gripper
+/// start as in training's evaluation. Goals, resets and actions come from streams of `seed`.
 pub fn random_policy_success(
     config: &WorldConfig,
+    kind: GoalKind,
     goals_per_class: usize,
     seed: u64,
 ) -> Result<Vec<(String, f64, f64)>, AppError> {
     let layout = GoalLayout::new(config.n_blocks)?;
+    let classes: Vec<(String, Vec<Vec<f32>>)> = match kind {
+        GoalKind::Semantic => goals::classes_for(config.n_blocks)
+            .into_iter()
+            .map(|class| {
+                let mut rng = Rng::derive(seed, "goals", class.index() as u64);
+                let g = goals::sample_class(layout, class, &mut rng, goals_per_class);
+                (class.name().to_string(), g)
+            })
+            .collect(),
+        GoalKind::Continuous => {
+            let [gx, gy, _] = config.gripper_start_m;
+            goals::continuous_classes_for(config.n_blocks)
+                .into_iter()
+                .map(|k| {
+                    let mut rng = Rng::derive(seed, "goals", k as u64);
+                    let g = (0..goals_per_class)
+                        .map(|_| goals::sample_continuous_goal(layout, k, [gx, gy], &mut rng))
+                        .collect();
+                    let name = goals::continuous_class_name(k).unwrap_or("").to_string();
+                    (name, g)
+                })
+                .collect()
+        }
+    };
     let mut out = Vec::new();
     let mut episode_id = 0u64;
-    for class in goals::classes_for(config.n_blocks) {
-        let mut rng = Rng::derive(seed, "goals", class.index() as u64);
+    for (class_name, class_goals) in classes {
         let mut successes = 0usize;
         let mut reward = 0.0f64;
-        for goal in goals::sample_class(layout, class, &mut rng, goals_per_class) {
+        for goal in class_goals {
             let spec = EpisodeSpec {
                 episode_id,
                 phase: pb::Phase::Eval,
-                goal_kind: GoalKind::Semantic,
-                goal_class: class.name().into(),
+                goal_kind: kind,
+                goal_class: class_name.clone(),
                 desired_goal: goal,
                 reset_kind: ResetKind::Semantic,
                 reset_seed: Rng::derive_seed(seed, "reset", episode_id),
@@ -295,7 +324,7 @@ pub fn random_policy_success(
             episode_id += 1;
         }
         let n = goals_per_class.max(1) as f64;
-        out.push((class.name().to_string(), successes as f64 / n, reward / n));
+        out.push((class_name, successes as f64 / n, reward / n));
     }
     Ok(out)
 }

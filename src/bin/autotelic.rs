@@ -188,11 +188,18 @@ enum Bench {
         episodes: u32,
     },
     /// Success per evaluation class of uniform random actions (the floor of a learning curve).
+    ///
+    /// Semantic goals: the evaluation classes C1 ... S5 (2..=6 blocks). Continuous goals: the
+    /// classes no stack, S~2 ... (1..=6 blocks), targets drawn as in training's evaluation.
     RandomPolicy {
+        /// Goals per class, each run once from a fresh non-stacked reset.
         #[arg(long, default_value_t = 24)]
         goals: usize,
         #[arg(long, default_value_t = 5)]
         n_blocks: usize,
+        /// `semantic` or `continuous`.
+        #[arg(long, default_value = "semantic")]
+        goal_kind: String,
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
@@ -206,6 +213,11 @@ fn world_with(n_blocks: usize) -> Result<WorldConfig, ExitCode> {
             "number of blocks {n_blocks} is outside 2..=6 (semantic goals relate pairs of blocks)"
         )));
     }
+    continuous_world_with(n_blocks)
+}
+
+/// The default world with `n_blocks` blocks for continuous goals (1..=6: a target per block).
+fn continuous_world_with(n_blocks: usize) -> Result<WorldConfig, ExitCode> {
     let config = WorldConfig {
         n_blocks,
         ..WorldConfig::default()
@@ -476,16 +488,33 @@ fn main() -> ExitCode {
                 Bench::RandomPolicy {
                     goals,
                     n_blocks,
+                    goal_kind,
                     seed,
                 },
         } => {
-            let config = match world_with(n_blocks) {
+            let goal_kind: autotelic::goals::GoalKind = match goal_kind.parse() {
+                Ok(k) => k,
+                Err(e) => return usage(format!("--goal-kind: {e}")),
+            };
+            let config = if goal_kind == autotelic::goals::GoalKind::Continuous {
+                continuous_world_with(n_blocks)
+            } else {
+                world_with(n_blocks)
+            };
+            let config = match config {
                 Ok(c) => c,
                 Err(code) => return code,
             };
-            match app::random_policy_success(&config, goals, seed) {
+            match app::random_policy_success(&config, goal_kind, goals, seed) {
                 Ok(rates) => {
-                    say!("# class    success  final reward (blocks whose entries match)");
+                    say!(
+                        "# class    success  final reward ({})",
+                        if goal_kind == autotelic::goals::GoalKind::Continuous {
+                            "blocks placed"
+                        } else {
+                            "blocks whose entries match"
+                        }
+                    );
                     for (class, r, reward) in &rates {
                         say!("{class:8} {r:.3}  {reward:.2}");
                     }

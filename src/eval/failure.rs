@@ -11,7 +11,9 @@
 //!    greedy top-first failure: an upper part built first, then carried, then toppled.
 //! 2. **knocked-off-table**: at the last step some block's centre is below the table top
 //!    ([`world::is_fallen`]).
-//! 3. **never-grasped**: no block was grasped at any step.
+//! 3. **never-grasped**: the goal puts some block off the table (it [needs a
+//!    lift](goal_needs_a_lift)) and no block was grasped at any step. A goal that only moves
+//!    blocks across the table can be met by pushing, so its failures go on to the next rules.
 //! 4. **reached-then-undone**: the goal held at some step but not at the last.
 //! 5. **one-predicate-short**: at the last step exactly one goal entry is unmet (semantic: one
 //!    close or above predicate differs; continuous: one block is not placed).
@@ -99,8 +101,8 @@ impl FailureKind {
                 "at the last step a block's centre is below the table top (z < 0.40 m)"
             }
             FailureKind::NeverGrasped => {
-                "no block was ever held between closed pads and lifted more than 1 cm above its \
-                 rest height"
+                "the goal puts a block on another (or above the table) and no block was ever held \
+                 between closed pads and lifted more than 1 cm above its rest height"
             }
             FailureKind::ReachedThenUndone => "the goal held at some step but not at the last",
             FailureKind::OnePredicateShort => {
@@ -136,7 +138,9 @@ pub fn classify(
         FailureKind::TopFirstCarryCollapse
     } else if last.is_some_and(|s| s.blocks.iter().any(|&p| world::is_fallen(p))) {
         FailureKind::KnockedOffTable
-    } else if trajectory.steps.iter().all(|s| grasped_block(s).is_none()) {
+    } else if goal_needs_a_lift(layout, trajectory.goal_kind, goal)
+        && trajectory.steps.iter().all(|s| grasped_block(s).is_none())
+    {
         FailureKind::NeverGrasped
     } else if success_ever {
         FailureKind::ReachedThenUndone
@@ -148,6 +152,19 @@ pub fn classify(
         FailureKind::Other
     };
     Some(kind)
+}
+
+/// Whether `goal` (of `kind`) puts some block off the table, so that it cannot be met by
+/// pushing alone: a semantic goal with a true above entry, or a continuous goal with a target
+/// centre more than [`LIFT_M`] above a block resting on the table.
+pub fn goal_needs_a_lift(layout: GoalLayout, kind: GoalKind, goal: &[f32]) -> bool {
+    match kind {
+        GoalKind::Semantic => goal[layout.n_close()..layout.semantic_len()]
+            .iter()
+            .any(|&e| e > 0.0),
+        GoalKind::Continuous => (0..layout.n_blocks)
+            .any(|b| goal[layout.continuous_entries(b)[2]] - BLOCK_REST_Z_M > LIFT_M),
+    }
 }
 
 /// The rest height of block `b` among `blocks` (m): see the module documentation.
@@ -441,14 +458,56 @@ mod tests {
             step(row(), [1.1, 0.75, Z0], CLOSED),
             idle(pushed.clone()),
         ]);
-        // Even with the goal reached on the way and one predicate short at the end.
-        let g = goal_of(&t, &[3]);
+        // A goal with block 2 on block 3, even with the goal reached on the way and one
+        // predicate short at the end.
+        let l = layout();
+        let g = goal_of(&t, &[l.above_index(2, 3)]);
+        assert!(goal_needs_a_lift(l, GoalKind::Semantic, &g));
         assert_eq!(
-            classify(layout(), &g, &t, false, true),
+            classify(l, &g, &t, false, true),
             Some(FailureKind::NeverGrasped)
         );
         assert_eq!(
-            classify(layout(), &g, &trajectory(vec![]), false, false),
+            classify(l, &g, &trajectory(vec![]), false, false),
+            Some(FailureKind::NeverGrasped)
+        );
+    }
+
+    #[test]
+    fn a_push_goal_failed_without_a_grasp_is_not_never_grasped() {
+        // A C1-like goal (block 0 close to block 1, nothing above anything) can be met by
+        // pushing: failing it without a grasp says nothing about grasping.
+        let l = layout();
+        let mut pushed = row();
+        pushed[1][0] += 0.03;
+        let t = trajectory(vec![idle(row()), idle(pushed)]);
+        let g = goal_of(&t, &[l.close_index(3, 4)]);
+        assert!(!goal_needs_a_lift(l, GoalKind::Semantic, &g));
+        assert_eq!(
+            classify(l, &g, &t, false, false),
+            Some(FailureKind::OnePredicateShort)
+        );
+        assert_eq!(
+            classify(l, &g, &t, false, true),
+            Some(FailureKind::ReachedThenUndone)
+        );
+        // Continuous: table targets need no lift; a target one block up does.
+        let mut ct = t.clone();
+        ct.goal_kind = GoalKind::Continuous;
+        for s in &mut ct.steps {
+            s.achieved = goals::continuous_achieved(&s.blocks);
+        }
+        let mut cg = ct.steps.last().unwrap().achieved.clone();
+        cg[0] += 0.1; // block 0's target 10 cm along x, on the table
+        assert!(!goal_needs_a_lift(l, GoalKind::Continuous, &cg));
+        assert_eq!(
+            classify(l, &cg, &ct, false, false),
+            Some(FailureKind::OnePredicateShort)
+        );
+        cg[2] += H; // and one block up
+        assert!(goal_needs_a_lift(l, GoalKind::Continuous, &cg));
+        assert_eq!(
+            classify(l, &cg, &ct, false, false),
             Some(FailureKind::NeverGrasped)
         );
     }

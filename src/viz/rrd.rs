@@ -36,7 +36,8 @@ pub const DEFAULT_CONNECT: &str = "rerun+http://127.0.0.1:9876/proxy";
 /// Where scenes go.
 #[derive(Clone, Debug, PartialEq)]
 pub enum RerunSink {
-    /// An `.rrd` file, written as `<path>.part` and renamed when complete.
+    /// An `.rrd` file, written as `<path>.part` and renamed when complete (a recording that
+    /// fails or is dropped before [`Recorder::finish`] removes its `.part`).
     File(PathBuf),
     /// A running viewer (or server) at this gRPC proxy URL.
     Connect(String),
@@ -124,10 +125,34 @@ fn check_listening(url: &str) -> Result<(), String> {
 }
 
 /// An open stream of scenes: [`Recorder::log_scene`] each, then [`Recorder::finish`].
+///
+/// Dropped before `finish` succeeds (an error midway), a file recording removes its `.part`:
+/// a failed report leaves no half-written file beside the complete ones.
 pub struct Recorder {
+    // Declared first so that the file sink closes before `part` removes the file.
     rec: RecordingStream,
     sink: RerunSink,
     scenes: usize,
+    part: PartFile,
+}
+
+/// The `.part` file of a file recording, removed on drop unless [`PartFile::keep`] was called.
+struct PartFile(Option<PathBuf>);
+
+impl PartFile {
+    fn keep(&mut self) {
+        self.0 = None;
+    }
+}
+
+impl Drop for PartFile {
+    fn drop(&mut self) {
+        if let Some(path) = self.0.take() {
+            // Nothing more can be said from a destructor; the caller reports the error that
+            // brought it here.
+            let _ = std::fs::remove_file(path);
+        }
+    }
 }
 
 fn part_path(path: &Path) -> PathBuf {
@@ -153,11 +178,13 @@ impl Recorder {
             .default_enabled(true)
             .send_properties(false)
             .with_blueprint(blueprint);
+        let mut part = PartFile(None);
         let rec = match sink {
             RerunSink::File(path) => {
                 if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
                     std::fs::create_dir_all(dir).map_err(|e| fail(&e))?;
                 }
+                part = PartFile(Some(part_path(path)));
                 builder.save(part_path(path)).map_err(|e| fail(&e))?
             }
             RerunSink::Connect(url) => {
@@ -173,6 +200,7 @@ impl Recorder {
             rec,
             sink: sink.clone(),
             scenes: 0,
+            part,
         })
     }
 
@@ -197,13 +225,19 @@ impl Recorder {
             .flush_with_timeout(std::time::Duration::from_secs(30))
             .map_err(|e| fail(&e))?;
         // Dropping the last handle closes the file sink.
-        let Recorder { rec, sink, scenes } = self;
+        let Recorder {
+            rec,
+            sink,
+            scenes,
+            mut part,
+        } = self;
         drop(rec);
         if let RerunSink::File(path) = &sink {
             std::fs::rename(part_path(path), path).map_err(|e| RrdError::Stream {
                 sink: sink.describe(),
                 reason: e.to_string(),
             })?;
+            part.keep();
         }
         Ok(match &sink {
             RerunSink::File(path) => {
@@ -474,4 +508,47 @@ pub fn read_rrd(path: &Path) -> Result<RrdContents, RrdError> {
         }
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("autotelic-rrd-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    #[test]
+    fn a_recording_dropped_before_finish_leaves_no_part_file() {
+        let dir = scratch("dropped");
+        let path = dir.join("failures.rrd");
+        let sink = RerunSink::File(path.clone());
+        let recorder = Recorder::open(&sink, "test", tabs_blueprint(&[], &[])).unwrap();
+        assert!(
+            part_path(&path).exists(),
+            "the recording writes its .part while open"
+        );
+        drop(recorder);
+        assert!(
+            !part_path(&path).exists(),
+            "a failed recording left its .part"
+        );
+        assert!(!path.exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_finished_recording_is_renamed_into_place() {
+        let dir = scratch("finished");
+        let path = dir.join("failures.rrd");
+        let sink = RerunSink::File(path.clone());
+        let recorder = Recorder::open(&sink, "test", tabs_blueprint(&[], &[])).unwrap();
+        let said = recorder.finish().unwrap();
+        assert!(said.contains("0 scenes"), "{said}");
+        assert!(path.exists() && !part_path(&path).exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

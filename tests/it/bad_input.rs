@@ -342,6 +342,21 @@ fn autotelic_demo_usage_errors_exit_2_and_write_nothing() {
             "semantic goals relate pairs of blocks",
         ),
         (
+            &["bench", "random-policy", "--goal-kind", "sideways"][..],
+            "sideways",
+        ),
+        (
+            &[
+                "bench",
+                "random-policy",
+                "--goal-kind",
+                "continuous",
+                "--n-blocks",
+                "7",
+            ][..],
+            "outside 1..=6",
+        ),
+        (
             &["demo", "--episodes", "lots", "--out", "x.mcap"][..],
             "lots",
         ),

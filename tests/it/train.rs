@@ -174,3 +174,54 @@ fn resume_without_a_checkpoint_exits_1_naming_it() {
     let run = autotelic(dir.path(), &["train", "--resume", "run"]);
     assert_one_line_error_of("autotelic", &run, 1, "checkpoint.safetensors", "");
 }
+
+/// The floor of a continuous learning curve: `bench random-policy --goal-kind continuous`
+/// runs the continuous classes (one block included), the same output for the same seed.
+#[test]
+fn random_policy_bench_measures_continuous_classes_deterministically() {
+    let dir = TempDir::new("random_policy_continuous");
+    let args = [
+        "bench",
+        "random-policy",
+        "--goal-kind",
+        "continuous",
+        "--n-blocks",
+        "2",
+        "--goals",
+        "2",
+        "--seed",
+        "3",
+    ];
+    let first = autotelic(dir.path(), &args);
+    assert_eq!(first.code, 0, "{}", first.stderr);
+    assert!(first.stdout.contains("blocks placed"), "{}", first.stdout);
+    // Each class line: the class name (it may hold a space), its success rate, its reward.
+    let classes: Vec<String> = first
+        .stdout
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.starts_with("random_policy"))
+        .map(|l| {
+            let words: Vec<&str> = l.split_whitespace().collect();
+            words[..words.len().saturating_sub(2)].join(" ")
+        })
+        .collect();
+    assert_eq!(classes, ["no stack", "S~2"], "{}", first.stdout);
+    let last = first.stdout.lines().last().unwrap_or_default();
+    assert!(last.starts_with("random_policy_global_sr "), "{last}");
+    assert_eq!(autotelic(dir.path(), &args).stdout, first.stdout);
+    let one = autotelic(
+        dir.path(),
+        &[
+            "bench",
+            "random-policy",
+            "--goal-kind",
+            "continuous",
+            "--n-blocks",
+            "1",
+            "--goals",
+            "1",
+        ],
+    );
+    assert_eq!(one.code, 0, "{}", one.stderr);
+    assert!(one.stdout.contains("no stack"), "{}", one.stdout);
+}
