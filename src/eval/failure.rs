@@ -101,8 +101,8 @@ impl FailureKind {
                 "at the last step a block's centre is below the table top (z < 0.40 m)"
             }
             FailureKind::NeverGrasped => {
-                "the goal puts a block on another (or above the table) and no block was ever held \
-                 between closed pads and lifted more than 1 cm above its rest height"
+                "the goal puts a block on another, and no block was ever held between closed pads \
+                 and lifted more than 1 cm above its rest height"
             }
             FailureKind::ReachedThenUndone => "the goal held at some step but not at the last",
             FailureKind::OnePredicateShort => {

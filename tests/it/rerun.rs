@@ -257,11 +257,33 @@ fn connect_streams_the_cases_live_to_a_running_rerun_server() {
         std::thread::sleep(std::time::Duration::from_millis(100));
     }
     let run = report_top_first(&dir, &["--rerun", "connect", &addr]);
-    // Ctrl-C makes the server finish its file.
+    // The server writes what it receives as it comes: wait (bounded) until the file holds both
+    // scenes' logs, then stop it. SIGTERM, not Ctrl-C: a test runner started as a background
+    // job of a non-interactive shell passes SIGINT on ignored, and the server never stopped.
+    let holds_both = |path: &Path| {
+        read_rrd(path).is_ok_and(|c| {
+            c.texts
+                .iter()
+                .filter(|t| t.starts_with("top-first-carry: "))
+                .count()
+                == 2
+        })
+    };
+    let t0 = std::time::Instant::now();
+    while run.code == 0 && !holds_both(&saved) && t0.elapsed().as_secs() < 30 {
+        std::thread::sleep(std::time::Duration::from_millis(200));
+    }
     let _ = std::process::Command::new("kill")
-        .args(["-INT", &server.id().to_string()])
+        .args(["-TERM", &server.id().to_string()])
         .status();
-    let _ = server.wait();
+    let t0 = std::time::Instant::now();
+    while server.try_wait().ok().flatten().is_none() {
+        if t0.elapsed().as_secs() >= 30 {
+            let _ = server.kill();
+            panic!("the rerun server did not stop within 30 s of SIGTERM");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
     assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
     assert!(
         run.stdout.contains("sent 2 scenes to rerun"),
