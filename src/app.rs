@@ -284,9 +284,13 @@ pub fn random_policy_success(
                 .into_iter()
                 .map(|k| {
                     let mut rng = Rng::derive(seed, "goals", k as u64);
-                    let g = (0..goals_per_class)
-                        .map(|_| goals::sample_continuous_goal(layout, k, [gx, gy], &mut rng))
-                        .collect();
+                    let g = goals::sample_continuous_class(
+                        layout,
+                        k,
+                        [gx, gy],
+                        &mut rng,
+                        goals_per_class,
+                    );
                     let name = goals::continuous_class_name(k).unwrap_or("").to_string();
                     (name, g)
                 })

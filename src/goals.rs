@@ -44,9 +44,10 @@ mod tests;
 pub use classes::{classes_for, classify_semantic, enumerate_class, sample_class, SemanticClass};
 pub use continuous::{
     class_order, continuous_class_count, continuous_class_name, continuous_classes_for,
-    random_slots, sample_continuous_goal, sample_table_xy, stack_positions, table_positions,
-    try_sample_continuous_goal, CONTINUOUS_CLASS_NAMES, MAX_CONTINUOUS_CLASS, MAX_PLACEMENT_TRIES,
-    PLACEMENT_HALF_RANGE_M, RESET_MIN_XY_M, STACK_STEP_M, TARGET_MIN_XY_M,
+    random_slots, sample_continuous_class, sample_continuous_goal, sample_table_xy,
+    stack_positions, table_positions, try_sample_continuous_goal, CONTINUOUS_CLASS_NAMES,
+    MAX_CONTINUOUS_CLASS, MAX_PLACEMENT_TRIES, PLACEMENT_HALF_RANGE_M, RESET_MIN_XY_M,
+    STACK_STEP_M, TARGET_MIN_XY_M,
 };
 pub use transfer::{
     has_pyramid_pattern, has_stack3_pattern, is_held_out, paper_test_classes,

@@ -189,6 +189,20 @@ pub fn try_sample_continuous_goal(
     Ok(super::continuous_achieved(&positions))
 }
 
+/// `count` continuous goals of class `class_k`, drawn one after another from `rng` (the
+/// evaluation's goals of one class). Panics as [`sample_continuous_goal`] does.
+pub fn sample_continuous_class(
+    layout: GoalLayout,
+    class_k: usize,
+    base_xy: [f32; 2],
+    rng: &mut Rng,
+    count: usize,
+) -> Vec<Vec<f32>> {
+    (0..count)
+        .map(|_| sample_continuous_goal(layout, class_k, base_xy, rng))
+        .collect()
+}
+
 /// A continuous goal of class `class_k` (0 = no stack, `k >= 1` = a stack of `k + 1`), as the
 /// flattened `3 n` targets.
 ///

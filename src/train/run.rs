@@ -660,9 +660,13 @@ impl Trainer {
                 for k in goals::continuous_classes_for(self.config.n_blocks) {
                     let mut rng =
                         Rng::derive(self.seed, "eval-goals", u64::from(epoch) * 64 + k as u64);
-                    let g = (0..per_class)
-                        .map(|_| goals::sample_continuous_goal(self.layout, k, [gx, gy], &mut rng))
-                        .collect();
+                    let g = goals::sample_continuous_class(
+                        self.layout,
+                        k,
+                        [gx, gy],
+                        &mut rng,
+                        per_class,
+                    );
                     let name = goals::continuous_class_name(k).unwrap_or("").to_string();
                     classes.push((k, name, g));
                 }
