@@ -1,16 +1,17 @@
-//! `autotelic`: the world, the scripted builder and the benchmarks.
-//! `main` alone maps errors to exit codes: 0 success, 1 error, 2 usage.
+//! `autotelic`: the scripted builder, training and the benchmarks. Each subcommand is a small
+//! function over a library call in `autotelic::app`; `main` alone turns the result into the
+//! exit code (0 success, 1 error, 2 usage) through `app::exit_code`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use autotelic::app::{self, DemoOptions};
-use autotelic::demo::Strategy;
-use autotelic::goals::{classes_for, SemanticClass};
-use autotelic::say;
-use autotelic::trace::TraceWriter;
-use autotelic::world::WorldConfig;
-use clap::{Parser, Subcommand};
+use autotelic::app::console::{self, Console, TrainBar};
+use autotelic::app::demo::{ClassChoice, DemoOptions};
+use autotelic::app::{self, bench, Completion, Error};
+use autotelic::learn::agent::Arch;
+use autotelic::sim::demo::{Strategy, CARRY_MAX_ACTION, CARRY_RAMP_PER_STEP};
+use autotelic::sim::goals::GoalKind;
+use clap::{Args, Parser, Subcommand};
 
 #[derive(Parser)]
 #[command(
@@ -34,38 +35,7 @@ enum Command {
     ///
     /// The builder plans a layout that realises the goal with margins, then picks and places blocks
     /// through the 4-D action interface an agent has. Prints per-class success (last step and any step).
-    Demo {
-        /// Evaluation class (C1, C2, C3, S2, S3, S2&S2, S2&S3, P3, P3&S2, S4, S5) or `all`.
-        #[arg(long, default_value = "all")]
-        class: String,
-        /// An explicit semantic goal instead: comma-separated +1/-1 entries (30 for 5 blocks).
-        #[arg(long, allow_hyphen_values = true)]
-        goal: Option<String>,
-        /// Episodes (sampled goals) per class.
-        #[arg(long, default_value_t = 24)]
-        episodes: usize,
-        /// Run seed: goals, resets and plans all derive from it.
-        #[arg(long, default_value_t = 7)]
-        seed: u64,
-        /// bottom-up (every block onto its final support) or top-first (stack tops built first, then carried).
-        #[arg(long, default_value = "bottom-up")]
-        strategy: String,
-        /// Number of blocks, 2..=6.
-        #[arg(long, default_value_t = 5)]
-        n_blocks: usize,
-        /// Carrying a stack: the largest action (x 0.05 m per step).
-        #[arg(long, default_value_t = autotelic::demo::CARRY_MAX_ACTION)]
-        carry_max: f32,
-        /// Carrying a stack: the largest change of the action per step (the acceleration).
-        #[arg(long, default_value_t = autotelic::demo::CARRY_RAMP_PER_STEP)]
-        carry_ramp: f32,
-        /// Output trace.
-        #[arg(long, default_value = "demo.mcap")]
-        out: PathBuf,
-        /// No progress bar.
-        #[arg(long)]
-        quiet: bool,
-    },
+    Demo(DemoArgs),
     /// Train a SAC + MC-HER agent (semantic or continuous goals) and write its trace.
     ///
     /// Writes OUT/trace.mcap (run header, every evaluation episode in full, a sample of training
@@ -82,49 +52,11 @@ enum Command {
     ///   autotelic train --config configs/s-rn.toml --seed 0 --out runs/s-rn-0
     ///   autotelic train --config configs/c-gn.toml --workers 2 --out runs/c-gn-0
     ///   autotelic train --resume runs/s-rn-0 --epochs 200
-    Train {
-        /// TOML configuration (see configs/); defaults to the paper's schedule for RN.
-        #[arg(long)]
-        config: Option<PathBuf>,
-        /// Run seed: every random stream derives from it.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Output directory.
-        #[arg(long, default_value = "runs/train")]
-        out: PathBuf,
-        /// Override: architecture (flat, rn, gn).
-        #[arg(long)]
-        arch: Option<String>,
-        /// Override: epochs.
-        #[arg(long)]
-        epochs: Option<u32>,
-        /// Override: cycles per epoch.
-        #[arg(long)]
-        cycles: Option<u32>,
-        /// Override: updates per cycle.
-        #[arg(long)]
-        updates: Option<u32>,
-        /// Override: evaluation goals per class.
-        #[arg(long)]
-        eval_goals: Option<usize>,
-        /// Override: blocks.
-        #[arg(long)]
-        n_blocks: Option<usize>,
-        /// Override: worker threads (gradients summed over them before each step).
-        #[arg(long)]
-        workers: Option<usize>,
-        /// Continue the run in this directory from its checkpoint (with --epochs: up to that
-        /// many epochs in all); no other option applies.
-        #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "out", "seed", "arch", "cycles", "updates", "eval_goals", "n_blocks", "workers"])]
-        resume: Option<PathBuf>,
-        /// No progress bar.
-        #[arg(long)]
-        quiet: bool,
-    },
+    Train(TrainArgs),
     /// Measure throughput; the last line printed is `NAME VALUE UNIT`.
     Bench {
         #[command(subcommand)]
-        what: Bench,
+        what: BenchCommand,
     },
     /// Print every architecture's actor and critic parameter counts as a Markdown table.
     ///
@@ -137,8 +69,64 @@ enum Command {
     Nets,
 }
 
+#[derive(Args)]
+struct DemoArgs {
+    /// Evaluation class (C1, C2, C3, S2, S3, S2&S2, S2&S3, P3, P3&S2, S4, S5) or `all`.
+    #[arg(long, default_value = "all")]
+    class: ClassChoice,
+    /// An explicit semantic goal instead: comma-separated +1/-1 entries (30 for 5 blocks).
+    #[arg(long, allow_hyphen_values = true, value_delimiter = ',')]
+    goal: Option<Vec<f32>>,
+    /// Episodes (sampled goals) per class.
+    #[arg(long, default_value_t = 24)]
+    episodes: usize,
+    /// Run seed: goals, resets and plans all derive from it.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+    /// bottom-up (every block onto its final support) or top-first (stack tops built first, then carried).
+    #[arg(long, default_value = "bottom-up")]
+    strategy: Strategy,
+    /// Number of blocks, 2..=6.
+    #[arg(long, default_value_t = 5)]
+    n_blocks: usize,
+    /// Carrying a stack: the largest action (x 0.05 m per step).
+    #[arg(long, default_value_t = CARRY_MAX_ACTION)]
+    carry_max: f32,
+    /// Carrying a stack: the largest change of the action per step (the acceleration).
+    #[arg(long, default_value_t = CARRY_RAMP_PER_STEP)]
+    carry_ramp: f32,
+    /// Output trace.
+    #[arg(long, default_value = "demo.mcap")]
+    out: PathBuf,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+#[derive(Args)]
+struct TrainArgs {
+    /// TOML configuration (see configs/); defaults to the paper's schedule for RN.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Run seed: every random stream derives from it.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output directory.
+    #[arg(long, default_value = "runs/train")]
+    out: PathBuf,
+    #[command(flatten)]
+    overrides: app::train::Overrides,
+    /// Continue the run in this directory from its checkpoint (with --epochs: up to that
+    /// many epochs in all); no other option applies.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["config", "out", "seed", "arch", "cycles_per_epoch", "updates_per_cycle", "eval_goals_per_class", "n_blocks", "workers"])]
+    resume: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
 #[derive(Subcommand)]
-enum Bench {
+enum BenchCommand {
     /// Control steps per second, 5 blocks, one thread, random actions, reset every 200 steps.
     World {
         #[arg(long, default_value_t = 100_000)]
@@ -154,35 +142,16 @@ enum Bench {
     /// SAC updates per second (batch 256: actor, twin critics, targets, Adam; one thread) and
     /// batch-1 actor forward passes per second, 5 blocks, for each architecture.
     ///
-    /// The PyTorch peer (`gnn_sac_update.py`) measures the same with position-only edges and
+    /// The PyTorch peer (`peers/sac_update.py`) measures the same with position-only edges and
     /// node width 2x, the defaults here; `--edge-features all --node-factor 3` gives the
     /// paper's semantic networks.
-    Sac {
-        /// Architectures, comma-separated.
-        #[arg(long, default_value = "gn,rn,flat", value_delimiter = ',')]
-        arch: Vec<String>,
-        /// positions (3 values per block on the edges) or all (15).
-        #[arg(long, default_value = "positions")]
-        edge_features: String,
-        /// NN_node output width as a multiple of its input (2 or 3).
-        #[arg(long, default_value_t = 2)]
-        node_factor: usize,
-        /// semantic or continuous goals.
-        #[arg(long, default_value = "semantic")]
-        goal_kind: String,
-        /// attention or sum.
-        #[arg(long, default_value = "attention")]
-        pooling: String,
-        /// Seconds timed per figure.
-        #[arg(long, default_value_t = 5.0)]
-        seconds: f64,
-    },
+    Sac(bench::SacBench),
     /// Control steps per second of policy rollouts (the world and a batch-1 actor forward
     /// each step, deterministic policy), 5 blocks, for each architecture.
     Rollout {
         /// Architectures, comma-separated.
         #[arg(long, default_value = "gn,rn,flat", value_delimiter = ',')]
-        arch: Vec<String>,
+        arch: Vec<Arch>,
         /// Episodes of 200 steps per architecture.
         #[arg(long, default_value_t = 10)]
         episodes: u32,
@@ -199,499 +168,97 @@ enum Bench {
         n_blocks: usize,
         /// `semantic` or `continuous`.
         #[arg(long, default_value = "semantic")]
-        goal_kind: String,
+        goal_kind: GoalKind,
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
 }
 
-/// The default world with `n_blocks` blocks for semantic goals, or the usage error. (One
-/// block has no semantic entries: it is a training world for continuous goals only.)
-fn world_with(n_blocks: usize) -> Result<WorldConfig, ExitCode> {
-    if !(2..=6).contains(&n_blocks) {
-        return Err(usage(format!(
-            "number of blocks {n_blocks} is outside 2..=6 (semantic goals relate pairs of blocks)"
-        )));
-    }
-    continuous_world_with(n_blocks)
+/// The command line as given, for the trace's provenance. `args_os`: `std::env::args` panics
+/// on an argument that is not UTF-8 (an odd `--out` path); lossy is fine for provenance.
+fn command_line(skip: usize) -> String {
+    std::env::args_os()
+        .skip(skip)
+        .map(|a| a.to_string_lossy().into_owned())
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
-/// The default world with `n_blocks` blocks for continuous goals (1..=6: a target per block).
-fn continuous_world_with(n_blocks: usize) -> Result<WorldConfig, ExitCode> {
-    let config = WorldConfig {
-        n_blocks,
-        ..WorldConfig::default()
+fn demo(args: DemoArgs) -> Result<Completion, Error> {
+    let world = bench::world_for(GoalKind::Semantic, args.n_blocks)?;
+    let opts = DemoOptions {
+        classes: args.class.classes(args.n_blocks),
+        goal: args.goal,
+        episodes: args.episodes,
+        seed: args.seed,
+        strategy: args.strategy,
+        carry_max_action: args.carry_max,
+        carry_ramp_per_step: args.carry_ramp,
+        world,
+        command: format!("autotelic {}", command_line(1)),
     };
-    config
-        .validate()
-        .map(|_| config)
-        .map_err(|e| usage(e.to_string()))
+    opts.check()?;
+    let tallies = app::demo::demo(&opts, &args.out, &Console::new(args.quiet))?;
+    console::say(app::demo::render_tallies(&tallies).trim_end());
+    console::say(&format!("wrote {}", args.out.display()));
+    Ok(Completion::clean())
 }
 
-fn usage(msg: String) -> ExitCode {
-    eprintln!("autotelic: {msg}");
-    ExitCode::from(2)
+fn train(args: TrainArgs) -> Result<Completion, Error> {
+    let mut bar = TrainBar::new(args.quiet);
+    let trace = match &args.resume {
+        Some(dir) => app::train::resume(dir, args.overrides.epochs, &mut bar)?,
+        None => {
+            let config = args.config.as_deref();
+            let command = command_line(0);
+            app::train::start(config, &args.overrides, args.seed, &args.out, &command, &mut bar)?
+        }
+    };
+    bar.finish();
+    console::say(&format!("wrote {}", trace.display()));
+    Ok(Completion::clean())
+}
+
+fn bench(what: BenchCommand) -> Result<Completion, Error> {
+    let out = Console::new(true);
+    match what {
+        BenchCommand::World {
+            steps,
+            n_blocks,
+            repeat,
+        } => bench::world(n_blocks, steps, repeat, &out).map(drop),
+        BenchCommand::Replay { trace } => bench::replay(&trace, &out).map(drop),
+        BenchCommand::Sac(opts) => bench::sac(&opts, &out),
+        BenchCommand::Rollout { arch, episodes } => bench::rollout(&arch, episodes, &out),
+        BenchCommand::RandomPolicy {
+            goals,
+            n_blocks,
+            goal_kind,
+            seed,
+        } => bench::random_policy(goal_kind, n_blocks, goals, seed, &out).map(drop),
+    }?;
+    Ok(Completion::clean())
+}
+
+fn nets() -> Result<Completion, Error> {
+    console::say(autotelic::learn::agent::parameter_table().trim_end());
+    Ok(Completion::clean())
 }
 
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
-            let code = if e.use_stderr() { 2 } else { 0 };
             let _ = e.print();
-            return ExitCode::from(code);
+            return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
         }
     };
-    match cli.command {
-        Command::Demo {
-            class,
-            goal,
-            episodes,
-            seed,
-            strategy,
-            n_blocks,
-            carry_max,
-            carry_ramp,
-            out,
-            quiet,
-        } => {
-            if !(carry_max.is_finite()
-                && carry_max > 0.0
-                && carry_ramp.is_finite()
-                && carry_ramp > 0.0)
-            {
-                return usage(format!("--carry-max and --carry-ramp must be positive, found {carry_max} and {carry_ramp}"));
-            }
-            let Some(strategy) = Strategy::from_name(&strategy) else {
-                return usage(format!(
-                    "unknown strategy '{strategy}' (bottom-up or top-first)"
-                ));
-            };
-            let world = match world_with(n_blocks) {
-                Ok(c) => c,
-                Err(code) => return code,
-            };
-            let classes = if class == "all" {
-                classes_for(n_blocks)
-            } else {
-                match SemanticClass::from_name(&class) {
-                    Some(c) => vec![c],
-                    None => return usage(format!("unknown class '{class}'")),
-                }
-            };
-            let goal = match goal {
-                None => None,
-                Some(s) => match s
-                    .split(',')
-                    .map(|v| v.trim().parse::<f32>())
-                    .collect::<Result<Vec<_>, _>>()
-                {
-                    Ok(g) => Some(g),
-                    Err(e) => return usage(format!("--goal: {e}")),
-                },
-            };
-            // args_os: std::env::args panics on an argument that is not UTF-8 (an odd --out
-            // path); the recorded command line is for provenance, so lossy is fine.
-            let command = std::env::args_os()
-                .skip(1)
-                .map(|a| a.to_string_lossy().into_owned())
-                .collect::<Vec<_>>()
-                .join(" ");
-            let opts = DemoOptions {
-                classes,
-                goal,
-                episodes,
-                seed,
-                strategy,
-                carry_max_action: carry_max,
-                carry_ramp_per_step: carry_ramp,
-                world,
-                command: format!("autotelic {command}"),
-            };
-            let mut writer = match TraceWriter::create(&out) {
-                Ok(w) => w,
-                Err(e) => {
-                    eprintln!("autotelic: {e}");
-                    return ExitCode::from(1);
-                }
-            };
-            let bar = if quiet {
-                indicatif::ProgressBar::hidden()
-            } else {
-                indicatif::ProgressBar::new(0)
-            };
-            bar.set_style(
-                indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} episodes {elapsed}")
-                    .expect("template"),
-            );
-            let result = app::run_demo(&opts, &mut writer, |done, total| {
-                bar.set_length(total as u64);
-                bar.set_position(done as u64);
-            });
-            bar.finish_and_clear();
-            let tallies = match result.and_then(|t| writer.finish().map(|_| t).map_err(Into::into))
-            {
-                Ok(t) => t,
-                Err(e) => {
-                    eprintln!("autotelic: {}: {e}", out.display());
-                    return ExitCode::from(1);
-                }
-            };
-            say!(
-                "{:8} {:>8} {:>10} {:>10} {:>6}",
-                "class",
-                "episodes",
-                "last-step",
-                "ever",
-                "plans"
-            );
-            for t in &tallies {
-                let sr = t.success_last_step as f64 / t.episodes.max(1) as f64;
-                let ever = t.success_ever as f64 / t.episodes.max(1) as f64;
-                say!(
-                    "{:8} {:>8} {:>10.3} {:>10.3} {:>6}",
-                    t.class,
-                    t.episodes,
-                    sr,
-                    ever,
-                    t.episodes - t.plan_failures
-                );
-            }
-            say!("wrote {}", out.display());
-            ExitCode::SUCCESS
-        }
-        Command::Train {
-            config,
-            seed,
-            out,
-            arch,
-            epochs,
-            cycles,
-            updates,
-            eval_goals,
-            n_blocks,
-            workers,
-            resume,
-            quiet,
-        } => {
-            if let Some(dir) = resume {
-                let mut bar = TrainBar::new(quiet);
-                return match autotelic::train::session::resume(&dir, epochs, &mut bar) {
-                    Ok(()) => {
-                        bar.finish();
-                        say!("wrote {}", dir.join("trace.mcap").display());
-                        ExitCode::SUCCESS
-                    }
-                    Err(e) => {
-                        eprintln!("autotelic: {e}");
-                        ExitCode::from(1)
-                    }
-                };
-            }
-            let mut cfg = match &config {
-                None => autotelic::train::config::TrainConfig::default(),
-                Some(path) => {
-                    let text = match std::fs::read_to_string(path) {
-                        Ok(t) => t,
-                        Err(e) => {
-                            eprintln!("autotelic: {}: {e}", path.display());
-                            return ExitCode::from(1);
-                        }
-                    };
-                    match autotelic::train::config::TrainConfig::from_toml(
-                        &text,
-                        &path.display().to_string(),
-                    ) {
-                        Ok(c) => c,
-                        Err(e) => {
-                            eprintln!("autotelic: {e}");
-                            return ExitCode::from(1);
-                        }
-                    }
-                }
-            };
-            if let Some(v) = arch {
-                cfg.arch = v;
-            }
-            if let Some(v) = epochs {
-                cfg.epochs = v;
-            }
-            if let Some(v) = cycles {
-                cfg.cycles_per_epoch = v;
-            }
-            if let Some(v) = updates {
-                cfg.updates_per_cycle = v;
-            }
-            if let Some(v) = eval_goals {
-                cfg.eval_goals_per_class = v;
-            }
-            if let Some(v) = n_blocks {
-                cfg.n_blocks = v;
-            }
-            if let Some(v) = workers {
-                cfg.workers = v;
-            }
-            if let Err(e) = cfg.validate("command line") {
-                return usage(e.to_string());
-            }
-            let command = std::env::args_os()
-                .map(|a| a.to_string_lossy().into_owned())
-                .collect::<Vec<_>>()
-                .join(" ");
-            let mut bar = TrainBar::new(quiet);
-            match autotelic::train::session::start(cfg, seed, &out, &command, &mut bar) {
-                Ok(()) => {
-                    bar.finish();
-                    say!("wrote {}", out.join("trace.mcap").display());
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    eprintln!("autotelic: {}: {e}", out.display());
-                    ExitCode::from(1)
-                }
-            }
-        }
-        Command::Bench {
-            what:
-                Bench::World {
-                    steps,
-                    n_blocks,
-                    repeat,
-                },
-        } => {
-            let config = match world_with(n_blocks) {
-                Ok(c) => c,
-                Err(code) => return code,
-            };
-            let mut runs = Vec::new();
-            for r in 0..repeat.max(1) {
-                match app::bench_world(&config, steps, r as u64) {
-                    Ok(v) => {
-                        say!("# run {r}: {v:.0} control steps/s");
-                        runs.push(v);
-                    }
-                    Err(e) => {
-                        eprintln!("autotelic: {e}");
-                        return ExitCode::from(1);
-                    }
-                }
-            }
-            runs.sort_by(f64::total_cmp);
-            say!(
-                "world_steps_per_sec {:.0} control_steps/s",
-                runs[runs.len() / 2]
-            );
-            ExitCode::SUCCESS
-        }
-        Command::Bench {
-            what:
-                Bench::RandomPolicy {
-                    goals,
-                    n_blocks,
-                    goal_kind,
-                    seed,
-                },
-        } => {
-            let goal_kind: autotelic::goals::GoalKind = match goal_kind.parse() {
-                Ok(k) => k,
-                Err(e) => return usage(format!("--goal-kind: {e}")),
-            };
-            let config = if goal_kind == autotelic::goals::GoalKind::Continuous {
-                continuous_world_with(n_blocks)
-            } else {
-                world_with(n_blocks)
-            };
-            let config = match config {
-                Ok(c) => c,
-                Err(code) => return code,
-            };
-            match app::random_policy_success(&config, goal_kind, goals, seed) {
-                Ok(rates) => {
-                    say!(
-                        "# class    success  final reward ({})",
-                        if goal_kind == autotelic::goals::GoalKind::Continuous {
-                            "blocks placed"
-                        } else {
-                            "blocks whose entries match"
-                        }
-                    );
-                    for (class, r, reward) in &rates {
-                        say!("{class:8} {r:.3}  {reward:.2}");
-                    }
-                    let global =
-                        rates.iter().map(|(_, r, _)| r).sum::<f64>() / rates.len().max(1) as f64;
-                    say!("random_policy_global_sr {global:.3} success_rate");
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    eprintln!("autotelic: {e}");
-                    ExitCode::from(1)
-                }
-            }
-        }
-        Command::Bench {
-            what:
-                Bench::Sac {
-                    arch,
-                    edge_features,
-                    node_factor,
-                    goal_kind,
-                    pooling,
-                    seconds,
-                },
-        } => {
-            use autotelic::agent::{Arch, Dims, EdgeFeatures, Pooling};
-            let edge_features = match edge_features.as_str() {
-                "positions" => EdgeFeatures::Positions,
-                "all" => EdgeFeatures::All,
-                other => return usage(format!("--edge-features {other}: positions or all")),
-            };
-            let goal_kind: autotelic::goals::GoalKind = match goal_kind.parse() {
-                Ok(k) => k,
-                Err(e) => return usage(format!("--goal-kind: {e}")),
-            };
-            let pooling: Pooling = match pooling.parse() {
-                Ok(p) => p,
-                Err(e) => return usage(format!("--pooling: {e}")),
-            };
-            if !(2..=3).contains(&node_factor) {
-                return usage(format!("--node-factor {node_factor}: 2 or 3"));
-            }
-            let dims = Dims {
-                goal_kind,
-                edge_features,
-                node_factor,
-                ..Dims::semantic(5)
-            };
-            say!("# matmul kernel {}", autotelic::nn::matmul_kernel());
-            for name in &arch {
-                let a: Arch = match name.parse() {
-                    Ok(a) => a,
-                    Err(e) => return usage(format!("--arch: {e}")),
-                };
-                let (pa, pc) = autotelic::agent::param_counts(a, dims, pooling);
-                say!("# {}: actor {pa} / critic {pc} parameters", a.name());
-                let ups = autotelic::agent::bench_sac_updates_with(a, dims, pooling, seconds);
-                say!("sac_updates_per_sec_{} {ups:.2} updates/s", a.name());
-                let fps = autotelic::agent::bench_actor_forward(a, dims, pooling, seconds.min(2.0));
-                say!("actor_forward_per_sec_{} {fps:.0} forwards/s", a.name());
-            }
-            ExitCode::SUCCESS
-        }
-        Command::Bench {
-            what: Bench::Rollout { arch, episodes },
-        } => {
-            for name in &arch {
-                let a: autotelic::agent::Arch = match name.parse() {
-                    Ok(a) => a,
-                    Err(e) => return usage(format!("--arch: {e}")),
-                };
-                match app::bench_rollout(a, episodes) {
-                    Ok(v) => say!("rollout_steps_per_sec_{} {v:.0} control_steps/s", a.name()),
-                    Err(e) => {
-                        eprintln!("autotelic: {e}");
-                        return ExitCode::from(1);
-                    }
-                }
-            }
-            ExitCode::SUCCESS
-        }
-        Command::Bench {
-            what: Bench::Replay { trace },
-        } => match app::bench_replay(&trace) {
-            Ok((v, steps)) => {
-                say!("# {steps} verified steps");
-                say!("replay_steps_per_sec {v:.0} verified_steps/s");
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                eprintln!("autotelic: {}: {e}", trace.display());
-                ExitCode::from(1)
-            }
-        },
-        Command::Nets => {
-            say!("{}", autotelic::agent::parameter_table().trim_end());
-            ExitCode::SUCCESS
-        }
-    }
-}
-
-/// The progress bar of `autotelic train`: epoch, last success rates, throughput.
-struct TrainBar {
-    bar: indicatif::ProgressBar,
-    quiet: bool,
-    epochs: u32,
-    last: String,
-}
-
-impl TrainBar {
-    fn new(quiet: bool) -> TrainBar {
-        let bar = if quiet {
-            indicatif::ProgressBar::hidden()
-        } else {
-            indicatif::ProgressBar::new(0)
-        };
-        bar.set_style(
-            indicatif::ProgressStyle::with_template("{bar:30} epoch {msg} {elapsed}/{eta}")
-                .expect("template"),
-        );
-        TrainBar {
-            bar,
-            quiet,
-            epochs: 0,
-            last: "-".into(),
-        }
-    }
-
-    fn finish(&self) {
-        self.bar.finish_and_clear();
-    }
-}
-
-impl autotelic::train::session::Progress for TrainBar {
-    fn begin(&mut self, done: u32, epochs: u32, cycles: u32) {
-        self.epochs = epochs;
-        self.bar
-            .set_length(u64::from(epochs.saturating_sub(done)) * u64::from(cycles));
-        self.bar
-            .set_message(format!("{}/{} SR -", done + 1, epochs));
-    }
-
-    fn cycle(&mut self) {
-        self.bar.inc(1);
-    }
-
-    fn epoch(&mut self, r: &autotelic::train::run::EpochReport) {
-        if let Some(g) = r.global_success_rate {
-            let best = r
-                .class_rates
-                .iter()
-                .filter(|(_, v)| *v > 0.0)
-                .map(|(c, v)| format!("{c} {v:.2}"))
-                .collect::<Vec<_>>()
-                .join(" ");
-            self.last = format!("{g:.3} [{best}]");
-        }
-        let msg = format!(
-            "{}/{} SR {} | {:.0} steps/s {:.1} updates/s",
-            r.epoch + 1,
-            self.epochs,
-            self.last,
-            r.env_steps_per_sec,
-            r.updates_per_sec
-        );
-        self.bar.set_message(msg.clone());
-        if self.quiet {
-            say!(
-                "epoch {} SR {} critic {:.4} policy {:.4} alpha {:.3} | {:.0} rollout steps/s, {:.2} updates/s",
-                r.epoch,
-                self.last,
-                r.critic_loss,
-                r.policy_loss,
-                r.alpha,
-                r.env_steps_per_sec,
-                r.updates_per_sec
-            );
-        }
-    }
+    let result = match cli.command {
+        Command::Demo(args) => demo(args),
+        Command::Train(args) => train(args),
+        Command::Bench { what } => bench(what),
+        Command::Nets => nets(),
+    };
+    console::print_errors("autotelic", &result);
+    ExitCode::from(app::exit_code(&result))
 }

@@ -1,6 +1,6 @@
 //! The error type of the trace writer and reader.
 
-use std::{fmt::Write as _, path::PathBuf};
+use std::path::PathBuf;
 
 /// Everything that can go wrong writing or reading a trace. Each message is one line and names
 /// the failing values.
@@ -24,7 +24,7 @@ pub enum TraceError {
     #[error("the trace is empty (0 bytes)")]
     Empty,
     /// The input does not start with the MCAP magic.
-    #[error("not an MCAP file: it starts with [{}], not the MCAP magic", hex(.first_bytes))]
+    #[error("not an MCAP file: it starts with [{}], not the MCAP magic", crate::hex(.first_bytes, " "))]
     NotMcap { first_bytes: Vec<u8> },
     /// A stored CRC does not match the bytes it covers.
     #[error("CRC mismatch in {what}: saved {saved:08x}, calculated {calculated:08x}")]
@@ -89,14 +89,3 @@ pub enum TraceError {
     OutOfOrder { call: &'static str, reason: String },
 }
 
-/// Lower-case hex bytes separated by spaces.
-fn hex(bytes: &[u8]) -> String {
-    let mut out = String::with_capacity(bytes.len() * 3);
-    for (i, b) in bytes.iter().enumerate() {
-        if i > 0 {
-            out.push(' ');
-        }
-        let _ = write!(out, "{b:02x}");
-    }
-    out
-}

@@ -31,6 +31,7 @@ mod reader;
 mod scan;
 mod schema;
 mod writer;
+pub mod rollout;
 
 #[cfg(test)]
 mod tests;
@@ -54,3 +55,19 @@ pub use schema::{
     Topic, DESCRIPTOR_SET, FORMAT_VERSION, LIBRARY, MESSAGE_ENCODING, PACKAGE, SCHEMA_ENCODING,
 };
 pub use writer::{TraceWriter, TraceWriterOptions};
+
+// An episode's phase as the reports name it.
+crate::named_enum!(Phase, "phase", {
+    Unspecified => "unspecified",
+    Train => "train",
+    Eval => "eval",
+    Demo => "demo",
+    SelfEval => "self-eval",
+});
+
+impl Phase {
+    /// The phase of a recorded value; an unknown value is [`Phase::Unspecified`].
+    pub fn of(value: i32) -> Phase {
+        Phase::try_from(value).unwrap_or(Phase::Unspecified)
+    }
+}

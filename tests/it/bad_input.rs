@@ -10,8 +10,8 @@ use autotelic::trace::{
 use prost::Message as _;
 
 use crate::helpers::{
-    altered_trace, assert_one_line_error, autotelic, autotelic_os, chunk_spans, demo_trace, report,
-    report_os, summary_json, TempDir, ALTERED_EPISODE, ALTERED_STEP,
+    altered_trace, assert_one_line_error, autotelic, chunk_spans, demo_trace, flip_in_last_chunk,
+    report, summary_json, TempDir, ALTERED_EPISODE, ALTERED_STEP,
 };
 
 #[test]
@@ -118,21 +118,6 @@ fn any_cut_exits_1_or_3_with_one_line_or_a_report() {
     }
 }
 
-/// Flips one byte of `bytes` inside the last chunk's record, at the first position past the
-/// chunk's fixed header fields where the reader's error satisfies `want`; the position depends
-/// on the data, so it is searched for rather than fixed.
-fn flip_in_last_chunk(bytes: &[u8], want: impl Fn(&TraceError) -> bool) -> Option<Vec<u8>> {
-    let (start, end) = *chunk_spans(bytes).last().unwrap();
-    (start + 40..end).find_map(|pos| {
-        let mut damaged = bytes.to_vec();
-        damaged[pos] ^= 0x20;
-        match read_trace(&damaged) {
-            Err(e) if want(&e) => Some(damaged),
-            _ => None,
-        }
-    })
-}
-
 #[test]
 fn flipped_byte_in_chunk_is_a_crc_error_and_exits_3() {
     let dir = TempDir::new("flipped_crc");
@@ -155,23 +140,6 @@ fn flipped_byte_in_chunk_is_a_crc_error_and_exits_3() {
     dir.write("payload.mcap", &damaged);
     let run = report(dir.path(), &["payload.mcap", "--out", "r"]);
     assert_one_line_error(&run, 3, "payload.mcap", "CRC mismatch in chunk");
-}
-
-/// Regression: a flipped byte that makes the zstd data undecodable was reported as a generic
-/// error (exit 1) instead of damage (exit 3, like a CRC mismatch).
-#[test]
-fn flipped_byte_breaking_zstd_decompression_exits_3() {
-    let dir = TempDir::new("flipped_zstd");
-    let Some(damaged) = flip_in_last_chunk(
-        demo_trace(),
-        |e| matches!(e, TraceError::Mcap { what, .. } if what.starts_with("chunk at offset")),
-    ) else {
-        eprintln!("skipped: no single flip in the last chunk breaks its decompression");
-        return;
-    };
-    dir.write("zstd.mcap", &damaged);
-    let run = report(dir.path(), &["zstd.mcap", "--out", "r"]);
-    assert_one_line_error(&run, 3, "zstd.mcap", "chunk at offset");
 }
 
 #[test]
@@ -370,37 +338,3 @@ fn autotelic_demo_usage_errors_exit_2_and_write_nothing() {
     }
 }
 
-/// Regression: `autotelic demo` built the recorded command line with `std::env::args`, which
-/// panics on an argument that is not UTF-8, so an odd `--out` path crashed the demo after
-/// clap had accepted it.
-#[cfg(unix)]
-#[test]
-fn demo_with_non_utf8_out_path_does_not_panic() {
-    use std::ffi::OsStr;
-    use std::os::unix::ffi::OsStrExt;
-
-    let dir = TempDir::new("non_utf8");
-    let name = OsStr::from_bytes(b"odd-\xff-name.mcap");
-    let args: Vec<&OsStr> = [
-        "demo",
-        "--class",
-        "S2",
-        "--episodes",
-        "1",
-        "--quiet",
-        "--out",
-    ]
-    .iter()
-    .map(OsStr::new)
-    .chain([name])
-    .collect();
-    let run = autotelic_os(dir.path(), &args);
-    assert_eq!(run.code, 0, "{}", run.stderr);
-    assert!(dir.join(name).is_file());
-    let out = OsStr::new("r");
-    let run = report_os(
-        dir.path(),
-        &[name, OsStr::new("--out"), out, OsStr::new("--quiet")],
-    );
-    assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
-}

@@ -214,7 +214,7 @@ pub fn altered_trace() -> Vec<u8> {
         1.0
     } else {
         // Zero: push away from the nearer workspace bound.
-        let cfg = autotelic::world::WorldConfig::default();
+        let cfg = autotelic::sim::world::WorldConfig::default();
         let mid = 0.5 * (cfg.workspace_min_m[0] + cfg.workspace_max_m[0]);
         if grip_x > mid {
             -1.0
@@ -234,4 +234,22 @@ pub fn summary_json(dir: &Path) -> serde_json::Value {
 /// The committed fixture `fixtures/<name>.mcap`.
 pub fn fixture(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("fixtures/{name}.mcap"))
+}
+
+/// Flips one byte of `bytes` inside the last chunk's record, at the first position past the
+/// chunk's fixed header fields where the reader's error satisfies `want`; the position depends
+/// on the data, so it is searched for rather than fixed.
+pub fn flip_in_last_chunk(
+    bytes: &[u8],
+    want: impl Fn(&autotelic::trace::TraceError) -> bool,
+) -> Option<Vec<u8>> {
+    let (start, end) = *chunk_spans(bytes).last().unwrap();
+    (start + 40..end).find_map(|pos| {
+        let mut damaged = bytes.to_vec();
+        damaged[pos] ^= 0x20;
+        match read_trace(&damaged) {
+            Err(e) if want(&e) => Some(damaged),
+            _ => None,
+        }
+    })
 }

@@ -3,7 +3,8 @@
 //! One test binary (so the crate and its binaries are linked once): `bad_input` covers every way
 //! `autotelic-report` can be handed something that is not a good trace, `replay` the verification
 //! of good traces and its report files, `failure` the failure kinds of replayed episodes,
-//! `golden` the committed fixtures and cross-process determinism of `autotelic demo`.
+//! `golden` the committed fixtures and cross-process determinism of `autotelic demo`, `stages`
+//! the rule that a stage of the library uses only the stages before it.
 
 mod bad_input;
 mod document;
@@ -11,5 +12,7 @@ mod failure;
 mod golden;
 mod helpers;
 mod replay;
+mod regression;
 mod rerun;
+mod stages;
 mod train;

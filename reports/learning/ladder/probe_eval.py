@@ -6,7 +6,7 @@ targets, where the gripper ends, and how often actions saturate.
     python probe_eval.py runs/c2-flat-0/trace.mcap
 
 Reads the trace as a stream (a run still in progress, or one cut short, reads up to its last
-whole chunk). Observation layout (REFERENCE section 1): the grip point at 0..3, block i's
+whole chunk). Observation layout (docs/world.md#observation): the grip point at 0..3, block i's
 position at 10 + 15 i .. 10 + 15 i + 3.
 """
 

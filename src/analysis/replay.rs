@@ -1,0 +1,454 @@
+//! Re-simulation of recorded episodes: a fresh world from the start record, the recorded
+//! actions, and a bit-level comparison of every recorded quantity at every step.
+//!
+//! Nothing here trusts the trace's own summaries: success is recomputed from the replayed
+//! states, and the recorded one is only compared against it.
+
+use crate::sim::goals::{self, GoalKind, GoalLayout};
+use crate::trace::rollout::achieved_goal;
+use crate::trace::{pb, Episode, RunHeader};
+use crate::sim::world::{ResetKind, World, WorldConfig};
+
+/// Where a replay first parted from the recording.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct Divergence {
+    pub episode_id: u64,
+    /// Control step (0-based); `None` for the episode's start.
+    pub step: Option<u32>,
+    /// What differs, e.g. "world hash", "observation[17]", "reward".
+    pub quantity: String,
+    pub recorded: String,
+    pub replayed: String,
+}
+
+impl std::fmt::Display for Divergence {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self.step {
+            Some(t) => write!(
+                f,
+                "episode {} step {}: {} recorded {} replayed {}",
+                self.episode_id, t, self.quantity, self.recorded, self.replayed
+            ),
+            None => write!(
+                f,
+                "episode {} start: {} recorded {} replayed {}",
+                self.episode_id, self.quantity, self.recorded, self.replayed
+            ),
+        }
+    }
+}
+
+/// The result of replaying one episode.
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct EpisodeVerdict {
+    pub episode_id: u64,
+    pub phase: pb::Phase,
+    pub goal_kind: String,
+    pub goal_class: String,
+    pub policy: String,
+    pub epoch: u32,
+    pub steps_recorded: u32,
+    /// Steps whose every quantity matched bit for bit, from the start.
+    pub steps_verified: u32,
+    /// Whether the trace holds the episode's end record.
+    pub complete: bool,
+    pub divergence: Option<Divergence>,
+    /// Success at the last step and at any step, from the replayed states.
+    pub success_last_step: bool,
+    pub success_ever: bool,
+    /// What the end record says (absent for an incomplete episode).
+    pub recorded_success_last_step: Option<bool>,
+    pub recorded_success_ever: Option<bool>,
+    /// Reward at the last replayed step.
+    pub final_reward: f32,
+    /// Block positions after the last replayed step (m).
+    #[serde(skip)]
+    pub final_positions: Vec<[f32; 3]>,
+    /// A hash of the desired goal's bits ([`goal_key`]): equal for episodes with the same goal.
+    #[serde(skip)]
+    pub goal_key: u64,
+}
+
+/// A 64-bit hash of a goal's float bits: two episodes have the same goal exactly when their
+/// keys match (up to hash collisions).
+pub fn goal_key(goal: &[f32]) -> u64 {
+    let mut h = blake3::Hasher::new();
+    for v in goal {
+        h.update(&v.to_bits().to_le_bytes());
+    }
+    let b = h.finalize();
+    u64::from_le_bytes(b.as_bytes()[..8].try_into().expect("8 bytes"))
+}
+
+impl EpisodeVerdict {
+    /// Whether the episode counts in the success tables: it verified, it evaluated a policy
+    /// (an evaluation or demonstration episode) and it has a class.
+    pub fn counts_as_evaluation(&self) -> bool {
+        self.verified()
+            && matches!(self.phase, pb::Phase::Eval | pb::Phase::Demo)
+            && !self.goal_class.is_empty()
+    }
+
+    /// Every recorded step replayed bit-exactly and the episode is complete.
+    pub fn verified(&self) -> bool {
+        self.complete && self.divergence.is_none()
+    }
+}
+
+/// The re-simulated state after one control step: what failure analysis reads.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrajectoryStep {
+    /// Block centres (m), block i at index i.
+    pub blocks: Vec<[f32; 3]>,
+    /// The grip point (m).
+    pub grip: [f32; 3],
+    /// Opening of each finger (m), 0 closed, 0.05 fully open.
+    pub fingers: [f32; 2],
+    /// The achieved goal (semantic or continuous, as the episode's goal).
+    pub achieved: Vec<f32>,
+    /// Block orientations, unit quaternions [x, y, z, w], block i at index i.
+    pub rotations: Vec<[f32; 4]>,
+    /// The reward recomputed from `achieved` and the episode's desired goal.
+    pub reward: f32,
+}
+
+/// Every re-simulated state of an episode, one per verified step, in step order. Kept only on
+/// request ([`replay_episode_with`]); after a divergence it ends at the last step that
+/// replayed bit for bit.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Trajectory {
+    /// The kind of the achieved goals in `steps`.
+    pub goal_kind: GoalKind,
+    /// The state the episode starts from, before its first action (`None` when the start did
+    /// not replay).
+    pub start: Option<TrajectoryStep>,
+    pub steps: Vec<TrajectoryStep>,
+}
+
+/// Why a trace cannot be replayed at all.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error("run header's world configuration does not parse: {reason}")]
+    WorldConfig { reason: String },
+    #[error("run header says {header} blocks, its world configuration {config}")]
+    BlockMismatch { header: u32, config: usize },
+}
+
+/// The world configuration a trace was recorded with.
+pub fn world_config(header: &RunHeader) -> Result<WorldConfig, ReplayError> {
+    let config: WorldConfig =
+        serde_json::from_str(&header.world_config_json).map_err(|e| ReplayError::WorldConfig {
+            reason: e.to_string(),
+        })?;
+    config.validate().map_err(|e| ReplayError::WorldConfig {
+        reason: e.to_string(),
+    })?;
+    if config.n_blocks != header.n_blocks as usize {
+        return Err(ReplayError::BlockMismatch {
+            header: header.n_blocks,
+            config: config.n_blocks,
+        });
+    }
+    Ok(config)
+}
+
+fn float_repr(v: f32) -> String {
+    format!("{v:?} (0x{:08x})", v.to_bits())
+}
+
+/// The first index where two float vectors differ in their bits, with a description.
+fn first_float_difference(
+    name: &str,
+    recorded: &[f32],
+    replayed: &[f32],
+) -> Option<(String, String, String)> {
+    if recorded.len() != replayed.len() {
+        return Some((
+            format!("{name} length"),
+            recorded.len().to_string(),
+            replayed.len().to_string(),
+        ));
+    }
+    recorded
+        .iter()
+        .zip(replayed)
+        .position(|(a, b)| a.to_bits() != b.to_bits())
+        .map(|i| {
+            (
+                format!("{name}[{i}]"),
+                float_repr(recorded[i]),
+                float_repr(replayed[i]),
+            )
+        })
+}
+
+/// The trace's phase value as the reports name it: `train`, `eval`, `demo`, `self-eval`.
+pub fn phase_name(phase: i32) -> &'static str {
+    pb::Phase::of(phase).name()
+}
+
+/// Replays one episode. Stops at the first divergence: after it, nothing downstream would be
+/// meaningful.
+pub fn replay_episode(config: &WorldConfig, episode: &Episode) -> EpisodeVerdict {
+    replay_episode_with(config, episode, false).0
+}
+
+/// [`replay_episode`], optionally keeping the re-simulated [`Trajectory`]: with
+/// `keep_trajectory` false it does exactly what `replay_episode` does and returns `None`; with
+/// it true the trajectory holds the state after every verified step (none when the episode's
+/// start does not replay). The verdict is the same either way.
+pub fn replay_episode_with(
+    config: &WorldConfig,
+    episode: &Episode,
+    keep_trajectory: bool,
+) -> (EpisodeVerdict, Option<Trajectory>) {
+    let mut trajectory = keep_trajectory.then(|| Trajectory {
+        goal_kind: goal_kind_of(&episode.start),
+        start: None,
+        steps: Vec::with_capacity(episode.steps.len()),
+    });
+    let verdict = replay_into(config, episode, trajectory.as_mut());
+    (verdict, trajectory)
+}
+
+fn goal_kind_of(start: &pb::EpisodeStart) -> GoalKind {
+    match pb::GoalKind::try_from(start.goal_kind) {
+        Ok(pb::GoalKind::Continuous) => GoalKind::Continuous,
+        _ => GoalKind::Semantic,
+    }
+}
+
+/// The replay itself, pushing every verified step's state onto `trajectory` when there is one.
+fn replay_into(
+    config: &WorldConfig,
+    episode: &Episode,
+    mut trajectory: Option<&mut Trajectory>,
+) -> EpisodeVerdict {
+    let start = &episode.start;
+    let kind = goal_kind_of(start);
+    let mut verdict = EpisodeVerdict {
+        episode_id: start.episode_id,
+        phase: pb::Phase::of(start.phase),
+        goal_kind: kind.name().to_string(),
+        goal_class: start.goal_class.clone(),
+        policy: start.policy.clone(),
+        epoch: start.epoch,
+        steps_recorded: episode.steps.len() as u32,
+        steps_verified: 0,
+        complete: episode.end.is_some(),
+        divergence: None,
+        success_last_step: false,
+        success_ever: false,
+        recorded_success_last_step: episode.end.as_ref().map(|e| e.success_last_step),
+        recorded_success_ever: episode.end.as_ref().map(|e| e.success_ever),
+        final_reward: 0.0,
+        final_positions: Vec::new(),
+        goal_key: goal_key(&start.desired_goal),
+    };
+    let replayed = (|| {
+        let (mut world, layout) = rebuild_start(config, start, kind)?;
+        let desired = &start.desired_goal;
+        if let Some(trajectory) = trajectory.as_deref_mut() {
+            trajectory.start = Some(score(&world, kind, layout, desired).kept(&world));
+        }
+        for (t, step) in episode.steps.iter().enumerate() {
+            let scored = replay_step(&mut world, kind, layout, start, step, t as u32)?;
+            verdict.success_last_step = scored.success;
+            verdict.success_ever |= scored.success;
+            verdict.final_reward = scored.reward;
+            verdict.steps_verified = t as u32 + 1;
+            if let Some(trajectory) = trajectory.as_deref_mut() {
+                trajectory.steps.push(scored.kept(&world));
+            }
+        }
+        verdict.final_positions = world.block_positions();
+        check_end(episode, &verdict)
+    })();
+    verdict.divergence = replayed.err();
+    verdict
+}
+
+/// A divergence of the episode `start` describes.
+fn diverge(
+    start: &pb::EpisodeStart,
+    step: Option<u32>,
+    quantity: impl Into<String>,
+    recorded: impl Into<String>,
+    replayed: impl Into<String>,
+) -> Divergence {
+    Divergence {
+        episode_id: start.episode_id,
+        step,
+        quantity: quantity.into(),
+        recorded: recorded.into(),
+        replayed: replayed.into(),
+    }
+}
+
+/// Stage 1: the world the start record describes. Its snapshot must be the reset its seed
+/// gives, it must restore, and the goal and the first observation must match.
+fn rebuild_start(
+    config: &WorldConfig,
+    start: &pb::EpisodeStart,
+    kind: GoalKind,
+) -> Result<(World, GoalLayout), Divergence> {
+    let at_start = |quantity: &str, recorded: String, replayed: String| {
+        diverge(start, None, quantity, recorded, replayed)
+    };
+    let layout = GoalLayout::new(config.n_blocks)
+        .map_err(|e| at_start("world", e.to_string(), String::new()))?;
+    let reset_kind = ResetKind::parse(&start.reset_kind).ok_or_else(|| {
+        at_start("reset kind", start.reset_kind.clone(), "a known reset kind".into())
+    })?;
+    let fresh = World::new(config, reset_kind, start.reset_seed)
+        .map_err(|e| at_start("reset", start.reset_kind.clone(), e.to_string()))?;
+    let fresh_snapshot = fresh.snapshot();
+    if fresh_snapshot != start.initial_snapshot {
+        let h = |b: &[u8]| crate::hex(&blake3::hash(b).as_bytes()[..8], "");
+        return Err(at_start(
+            "initial snapshot (hash)",
+            h(&start.initial_snapshot),
+            h(&fresh_snapshot),
+        ));
+    }
+    let world = World::restore(&start.initial_snapshot)
+        .map_err(|e| at_start("initial snapshot", "a world".into(), e.to_string()))?;
+    let goal_len = layout.goal_len(kind);
+    if start.desired_goal.len() != goal_len {
+        return Err(at_start(
+            "desired goal length",
+            start.desired_goal.len().to_string(),
+            goal_len.to_string(),
+        ));
+    }
+    if let Some((q, a, b)) = first_float_difference(
+        "initial observation",
+        &start.initial_observation,
+        &world.observation(),
+    ) {
+        return Err(diverge(start, None, q, a, b));
+    }
+    Ok((world, layout))
+}
+
+/// The goal's view of a replayed state: the blocks, the achieved goal, the reward and success.
+struct Scored {
+    blocks: Vec<[f32; 3]>,
+    achieved: Vec<f32>,
+    reward: f32,
+    success: bool,
+}
+
+/// The world now, scored against the desired goal.
+fn score(world: &World, kind: GoalKind, layout: GoalLayout, desired: &[f32]) -> Scored {
+    let blocks = world.block_positions();
+    let achieved = achieved_goal(kind, layout, &blocks);
+    Scored {
+        reward: goals::reward(kind, layout, &achieved, desired),
+        success: goals::success(kind, layout, &achieved, desired),
+        blocks,
+        achieved,
+    }
+}
+
+impl Scored {
+    /// What a trajectory keeps of this state (with the gripper and the block rotations).
+    fn kept(self, world: &World) -> TrajectoryStep {
+        TrajectoryStep {
+            blocks: self.blocks,
+            grip: world.grip_position(),
+            fingers: world.finger_openings(),
+            achieved: self.achieved,
+            rotations: world.block_rotations(),
+            reward: self.reward,
+        }
+    }
+}
+
+/// Stage 2, one control step: the recorded action applied, then every recorded quantity
+/// compared bit for bit in the order it was computed (world hash, observation, achieved goal,
+/// reward). The replayed state, scored.
+fn replay_step(
+    world: &mut World,
+    kind: GoalKind,
+    layout: GoalLayout,
+    start: &pb::EpisodeStart,
+    step: &pb::Step,
+    t: u32,
+) -> Result<Scored, Divergence> {
+    let at = |quantity: &str, recorded: String, replayed: String| {
+        diverge(start, Some(t), quantity, recorded, replayed)
+    };
+    if step.t != t || step.episode_id != start.episode_id {
+        return Err(at(
+            "step index",
+            format!("{}:{}", step.episode_id, step.t),
+            format!("{}:{t}", start.episode_id),
+        ));
+    }
+    let action: [f32; 4] = step
+        .action
+        .as_slice()
+        .try_into()
+        .map_err(|_| at("action length", step.action.len().to_string(), "4".into()))?;
+    world.step(action);
+    let hash = world.state_hash();
+    if step.world_hash != hash {
+        return Err(at(
+            "world hash",
+            crate::hex(&step.world_hash, ""),
+            crate::hex(&hash, ""),
+        ));
+    }
+    let float_difference = |name: &str, recorded: &[f32], replayed: &[f32]| {
+        first_float_difference(name, recorded, replayed).map(|(q, a, b)| at(&q, a, b))
+    };
+    if let Some(d) = float_difference("observation", &step.observation, &world.observation()) {
+        return Err(d);
+    }
+    let scored = score(world, kind, layout, &start.desired_goal);
+    if let Some(d) = float_difference("achieved goal", &step.achieved_goal, &scored.achieved) {
+        return Err(d);
+    }
+    let recorded_reward = step.reward.unwrap_or(f32::NAN);
+    if recorded_reward.to_bits() != scored.reward.to_bits() {
+        return Err(at(
+            "reward",
+            float_repr(recorded_reward),
+            float_repr(scored.reward),
+        ));
+    }
+    Ok(scored)
+}
+
+/// Stage 3: the end record against the replay (its step count and both successes).
+fn check_end(episode: &Episode, verdict: &EpisodeVerdict) -> Result<(), Divergence> {
+    let Some(end) = &episode.end else {
+        return Ok(());
+    };
+    let at_end = |quantity: &str, recorded: String, replayed: String| {
+        Err(diverge(&episode.start, None, quantity, recorded, replayed))
+    };
+    if end.steps != verdict.steps_recorded {
+        return at_end(
+            "end record step count",
+            end.steps.to_string(),
+            verdict.steps_recorded.to_string(),
+        );
+    }
+    if end.success_last_step != verdict.success_last_step {
+        return at_end(
+            "success at the last step",
+            end.success_last_step.to_string(),
+            verdict.success_last_step.to_string(),
+        );
+    }
+    if end.success_ever != verdict.success_ever {
+        return at_end(
+            "success at any step",
+            end.success_ever.to_string(),
+            verdict.success_ever.to_string(),
+        );
+    }
+    Ok(())
+}

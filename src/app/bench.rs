@@ -1,0 +1,288 @@
+//! `autotelic bench`: throughput of the world, replay, SAC updates and policy rollouts, and the
+//! random policy's success (the floor of a learning curve). Each command says its figures as
+//! `NAME VALUE UNIT` lines (the last one the headline), details as `#` lines.
+
+use std::path::Path;
+use std::time::Instant;
+
+use super::{Error, Progress};
+use crate::analysis::replay::{replay_episode, world_config};
+use crate::learn::agent::{self, Arch, Dims, EdgeFeatures, Pooling};
+use crate::sim::goals::{self, GoalKind, GoalLayout};
+use crate::sim::rng::Rng;
+use crate::sim::world::{ResetKind, World, WorldConfig};
+use crate::trace::rollout::{run_episode, EpisodeSpec, EPISODE_STEPS};
+use crate::trace::{self, pb};
+
+/// The default world with `n_blocks` blocks for `kind` goals, or the usage error: semantic
+/// goals need 2..=6 blocks (they relate pairs), continuous goals 1..=6 (a target per block).
+pub fn world_for(kind: GoalKind, n_blocks: usize) -> Result<WorldConfig, Error> {
+    if kind == GoalKind::Semantic && !(2..=6).contains(&n_blocks) {
+        return Err(Error::Usage(format!(
+            "number of blocks {n_blocks} is outside 2..=6 (semantic goals relate pairs of blocks)"
+        )));
+    }
+    let config = WorldConfig {
+        n_blocks,
+        ..WorldConfig::default()
+    };
+    config
+        .validate()
+        .map(|_| config)
+        .map_err(|e| Error::Usage(e.to_string()))
+}
+
+/// `bench world`: the median over `repeat` runs of [`world_steps_per_sec`].
+pub fn world(n_blocks: usize, steps: u64, repeat: usize, progress: &dyn Progress) -> Result<f64, Error> {
+    let config = world_for(GoalKind::Semantic, n_blocks)?;
+    let mut runs = Vec::new();
+    for r in 0..repeat.max(1) {
+        let v = world_steps_per_sec(&config, steps, r as u64)?;
+        progress.say(&format!("# run {r}: {v:.0} control steps/s"));
+        runs.push(v);
+    }
+    runs.sort_by(f64::total_cmp);
+    let median = runs[runs.len() / 2];
+    progress.say(&format!("world_steps_per_sec {median:.0} control_steps/s"));
+    Ok(median)
+}
+
+/// `bench replay`: verified steps per second over the trace at `path`, one thread.
+pub fn replay(path: &Path, progress: &dyn Progress) -> Result<f64, Error> {
+    let (v, steps) = replay_steps_per_sec(path)?;
+    progress.say(&format!("# {steps} verified steps"));
+    progress.say(&format!("replay_steps_per_sec {v:.0} verified_steps/s"));
+    Ok(v)
+}
+
+/// The network settings of `bench sac` (its command-line options).
+#[derive(Clone, Debug, clap::Args)]
+pub struct SacBench {
+    /// Architectures, comma-separated.
+    #[arg(long = "arch", default_value = "gn,rn,flat", value_delimiter = ',')]
+    pub archs: Vec<Arch>,
+    /// positions (3 values per block on the edges) or all (15).
+    #[arg(long, default_value = "positions")]
+    pub edge_features: EdgeFeatures,
+    /// NN_node output width as a multiple of its input (2 or 3).
+    #[arg(long, default_value_t = 2)]
+    pub node_factor: usize,
+    /// semantic or continuous goals.
+    #[arg(long, default_value = "semantic")]
+    pub goal_kind: GoalKind,
+    /// attention or sum.
+    #[arg(long, default_value = "attention")]
+    pub pooling: Pooling,
+    /// Seconds timed per figure.
+    #[arg(long, default_value_t = 5.0)]
+    pub seconds: f64,
+}
+
+/// `bench sac`: SAC updates per second and batch-1 actor forwards per second for each
+/// architecture, 5 blocks, one thread.
+pub fn sac(opts: &SacBench, progress: &dyn Progress) -> Result<(), Error> {
+    if !(2..=3).contains(&opts.node_factor) {
+        return Err(Error::Usage(format!(
+            "--node-factor {}: 2 or 3",
+            opts.node_factor
+        )));
+    }
+    let dims = Dims {
+        goal_kind: opts.goal_kind,
+        edge_features: opts.edge_features,
+        node_factor: opts.node_factor,
+        ..Dims::semantic(5)
+    };
+    progress.say(&format!("# matmul kernel {}", crate::learn::nn::matmul_kernel()));
+    for &a in &opts.archs {
+        let (pa, pc) = agent::param_counts(a, dims, opts.pooling);
+        progress.say(&format!("# {}: actor {pa} / critic {pc} parameters", a.name()));
+        let ups = agent::bench_sac_updates_with(a, dims, opts.pooling, opts.seconds);
+        progress.say(&format!("sac_updates_per_sec_{} {ups:.2} updates/s", a.name()));
+        let fps = agent::bench_actor_forward(a, dims, opts.pooling, opts.seconds.min(2.0));
+        progress.say(&format!("actor_forward_per_sec_{} {fps:.0} forwards/s", a.name()));
+    }
+    Ok(())
+}
+
+/// `bench rollout`: control steps per second of policy rollouts for each architecture.
+pub fn rollout(archs: &[Arch], episodes: u32, progress: &dyn Progress) -> Result<(), Error> {
+    for &a in archs {
+        let v = rollout_steps_per_sec(a, episodes)?;
+        progress.say(&format!("rollout_steps_per_sec_{} {v:.0} control_steps/s", a.name()));
+    }
+    Ok(())
+}
+
+/// `bench random-policy`: [`random_policy_success`] per class, and the global rate.
+pub fn random_policy(
+    kind: GoalKind,
+    n_blocks: usize,
+    goals_per_class: usize,
+    seed: u64,
+    progress: &dyn Progress,
+) -> Result<f64, Error> {
+    let config = world_for(kind, n_blocks)?;
+    let rates = random_policy_success(&config, kind, goals_per_class, seed)?;
+    progress.say(&format!(
+        "# class    success  final reward ({})",
+        match kind {
+            GoalKind::Continuous => "blocks placed",
+            GoalKind::Semantic => "blocks whose entries match",
+        }
+    ));
+    for (class, r, reward) in &rates {
+        progress.say(&format!("{class:8} {r:.3}  {reward:.2}"));
+    }
+    let global = rates.iter().map(|(_, r, _)| r).sum::<f64>() / rates.len().max(1) as f64;
+    progress.say(&format!("random_policy_global_sr {global:.3} success_rate"));
+    Ok(global)
+}
+
+/// World throughput: control steps per second with random actions and a reset every 200 steps,
+/// on the calling thread.
+pub fn world_steps_per_sec(config: &WorldConfig, steps: u64, seed: u64) -> Result<f64, Error> {
+    let mut rng = Rng::new(seed);
+    let mut world = World::new(config, ResetKind::Semantic, rng.next_u64())?;
+    let start = Instant::now();
+    for i in 0..steps {
+        if i > 0 && i % EPISODE_STEPS as u64 == 0 {
+            world = World::new(config, ResetKind::Semantic, rng.next_u64())?;
+        }
+        let a = [
+            rng.range_f32(-1.0, 1.0),
+            rng.range_f32(-1.0, 1.0),
+            rng.range_f32(-1.0, 1.0),
+            rng.range_f32(-1.0, 1.0),
+        ];
+        world.step(a);
+        std::hint::black_box(world.observation());
+    }
+    Ok(steps as f64 / start.elapsed().as_secs_f64())
+}
+
+/// Rollout throughput: control steps per second of `episodes` 200-step episodes with an
+/// untrained `arch` policy (deterministic), 5 blocks, semantic goals: the world, the
+/// observation, the achieved goal and a batch-1 actor forward every step, as in training.
+pub fn rollout_steps_per_sec(arch: crate::learn::agent::Arch, episodes: u32) -> Result<f64, Error> {
+    use crate::learn::agent::{AnySac, Dims, SacConfig};
+    let config = WorldConfig::default();
+    let layout = GoalLayout::new(config.n_blocks)?;
+    let sac = AnySac::new(
+        arch,
+        Dims::semantic(config.n_blocks),
+        SacConfig::default(),
+        0,
+    );
+    let mut learner =
+        crate::learn::train::learner::Learner::new(sac, GoalKind::Semantic, layout, config.obs_len());
+    let mut rng = Rng::new(3);
+    let start = Instant::now();
+    let mut steps = 0u64;
+    for _ in 0..episodes.max(1) {
+        let goal = goals::random_semantic_goal(layout, &mut rng);
+        let mut world = World::new(&config, ResetKind::Semantic, rng.next_u64())?;
+        for _ in 0..EPISODE_STEPS {
+            let obs = world.observation();
+            let ag = goals::semantic_achieved(layout, &world.block_positions());
+            let a = learner.act(&obs, &ag, &goal, None);
+            world.step(a);
+            steps += 1;
+        }
+    }
+    Ok(steps as f64 / start.elapsed().as_secs_f64())
+}
+
+/// Replay throughput: verified steps per second over a whole trace, on the calling thread.
+pub fn replay_steps_per_sec(path: &Path) -> Result<(f64, u64), Error> {
+    let trace = trace::read_trace_file(path).map_err(|e| Error::trace(path, e))?;
+    let config = world_config(&trace.header).map_err(|source| Error::Header {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let start = Instant::now();
+    let mut steps = 0u64;
+    for ep in &trace.episodes {
+        let v = replay_episode(&config, ep);
+        steps += v.steps_verified as u64;
+    }
+    Ok((steps as f64 / start.elapsed().as_secs_f64(), steps))
+}
+
+/// Last-step success rate per evaluation class of a policy drawing uniform random actions: the
+/// floor a learning curve is read against; with the mean reward at the last step (blocks whose
+/// entries match, or blocks placed).
+///
+/// `kind` picks the classes: the semantic evaluation classes (C1 ... S5), or the continuous
+/// classes 0..=min(n - 1, 4) (no stack, S~2 ...) with their targets drawn around the gripper
+/// start as in training's evaluation. Goals, resets and actions come from streams of `seed`.
+pub fn random_policy_success(
+    config: &WorldConfig,
+    kind: GoalKind,
+    goals_per_class: usize,
+    seed: u64,
+) -> Result<Vec<(String, f64, f64)>, Error> {
+    let layout = GoalLayout::new(config.n_blocks)?;
+    let classes: Vec<(String, Vec<Vec<f32>>)> = match kind {
+        GoalKind::Semantic => goals::classes_for(config.n_blocks)
+            .into_iter()
+            .map(|class| {
+                let mut rng = Rng::derive(seed, "goals", class.index() as u64);
+                let g = goals::sample_class(layout, class, &mut rng, goals_per_class);
+                (class.name().to_string(), g)
+            })
+            .collect(),
+        GoalKind::Continuous => {
+            let [gx, gy, _] = config.gripper_start_m;
+            goals::continuous_classes_for(config.n_blocks)
+                .into_iter()
+                .map(|k| {
+                    let mut rng = Rng::derive(seed, "goals", k as u64);
+                    let g = goals::sample_continuous_class(
+                        layout,
+                        k,
+                        [gx, gy],
+                        &mut rng,
+                        goals_per_class,
+                    );
+                    let name = goals::continuous_class_name(k).unwrap_or("").to_string();
+                    (name, g)
+                })
+                .collect()
+        }
+    };
+    let mut out = Vec::new();
+    let mut episode_id = 0u64;
+    for (class_name, class_goals) in classes {
+        let mut successes = 0usize;
+        let mut reward = 0.0f64;
+        for goal in class_goals {
+            let spec = EpisodeSpec {
+                episode_id,
+                phase: pb::Phase::Eval,
+                goal_kind: kind,
+                goal_class: class_name.clone(),
+                desired_goal: goal,
+                reset_kind: ResetKind::Semantic,
+                reset_seed: Rng::derive_seed(seed, "reset", episode_id),
+                policy: "random".into(),
+                epoch: 0,
+                steps: EPISODE_STEPS,
+            };
+            let mut actions = Rng::derive(seed, "actions", episode_id);
+            let mut policy = |_: &World| [0; 4].map(|_: i32| actions.range_f32(-1.0, 1.0));
+            let mut sink = crate::trace::rollout::Recorded::default();
+            successes +=
+                run_episode(config, &spec, &mut policy, &mut sink)?.success_last_step as usize;
+            reward += sink
+                .steps
+                .last()
+                .and_then(|s| s.reward)
+                .map_or(0.0, f64::from);
+            episode_id += 1;
+        }
+        let n = goals_per_class.max(1) as f64;
+        out.push((class_name, successes as f64 / n, reward / n));
+    }
+    Ok(out)
+}

@@ -1,0 +1,173 @@
+//! `autotelic-report diagnose TRACE...`: verify every trace (writing each one's report), find
+//! the seeds that part from the others ([`crate::analysis::diagnose`]) and set each one's first
+//! failed episode beside another seed's success in rerun.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+use super::report::{verify_trace, ReportOptions};
+use super::{write_files, Completion, Error, Progress};
+use crate::analysis::diagnose::{self, Case, Departure, Diagnosis};
+use crate::analysis::eval::FailureKind;
+use crate::analysis::replay::{replay_episode_with, world_config};
+use crate::output::viz::rrd::{self, RerunSink, RerunTarget};
+use crate::output::viz::scene;
+use crate::sim::world::WorldConfig;
+use crate::trace::{Episode, TraceReader};
+
+/// How seeds are diagnosed.
+#[derive(Clone, Debug)]
+pub struct DiagnoseOptions {
+    /// Directory for diagnosis.json, diagnosis.txt and diagnosis.rrd.
+    pub out: PathBuf,
+    /// Replay threads (default: all cores).
+    pub jobs: Option<usize>,
+    /// Where the side-by-sides go (default `OUT/diagnosis.rrd`).
+    pub rerun: RerunTarget,
+}
+
+/// Verifies every trace as `autotelic-report` does (each report in `reports/<run name>`), then
+/// diagnoses the runs and writes the diagnosis.
+pub fn diagnose(
+    traces: &[PathBuf],
+    opts: &DiagnoseOptions,
+    progress: &dyn Progress,
+) -> Result<Completion, Error> {
+    let pool = super::thread_pool(opts.jobs)?;
+    let report = ReportOptions {
+        jobs: opts.jobs,
+        ..ReportOptions::default()
+    };
+    let mut completion = Completion::clean();
+    let mut runs = Vec::new();
+    for path in traces {
+        match verify_trace(path, None, &report, &pool, progress) {
+            Ok(v) => {
+                completion.absorb(v.completion);
+                runs.push(v.run);
+            }
+            Err(e) => completion.errors.push(e),
+        }
+    }
+    let d = diagnose::diagnose(&runs);
+    let text = diagnose::render(&d);
+    progress.say(text.trim_end());
+    let json = serde_json::to_string_pretty(&d).expect("a diagnosis serialises") + "\n";
+    if let Err(e) = write_files(
+        &opts.out,
+        &[("diagnosis.txt", text), ("diagnosis.json", json)],
+        progress,
+    ) {
+        completion.errors.push(e);
+    }
+    if let Some(sink) = opts.rerun.sink(&opts.out.join("diagnosis.rrd")) {
+        if let Err(e) = stream_side_by_sides(&d, &sink, progress) {
+            completion.errors.push(e);
+        }
+    }
+    Ok(completion)
+}
+
+/// The world configuration of the trace at `path` and its episodes `ids`, read by streaming
+/// it once.
+fn fetch_episodes(
+    path: &Path,
+    ids: &BTreeSet<u64>,
+) -> Result<(WorldConfig, BTreeMap<u64, Episode>), Error> {
+    let reader = TraceReader::open(path).map_err(|e| Error::trace(path, e))?;
+    let config = world_config(reader.header()).map_err(|source| Error::Header {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut found = BTreeMap::new();
+    for ep in reader.episodes() {
+        let ep = ep.map_err(|e| Error::trace(path, e))?;
+        if ids.contains(&ep.start.episode_id) {
+            found.insert(ep.start.episode_id, ep);
+            if found.len() == ids.len() {
+                break;
+            }
+        }
+    }
+    Ok((config, found))
+}
+
+/// Streams, per departure with a contrast, its first failed episode beside the other seed's
+/// success, one tab each.
+fn stream_side_by_sides(
+    d: &Diagnosis,
+    sink: &RerunSink,
+    progress: &dyn Progress,
+) -> Result<(), Error> {
+    let pairs: Vec<(&Departure, &Case, &str, u64)> = d
+        .departures
+        .iter()
+        .filter_map(|p| {
+            let case = p.cases.first()?;
+            let (trace, id) = p.contrast.as_ref()?;
+            Some((p, case, trace.as_str(), *id))
+        })
+        .collect();
+    if pairs.is_empty() {
+        if let RerunSink::File(p) = sink {
+            let _ = std::fs::remove_file(p);
+        }
+        progress.say(
+            "no side-by-side for rerun: no departing seed has both a failure and a contrast",
+        );
+        return Ok(());
+    }
+    let mut wanted: BTreeMap<&str, BTreeSet<u64>> = BTreeMap::new();
+    for (p, case, trace, ok_id) in &pairs {
+        wanted
+            .entry(p.trace.as_str())
+            .or_default()
+            .insert(case.episode_id);
+        wanted.entry(trace).or_default().insert(*ok_id);
+    }
+    let mut configs = BTreeMap::new();
+    let mut episodes: BTreeMap<(&str, u64), Episode> = BTreeMap::new();
+    for (trace, ids) in &wanted {
+        let (config, found) = fetch_episodes(Path::new(trace), ids)?;
+        configs.insert(*trace, config);
+        for (id, ep) in found {
+            episodes.insert((trace, id), ep);
+        }
+    }
+    let mut scenes = Vec::new();
+    let mut names = Vec::new();
+    for (k, (p, case, trace, ok_id)) in pairs.iter().enumerate() {
+        let failing = FailureKind::from_name(&case.kind);
+        let mut side = Vec::new();
+        for (which, tr, id, kind) in [
+            ("failing", p.trace.as_str(), case.episode_id, failing),
+            ("succeeding", *trace, *ok_id, None),
+        ] {
+            let missing = |what: &str| Error::Failed(format!("{tr}: episode {id} {what}"));
+            let ep = episodes.get(&(tr, id)).ok_or_else(|| missing("not found"))?;
+            let (_, trajectory) = replay_episode_with(&configs[tr], ep, true);
+            let trajectory = trajectory.ok_or_else(|| missing("does not replay"))?;
+            let root = format!("diagnose/{k:02}/{which}");
+            let s = scene::build(&root, tr, ep, &trajectory, kind)
+                .map_err(|e| Error::Failed(format!("{tr}: {e}")))?;
+            side.push(s);
+        }
+        let ok = side.pop().expect("two sides");
+        let bad = side.pop().expect("two sides");
+        names.push(format!(
+            "{} seed {} epoch {} ({})",
+            p.agent, p.seed, p.epoch, case.class
+        ));
+        scenes.push((bad, ok));
+    }
+    let rerun = Error::Viewer;
+    let refs: Vec<(&scene::Scene, &scene::Scene)> = scenes.iter().map(|(a, b)| (a, b)).collect();
+    let blueprint = rrd::side_by_side_blueprint(&refs, &names);
+    let mut recorder = rrd::Recorder::open(sink, "diagnosis", blueprint).map_err(rerun)?;
+    for (a, b) in &scenes {
+        recorder.log_scene(a).map_err(rerun)?;
+        recorder.log_scene(b).map_err(rerun)?;
+    }
+    progress.say(&recorder.finish().map_err(rerun)?);
+    Ok(())
+}

@@ -1,0 +1,192 @@
+//! What a command came to, and [`exit_code`]: the one place where it becomes an exit code.
+//!
+//! | code | meaning |
+//! | --- | --- |
+//! | 0 | done; for a report, every episode replayed bit-exactly and nothing was lost |
+//! | 1 | error: a file missing, unreadable, of the wrong kind or not writable, a run that failed |
+//! | 2 | usage: arguments that cannot work |
+//! | 3 | finished with loss: a replay diverged, a trace was cut short, a CRC failed |
+
+use std::path::{Path, PathBuf};
+
+use crate::analysis::replay::ReplayError;
+use crate::learn::train::config::ConfigError;
+use crate::learn::train::session::SessionError;
+use crate::output::plots::PlotError;
+use crate::output::tables::TableError;
+use crate::output::viz::rrd::RrdError;
+use crate::sim::goals::GoalError;
+use crate::sim::world::WorldError;
+use crate::trace::TraceError;
+
+/// Everything a command can fail with. Each variant that concerns a file names it; the
+/// message is one line.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// Arguments that cannot work together (exit 2).
+    #[error("{0}")]
+    Usage(String),
+    /// A path given as input that is missing or is not a file.
+    #[error("{}: {reason}", path.display())]
+    Input { path: PathBuf, reason: &'static str },
+    /// Reading an input file's metadata or bytes.
+    #[error("{}: {source}", path.display())]
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    /// Creating a trace file (the error names it).
+    #[error("{0}")]
+    TraceFile(TraceError),
+    /// Reading or decoding a trace; damaged bytes ([`Error::is_damage`]) are data loss.
+    #[error("{}: {source}", path.display())]
+    Trace { path: PathBuf, source: TraceError },
+    /// A trace whose run header does not describe a world this build can rebuild.
+    #[error("{}: {source}", path.display())]
+    Header { path: PathBuf, source: ReplayError },
+    /// Writing an output file or directory.
+    #[error("{}: {source}", path.display())]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{0}")]
+    Plot(#[from] PlotError),
+    #[error("{0}")]
+    Table(#[from] TableError),
+    /// Sending a trace's failure cases to rerun (a file, a viewer).
+    #[error("{}: {source}", path.display())]
+    Rerun { path: PathBuf, source: RrdError },
+    /// Sending other scenes to rerun (the error names the file or viewer).
+    #[error("{0}")]
+    Viewer(RrdError),
+    /// A training configuration file.
+    #[error("{0}")]
+    Config(#[from] ConfigError),
+    /// Starting a training run in a directory.
+    #[error("{}: {source}", dir.display())]
+    Session { dir: PathBuf, source: SessionError },
+    /// Resuming a training run (the error names the directory or file).
+    #[error("{0}")]
+    Resume(SessionError),
+    #[error("{0}")]
+    World(#[from] WorldError),
+    #[error("{0}")]
+    Goal(#[from] GoalError),
+    /// Anything else that went wrong in the work itself, with its context.
+    #[error("{0}")]
+    Failed(String),
+}
+
+impl Error {
+    /// A trace error at `path`.
+    pub fn trace(path: &Path, source: TraceError) -> Error {
+        Error::Trace {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+
+    /// An IO error writing `path`.
+    pub fn write(path: &Path, source: std::io::Error) -> Error {
+        Error::Write {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+
+    /// Damaged bytes in a trace: a CRC mismatch, or a chunk that does not decompress (a flipped
+    /// byte in zstd data often breaks the decompression before the chunk CRC can be checked).
+    /// Both are data loss (exit 3), not a file of the wrong kind (exit 1).
+    pub fn is_damage(&self) -> bool {
+        matches!(
+            self,
+            Error::Trace {
+                source: TraceError::BadCrc { .. }
+                    | TraceError::BadChunk { .. }
+                    | TraceError::Corrupt { .. },
+                ..
+            }
+        )
+    }
+}
+
+/// How a command that ran to its end finished: what decides its exit code besides success.
+#[derive(Debug, Default)]
+pub struct Completion {
+    /// Data was lost or a replay diverged (exit 3 unless something worse happened).
+    pub loss: bool,
+    /// Errors that stopped part of the work but not the rest (one trace of several, one
+    /// output file): `main` prints each, and the worst decides the exit code.
+    pub errors: Vec<Error>,
+}
+
+impl Completion {
+    /// Nothing lost, nothing failed.
+    pub fn clean() -> Completion {
+        Completion::default()
+    }
+
+    /// Folds another part's completion into this one.
+    pub fn absorb(&mut self, other: Completion) {
+        self.loss |= other.loss;
+        self.errors.extend(other.errors);
+    }
+}
+
+/// The exit code of a command's result: the documented 0, 1, 2 or 3 (module docs). With
+/// several problems the largest code wins, so loss (3) outranks an error (1) of another part.
+pub fn exit_code(result: &Result<Completion, Error>) -> u8 {
+    let of = |e: &Error| match e {
+        Error::Usage(_) => 2,
+        e if e.is_damage() => 3,
+        _ => 1,
+    };
+    match result {
+        Err(e) => of(e),
+        Ok(c) => c
+            .errors
+            .iter()
+            .map(of)
+            .chain([if c.loss { 3 } else { 0 }])
+            .max()
+            .unwrap_or(0),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_documented_code_comes_from_one_mapping() {
+        assert_eq!(exit_code(&Ok(Completion::clean())), 0);
+        assert_eq!(exit_code(&Err(Error::Usage("x".into()))), 2);
+        let missing = Error::Input {
+            path: "a.mcap".into(),
+            reason: "no such file",
+        };
+        assert_eq!(missing.to_string(), "a.mcap: no such file");
+        assert_eq!(exit_code(&Err(missing)), 1);
+        let damaged = Error::trace(
+            Path::new("a.mcap"),
+            TraceError::BadCrc {
+                what: "chunk".into(),
+                saved: 1,
+                calculated: 2,
+            },
+        );
+        assert!(damaged.is_damage());
+        assert_eq!(exit_code(&Err(damaged)), 3);
+        let lossy = Completion {
+            loss: true,
+            errors: vec![Error::Failed("plot".into())],
+        };
+        assert_eq!(exit_code(&Ok(lossy)), 3, "loss outranks an error");
+        let failed = Completion {
+            loss: false,
+            errors: vec![Error::Failed("plot".into())],
+        };
+        assert_eq!(exit_code(&Ok(failed)), 1);
+    }
+}

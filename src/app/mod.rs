@@ -1,0 +1,86 @@
+//! Stage 6, the commands as library functions. Each takes its options and a [`Progress`], does
+//! the whole job (reading, replaying, training, writing files) and returns a typed result or an
+//! [`Error`]. The binaries parse arguments, show progress and call [`exit_code`], the one place
+//! where a result becomes an exit code.
+//!
+//! | command | function |
+//! | --- | --- |
+//! | `autotelic-report TRACE...` | [`report::report`] (one trace: [`report::verify_trace`]) |
+//! | `autotelic-report diagnose TRACE...` | [`diagnose::diagnose`] |
+//! | `autotelic demo` | [`demo::demo`] |
+//! | `autotelic train` | [`train::start`], [`train::resume`] |
+//! | `autotelic bench world / replay / sac / rollout / random-policy` | [`bench`] |
+//! | `autotelic nets` | [`crate::learn::agent::parameter_table`] |
+//!
+//! May use: every stage before it.
+
+pub mod bench;
+pub mod console;
+pub mod demo;
+pub mod diagnose;
+mod error;
+pub mod report;
+pub mod train;
+
+pub use error::{exit_code, Completion, Error};
+
+/// What a long command shows while it works, and the lines it prints. Methods take `&self`
+/// because replay threads advance the count; an implementation shares its state safely.
+pub trait Progress: Sync {
+    /// A stretch of work begins: what is done (`replaying`), and how many episodes when known.
+    fn begin(&self, _what: &str, _total: Option<u64>) {}
+    /// `n` more episodes done.
+    fn advance(&self, _n: u64) {}
+    /// The stretch is over (a bar clears itself before the results are printed).
+    fn end(&self) {}
+    /// A line of the command's output, for standard output.
+    fn say(&self, _line: &str) {}
+    /// A problem that leaves the result and the exit code as they are (a failure case that
+    /// could not be drawn), for standard error.
+    fn warn(&self, _line: &str) {}
+}
+
+/// Shows and prints nothing (tests, library callers).
+pub struct Silent;
+impl Progress for Silent {}
+
+/// Collects the printed lines (tests).
+#[derive(Default)]
+pub struct Lines(pub std::sync::Mutex<Vec<String>>);
+
+impl Progress for Lines {
+    fn say(&self, line: &str) {
+        self.0.lock().expect("lines").push(line.to_string());
+    }
+}
+
+impl Lines {
+    /// Everything said so far, one line each.
+    pub fn text(&self) -> String {
+        self.0.lock().expect("lines").join("\n")
+    }
+}
+
+/// The replay threads: `jobs`, or all cores.
+pub fn thread_pool(jobs: Option<usize>) -> Result<rayon::ThreadPool, Error> {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs.unwrap_or(0))
+        .build()
+        .map_err(|e| Error::Failed(format!("replay threads: {e}")))
+}
+
+/// Writes each (file name, contents) into `dir` (created if needed) and says the last one.
+pub fn write_files(
+    dir: &std::path::Path,
+    files: &[(&str, String)],
+    progress: &dyn Progress,
+) -> Result<(), Error> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::write(dir, e))?;
+    for (name, text) in files {
+        std::fs::write(dir.join(name), text).map_err(|e| Error::write(dir, e))?;
+    }
+    if let Some((name, _)) = files.last() {
+        progress.say(&format!("wrote {}", dir.join(name).display()));
+    }
+    Ok(())
+}

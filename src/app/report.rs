@@ -1,0 +1,344 @@
+//! `autotelic-report TRACE...`: verify each trace by re-simulating every episode bit for bit,
+//! write its report (summary, tables, plots, HTML and Markdown, failure cases for rerun), and
+//! with several traces compare the runs.
+
+use std::path::{Path, PathBuf};
+
+use super::{write_files, Completion, Error, Progress};
+use crate::analysis::compare::{
+    agent_name, compare, render_comparison, render_transfer, transfer_rows, RunOutcomes,
+};
+use crate::analysis::eval::cases::CaseSelection;
+use crate::analysis::replay::{replay_episode_with, world_config};
+use crate::analysis::stream::{batch_len, replay_in_batches};
+use crate::output::report::{epoch_table, render_text, summarise, write_report, RerunCases};
+use crate::output::viz::rrd::{self, RerunSink, RerunTarget};
+use crate::output::viz::scene;
+use crate::output::{document, plots, tables};
+use crate::sim::world::WorldConfig;
+use crate::trace::TraceReader;
+
+/// How traces are verified and reported.
+#[derive(Clone, Debug)]
+pub struct ReportOptions {
+    /// The report directory of a single trace (default `reports/<run name>`); with several
+    /// traces, the comparison's directory (default `reports/comparison`).
+    pub out: Option<PathBuf>,
+    /// The reference agent of the comparison's t-tests.
+    pub reference: String,
+    /// Replay threads (default: all cores). The result does not depend on it.
+    pub jobs: Option<usize>,
+    /// Where the failure cases go (default `<report>/failures.rrd`).
+    pub rerun: RerunTarget,
+    /// Failure cases per failure kind.
+    pub rerun_cases: usize,
+}
+
+impl Default for ReportOptions {
+    fn default() -> ReportOptions {
+        ReportOptions {
+            out: None,
+            reference: "gn".into(),
+            jobs: None,
+            rerun: RerunTarget::default(),
+            rerun_cases: 4,
+        }
+    }
+}
+
+/// One verified trace.
+#[derive(Debug)]
+pub struct VerifiedTrace {
+    /// Its episodes' outcomes, for comparisons.
+    pub run: RunOutcomes,
+    /// The report directory written.
+    pub out: PathBuf,
+    /// Loss (a divergence, a cut, a CRC) and the errors that did not stop the report (rerun).
+    pub completion: Completion,
+}
+
+/// Verifies every trace in turn (an error in one does not stop the others) and, with several,
+/// compares the runs.
+pub fn report(
+    traces: &[PathBuf],
+    opts: &ReportOptions,
+    progress: &dyn Progress,
+) -> Result<Completion, Error> {
+    let pool = super::thread_pool(opts.jobs)?;
+    let single = traces.len() == 1;
+    let mut completion = Completion::clean();
+    let mut runs = Vec::new();
+    for path in traces {
+        let out = if single { opts.out.clone() } else { None };
+        match verify_trace(path, out, opts, &pool, progress) {
+            Ok(v) => {
+                completion.absorb(v.completion);
+                runs.push(v.run);
+            }
+            Err(e) => completion.errors.push(e),
+        }
+    }
+    if !single && !runs.is_empty() {
+        let dir = opts
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from("reports").join("comparison"));
+        completion
+            .errors
+            .extend(write_comparison(&runs, &opts.reference, &dir, progress));
+    }
+    Ok(completion)
+}
+
+/// Compares `runs` and writes the comparison into `dir`: comparison.json, transfer.md, the
+/// classes, global, final and transfer tables, and plots. Returns the errors (each part is
+/// written even when another failed).
+pub fn write_comparison(
+    runs: &[RunOutcomes],
+    reference: &str,
+    dir: &Path,
+    progress: &dyn Progress,
+) -> Vec<Error> {
+    let mut errors = Vec::new();
+    let comparison = compare(runs, reference);
+    progress.say(render_comparison(&comparison).trim_end());
+    let transfer = transfer_rows(runs);
+    let mut charts = plots::success_charts(&comparison);
+    charts.extend(plots::transfer_chart(&transfer));
+    if let Err(e) = plots::write_charts(&dir.join("plots"), &charts) {
+        errors.push(e.into());
+    }
+    let json = serde_json::to_string_pretty(&comparison).expect("a comparison serialises");
+    let mut files = vec![("comparison.json", json + "\n")];
+    if !transfer.is_empty() {
+        let text = render_transfer(&transfer);
+        progress.say(text.trim_end());
+        files.push(("transfer.md", text));
+    }
+    if let Err(e) = write_files(dir, &files, progress) {
+        errors.push(e);
+    }
+    let written = tables::comparison_frames(&comparison).and_then(|(mut c, mut g)| {
+        tables::write_frame(&mut c, dir, "classes")?;
+        tables::write_frame(&mut g, dir, "global")?;
+        tables::write_frame(&mut tables::final_frame(&comparison)?, dir, "final")?;
+        if !transfer.is_empty() {
+            tables::write_frame(&mut tables::transfer_frame(&transfer)?, dir, "transfer")?;
+        }
+        Ok(())
+    });
+    if let Err(e) = written {
+        errors.push(e.into());
+    }
+    errors
+}
+
+/// The report directory's name for the trace at `path`: its stem, or for a training run's
+/// `DIR/trace.mcap` the run directory's name.
+pub fn run_name(path: &Path) -> String {
+    let stem = path
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "trace".into());
+    if stem == "trace" {
+        if let Some(dir) = path.parent().and_then(|d| d.file_name()) {
+            return dir.to_string_lossy().into_owned();
+        }
+    }
+    stem
+}
+
+/// Refuses a path that is missing or a directory, before anything is read.
+pub fn check_input(path: &Path) -> Result<(), Error> {
+    let input = |reason| Error::Input {
+        path: path.to_path_buf(),
+        reason,
+    };
+    match std::fs::metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Err(input("no such file")),
+        Err(source) => Err(Error::Read {
+            path: path.to_path_buf(),
+            source,
+        }),
+        Ok(m) if m.is_dir() => Err(input("is a directory, not a trace file")),
+        Ok(_) => Ok(()),
+    }
+}
+
+/// Verifies one trace and writes its report into `out` (default `reports/<run name>`).
+pub fn verify_trace(
+    path: &Path,
+    out: Option<PathBuf>,
+    opts: &ReportOptions,
+    pool: &rayon::ThreadPool,
+    progress: &dyn Progress,
+) -> Result<VerifiedTrace, Error> {
+    check_input(path)?;
+    let reader = TraceReader::open(path).map_err(|e| Error::trace(path, e))?;
+    let header = reader.header().clone();
+    let config = world_config(&header).map_err(|source| Error::Header {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    // The trace streams through in double-buffered batches (`analysis::stream`): memory holds
+    // two batches of decoded episodes and one small outcome per episode.
+    progress.begin("replaying", None);
+    let mut stream = reader.episodes();
+    let mut cases = CaseSelection::new(opts.rerun_cases);
+    let replayed = replay_in_batches(
+        &config,
+        &mut stream,
+        pool,
+        batch_len(pool.current_num_threads()),
+        &|| progress.advance(1),
+        &mut |ep, outcome| cases.offer(outcome, ep),
+    );
+    progress.end();
+    let outcomes = replayed.map_err(|e| Error::trace(path, e))?;
+    let integrity = stream.integrity().clone();
+    let loss = stream.loss().cloned();
+    let metrics = stream.metrics().to_vec();
+    let file_bytes = std::fs::metadata(path).map(|m| m.len()).unwrap_or(0);
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let mut summary = summarise(
+        &name,
+        file_bytes,
+        &header,
+        &integrity,
+        loss.as_ref(),
+        &outcomes,
+    );
+    progress.say(render_text(&summary).trim_end());
+    let stem = run_name(path);
+    let out = out.unwrap_or_else(|| PathBuf::from("reports").join(&stem));
+    let mut completion = Completion {
+        loss: !summary.all_verified,
+        errors: Vec::new(),
+    };
+    let default_file = out.join("failures.rrd");
+    match stream_failures(&config, &name, &stem, &default_file, opts, cases, progress) {
+        Ok(r) => summary.rerun = r,
+        Err(source) => completion.errors.push(Error::Rerun {
+            path: path.to_path_buf(),
+            source,
+        }),
+    }
+    write_report(&out, &summary, &outcomes).map_err(|e| Error::write(&out, e))?;
+    progress.say(&format!("wrote {}", out.join("summary.json").display()));
+    let run = RunOutcomes {
+        // The path as given: run directories often all hold a trace.mcap.
+        trace: path.display().to_string(),
+        agent: agent_name(&header),
+        seed: header.run_seed,
+        outcomes,
+    };
+    // Plots of this run: success per epoch and class, the curriculum, the failures.
+    let mut charts = plots::success_charts(&compare(std::slice::from_ref(&run), ""));
+    charts.extend(plots::curriculum_charts(&metrics));
+    charts.extend(plots::failure_chart(&summary));
+    let epochs = epoch_table(&run.outcomes);
+    tables::epochs_frame(&epochs).and_then(|mut df| tables::write_frame(&mut df, &out, "epochs"))?;
+    let figures = plots::write_charts(&out.join("plots"), &charts)?;
+    for (file, text) in [
+        (
+            "index.html",
+            document::html(&summary, &epochs, &header.config_json, &figures),
+        ),
+        (
+            "report.md",
+            document::markdown(&summary, &epochs, &header.config_json, &figures),
+        ),
+    ] {
+        let target = out.join(file);
+        std::fs::write(&target, text).map_err(|e| Error::write(&target, e))?;
+    }
+    progress.say(&format!("wrote {}", out.join("index.html").display()));
+    Ok(VerifiedTrace {
+        run,
+        out,
+        completion,
+    })
+}
+
+/// Streams the selected failure cases to rerun as `opts.rerun` says (default `default_file`);
+/// what went where, or `None` with nothing to show or `--rerun off`.
+fn stream_failures(
+    config: &WorldConfig,
+    trace_name: &str,
+    stem: &str,
+    default_file: &Path,
+    opts: &ReportOptions,
+    cases: CaseSelection,
+    progress: &dyn Progress,
+) -> Result<Option<RerunCases>, rrd::RrdError> {
+    let Some(sink) = opts.rerun.sink(default_file) else {
+        return Ok(None);
+    };
+    if cases.is_empty() {
+        // A stale file from an earlier report of this directory would mislead.
+        if let RerunSink::File(p) = &sink {
+            let _ = std::fs::remove_file(p);
+        }
+        progress.say("no failure cases for rerun");
+        return Ok(None);
+    }
+    let mut scenes = Vec::new();
+    let mut names = Vec::new();
+    for (k, (kind, ep)) in cases.into_cases().into_iter().enumerate() {
+        let (_, trajectory) = replay_episode_with(config, &ep, true);
+        let Some(trajectory) = trajectory else {
+            continue;
+        };
+        let root = format!(
+            "failures/{k:02}_{}_ep{}",
+            scene::path_part(kind.name()),
+            ep.start.episode_id
+        );
+        // A case whose scene cannot be built is said and left out: the others still go.
+        match scene::build(&root, trace_name, &ep, &trajectory, Some(kind)) {
+            Ok(s) => {
+                names.push(format!(
+                    "{} ep {} ({})",
+                    kind.name(),
+                    ep.start.episode_id,
+                    ep.start.goal_class
+                ));
+                scenes.push(s);
+            }
+            Err(e) => progress.warn(&format!("{trace_name}: {e}")),
+        }
+    }
+    let refs: Vec<&scene::Scene> = scenes.iter().collect();
+    let blueprint = rrd::tabs_blueprint(&refs, &names);
+    let mut recorder = rrd::Recorder::open(&sink, &format!("failures-{stem}"), blueprint)?;
+    for s in &scenes {
+        recorder.log_scene(s)?;
+    }
+    progress.say(&recorder.finish()?);
+    let destination = match &sink {
+        RerunSink::File(p) if p == default_file => "failures.rrd".to_string(),
+        RerunSink::File(p) => p.display().to_string(),
+        RerunSink::Connect(url) => url.clone(),
+        RerunSink::Spawn => "a spawned viewer".to_string(),
+    };
+    Ok(Some(RerunCases {
+        destination,
+        per_kind: opts.rerun_cases,
+        episodes: scenes.iter().map(|s| s.episode_id).collect(),
+    }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_training_runs_report_is_named_after_its_directory() {
+        assert_eq!(run_name(Path::new("runs/s-rn-0/trace.mcap")), "s-rn-0");
+        assert_eq!(run_name(Path::new("fixtures/s5-bottom-up.mcap")), "s5-bottom-up");
+        assert_eq!(run_name(Path::new("trace.mcap")), "trace");
+    }
+}

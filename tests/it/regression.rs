@@ -1,0 +1,117 @@
+//! Tests named after a bug they pin, each with a line saying what broke. (Bugs of a private
+//! piece keep their test beside it: `analysis::eval::failure`'s
+//! `a_push_goal_failed_without_a_grasp_is_not_never_grasped` is one.)
+
+use autotelic::sim::world::{World, WorldConfig, BLOCK_REST_Z_M, CONTROL_DT_SECS};
+use autotelic::trace::TraceError;
+
+use crate::helpers::{
+    assert_one_line_error, autotelic_os, demo_trace, flip_in_last_chunk, report, report_os,
+    TempDir,
+};
+
+/// Regression: a flipped byte that makes the zstd data undecodable was reported as a generic
+/// error (exit 1) instead of damage (exit 3, like a CRC mismatch).
+#[test]
+fn flipped_byte_breaking_zstd_decompression_exits_3() {
+    let dir = TempDir::new("flipped_zstd");
+    let Some(damaged) = flip_in_last_chunk(
+        demo_trace(),
+        |e| matches!(e, TraceError::Mcap { what, .. } if what.starts_with("chunk at offset")),
+    ) else {
+        eprintln!("skipped: no single flip in the last chunk breaks its decompression");
+        return;
+    };
+    dir.write("zstd.mcap", &damaged);
+    let run = report(dir.path(), &["zstd.mcap", "--out", "r"]);
+    assert_one_line_error(&run, 3, "zstd.mcap", "chunk at offset");
+}
+
+/// Regression: `autotelic demo` built the recorded command line with `std::env::args`, which
+/// panics on an argument that is not UTF-8, so an odd `--out` path crashed the demo after
+/// clap had accepted it.
+#[cfg(unix)]
+#[test]
+fn demo_with_non_utf8_out_path_does_not_panic() {
+    use std::ffi::OsStr;
+    use std::os::unix::ffi::OsStrExt;
+
+    let dir = TempDir::new("non_utf8");
+    let name = OsStr::from_bytes(b"odd-\xff-name.mcap");
+    let args: Vec<&OsStr> = [
+        "demo",
+        "--class",
+        "S2",
+        "--episodes",
+        "1",
+        "--quiet",
+        "--out",
+    ]
+    .iter()
+    .map(OsStr::new)
+    .chain([name])
+    .collect();
+    let run = autotelic_os(dir.path(), &args);
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    assert!(dir.join(name).is_file());
+    let out = OsStr::new("r");
+    let run = report_os(
+        dir.path(),
+        &[name, OsStr::new("--out"), out, OsStr::new("--quiet")],
+    );
+    assert_eq!(run.code, 0, "{}{}", run.stdout, run.stderr);
+}
+
+/// A closed gripper lowered well behind block 0 pushes it along +x at `speed` (action
+/// units) over 0.20 m of hand travel, then stops: block 0's displacement and the largest
+/// block speed seen (m/s), with the hand's own speed.
+fn push(config: &WorldConfig, speed: f32) -> (f32, f32, f32, f32) {
+    let z = BLOCK_REST_Z_M;
+    let mut w = World::with_blocks(config, &[[1.30, 0.75, z], [1.30, 1.00, z]]);
+    for _ in 0..20 {
+        let g = w.grip_position();
+        let a = [(1.15 - g[0]) / 0.05, 0.0, (0.43 - g[2]) / 0.05].map(|v| v.clamp(-0.3, 0.3));
+        w.step([a[0], a[1], a[2], -1.0]);
+    }
+    let before = w.block_positions()[0];
+    let hand = speed * config.action_scale_m / CONTROL_DT_SECS;
+    let steps = (0.20 / (speed * config.action_scale_m)).round() as usize;
+    let mut top = 0.0f32;
+    let mut prev = before;
+    for k in 0..steps + 40 {
+        let a = if k < steps { speed } else { 0.0 };
+        w.step([a, 0.0, 0.0, -1.0]);
+        let p = w.block_positions()[0];
+        top = top.max((p[0] - prev[0]) / CONTROL_DT_SECS);
+        prev = p;
+    }
+    let after = w.block_positions()[0];
+    (after[0] - before[0], top, hand, after[2])
+}
+
+/// Regression: with 0.2 kg pads a full-speed push (hand 1.25 m/s) launched the 2 kg block at
+/// 2.3 m/s and 0.9 m, off the table, so a policy's first contacts scattered the blocks
+/// (slower pushes were physical). 1 kg pads push it at the hand's speed.
+#[test]
+fn a_full_speed_push_moves_the_block_with_the_hand_not_off_the_table() {
+    let config = WorldConfig {
+        n_blocks: 2,
+        ..WorldConfig::default()
+    };
+    for action in [0.2f32, 0.5, 1.0] {
+        let (moved, top, hand, z) = push(&config, action);
+        assert!(
+            top <= 1.15 * hand,
+            "action {action}: block at {top:.2} m/s behind a hand at {hand:.2} m/s"
+        );
+        // 0.095 m of contact travel, then a short slide (mu = 1).
+        assert!(
+            (0.07..0.20).contains(&moved),
+            "action {action}: moved {moved:.3} m"
+        );
+        assert!(
+            (z - BLOCK_REST_Z_M).abs() < 0.01,
+            "action {action}: ends at z {z:.3}"
+        );
+    }
+}
