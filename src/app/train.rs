@@ -38,7 +38,7 @@ impl Overrides {
     /// `config` with these settings in place.
     pub fn apply(&self, mut config: TrainConfig) -> TrainConfig {
         if let Some(v) = self.arch {
-            config.arch = v.name().to_string();
+            config.arch = v;
         }
         if let Some(v) = self.epochs {
             config.epochs = v;

@@ -61,11 +61,19 @@ use crate::sim::goals::GoalKind;
 use crate::learn::nn::Layout;
 
 /// Body features at the start of the observation (grip point, fingers, their velocities).
-pub const DIM_BODY: usize = 10;
+pub const DIM_BODY: usize = crate::sim::world::BODY_OBS_LEN;
 /// Features per block in the observation; the first 3 are its position.
-pub const DIM_OBJ: usize = 15;
+pub const DIM_OBJ: usize = crate::sim::world::BLOCK_OBS_LEN;
 /// Action size.
-pub const DIM_ACT: usize = 4;
+pub const DIM_ACT: usize = crate::sim::world::ACTION_LEN;
+
+// The networks' parameter shapes, their PyTorch layouts and the committed reference update
+// (`fixtures/reference/`) are those of a 10 + 15 n observation and a 4-D action: a world whose
+// observation changes must fail to build until they are re-derived.
+const _: () = assert!(
+    DIM_BODY == 10 && DIM_OBJ == 15 && DIM_ACT == 4,
+    "the world's observation or action layout changed: re-derive the network inputs"
+);
 /// Hidden width of every MLP.
 pub const HIDDEN: usize = 256;
 
@@ -204,31 +212,15 @@ pub enum Arch {
 
 impl Arch {
     pub const ALL: [Arch; 5] = [Arch::Flat, Arch::Rn, Arch::Gn, Arch::In, Arch::Ds];
-
-    pub fn name(&self) -> &'static str {
-        match self {
-            Arch::Flat => "flat",
-            Arch::Rn => "rn",
-            Arch::Gn => "gn",
-            Arch::In => "in",
-            Arch::Ds => "ds",
-        }
-    }
 }
 
-impl std::str::FromStr for Arch {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Arch, String> {
-        match s.to_ascii_lowercase().as_str() {
-            "flat" => Ok(Arch::Flat),
-            "rn" => Ok(Arch::Rn),
-            "gn" => Ok(Arch::Gn),
-            "in" => Ok(Arch::In),
-            "ds" => Ok(Arch::Ds),
-            _ => Err(format!("unknown architecture {s:?} (flat, rn, gn, in, ds)")),
-        }
-    }
-}
+crate::named_enum!(Arch, "architecture", {
+    Flat => "flat",
+    Rn => "rn",
+    Gn => "gn",
+    In => "in",
+    Ds => "ds",
+});
 
 /// A batch of network inputs: observations (batch x obs), achieved and desired goals
 /// (batch x goal). The networks see `g - ag`.

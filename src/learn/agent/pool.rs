@@ -14,25 +14,10 @@ pub enum Pooling {
     Sum,
 }
 
-impl Pooling {
-    pub fn name(&self) -> &'static str {
-        match self {
-            Pooling::Attention => "attention",
-            Pooling::Sum => "sum",
-        }
-    }
-}
-
-impl std::str::FromStr for Pooling {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Pooling, String> {
-        match s.to_ascii_lowercase().as_str() {
-            "attention" => Ok(Pooling::Attention),
-            "sum" => Ok(Pooling::Sum),
-            _ => Err(format!("unknown pooling {s:?} (attention, sum)")),
-        }
-    }
-}
+crate::named_enum!(Pooling, "pooling", {
+    Attention => "attention",
+    Sum => "sum",
+});
 
 /// Pools `sets` sets of `len` rows of width `h` into `sets` rows of width `h`.
 #[derive(Clone, Copy, Debug)]

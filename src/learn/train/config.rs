@@ -4,14 +4,15 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::learn::agent::EdgeFeatures;
+use crate::learn::agent::{Arch, EdgeFeatures, Pooling, SacConfig};
+use crate::learn::nn::AdamConfig;
 use crate::sim::goals::{GoalKind, TransferScenario};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrainConfig {
     /// Actor-critic architecture: "flat", "rn", "gn", "in" or "ds".
-    pub arch: String,
+    pub arch: Arch,
     /// Goal space: "semantic" (close / above predicates, goal discovery) or "continuous"
     /// (target coordinates, the learning-progress curriculum).
     pub goal_kind: GoalKind,
@@ -22,7 +23,7 @@ pub struct TrainConfig {
     /// semantic runs used 3).
     pub node_factor: usize,
     /// Pooling of every set: "attention" (the paper's) or "sum" (the ablation).
-    pub pooling: String,
+    pub pooling: Pooling,
     /// The "matched capacity" option: an extra stacked edge MLP for RN, an extra node MLP for
     /// DS, a third hidden layer for Flat (GN and IN unchanged); `autotelic nets` lists the
     /// parameter counts.
@@ -93,13 +94,16 @@ pub struct TrainConfig {
 }
 
 impl Default for TrainConfig {
+    /// The paper's schedule for one worker; the learner's settings are SAC's own defaults
+    /// ([`SacConfig::default`]), written once there.
     fn default() -> Self {
+        let sac = SacConfig::default();
         TrainConfig {
-            arch: "rn".into(),
+            arch: Arch::Rn,
             goal_kind: GoalKind::Semantic,
             edge_features: EdgeFeatures::Positions,
             node_factor: 2,
-            pooling: "attention".into(),
+            pooling: Pooling::Attention,
             matched: false,
             workers: 1,
             n_blocks: 5,
@@ -111,12 +115,12 @@ impl Default for TrainConfig {
             batch_size: 256,
             buffer_episodes: 5000,
             episode_steps: 200,
-            gamma: 0.98,
-            alpha: 0.2,
-            tune_alpha: false,
-            lr: 1e-3,
-            polyak: 0.95,
-            target_update_every: 2,
+            gamma: sac.gamma,
+            alpha: sac.alpha,
+            tune_alpha: sac.tune_alpha,
+            lr: sac.adam.lr,
+            polyak: sac.polyak,
+            target_update_every: sac.target_every,
             her_future_p: 0.8,
             eval_every_epochs: 1,
             eval_goals_per_class: 24,
@@ -127,6 +131,24 @@ impl Default for TrainConfig {
             checkpoint_every_epochs: 1,
             random_action_p: 0.0,
             fingers_closed: false,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// The learner's settings of this run.
+    pub fn sac_config(&self) -> SacConfig {
+        SacConfig {
+            gamma: self.gamma,
+            alpha: self.alpha,
+            tune_alpha: self.tune_alpha,
+            polyak: self.polyak,
+            target_every: self.target_update_every,
+            adam: AdamConfig {
+                lr: self.lr,
+                ..AdamConfig::default()
+            },
+            ..SacConfig::default()
         }
     }
 }
@@ -175,9 +197,6 @@ impl TrainConfig {
                 reason: reason.into(),
             })
         };
-        if self.arch.parse::<crate::learn::agent::Arch>().is_err() {
-            return bad("arch", self.arch.clone(), "one of flat, rn, gn, in, ds");
-        }
         if self.goal_kind == GoalKind::Continuous && self.scenario != TransferScenario::None {
             return bad(
                 "scenario",
@@ -187,9 +206,6 @@ impl TrainConfig {
         }
         if !(2..=3).contains(&self.node_factor) {
             return bad("node_factor", self.node_factor.to_string(), "2 or 3");
-        }
-        if self.pooling.parse::<crate::learn::agent::Pooling>().is_err() {
-            return bad("pooling", self.pooling.clone(), "attention or sum");
         }
         if !(1..=256).contains(&self.workers) {
             return bad("workers", self.workers.to_string(), "1..=256");
@@ -214,7 +230,7 @@ impl TrainConfig {
         }
         // One block is a push task (Fetch's Push): no pairs, so no semantic entries and no
         // edges for the graph networks.
-        if self.n_blocks == 1 && (self.goal_kind != GoalKind::Continuous || self.arch != "flat") {
+        if self.n_blocks == 1 && (self.goal_kind != GoalKind::Continuous || self.arch != Arch::Flat) {
             return bad(
                 "n_blocks",
                 "1".into(),

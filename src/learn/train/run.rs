@@ -24,9 +24,9 @@
 use std::io::{Seek, Write};
 use std::time::Instant;
 
-use crate::learn::agent::{AnySac, Arch, Dims, Pooling, SacConfig, UpdateStats};
+use crate::learn::agent::{AnySac, Dims, UpdateStats};
 use crate::sim::goals::{self, GoalKind, GoalLayout};
-use crate::learn::nn::{matmul_kernel, AdamConfig};
+use crate::learn::nn::matmul_kernel;
 use crate::sim::rng::Rng;
 use crate::trace::rollout::{achieved_goal, run_episode, run_header, EpisodeSpec, RecordSink, Recorded};
 use crate::trace::{pb, TraceError, TraceWriter};
@@ -210,20 +210,9 @@ impl Trainer {
         world.validate()?;
         let layout = GoalLayout::new(config.n_blocks)?;
         let kind = config.goal_kind;
-        let arch: Arch = config.arch.parse().expect("validated");
-        let pooling: Pooling = config.pooling.parse().expect("validated");
-        let sac_config = SacConfig {
-            gamma: config.gamma,
-            alpha: config.alpha,
-            tune_alpha: config.tune_alpha,
-            polyak: config.polyak,
-            target_every: config.target_update_every,
-            adam: AdamConfig {
-                lr: config.lr,
-                ..AdamConfig::default()
-            },
-            ..SacConfig::default()
-        };
+        let arch = config.arch;
+        let pooling = config.pooling;
+        let sac_config = config.sac_config();
         let dims = Dims {
             goal_kind: kind,
             edge_features: config.edge_features,
@@ -879,7 +868,7 @@ mod tests {
 
     fn tiny(arch: &str) -> TrainConfig {
         TrainConfig {
-            arch: arch.into(),
+            arch: arch.parse().expect("an architecture"),
             n_blocks: 3,
             epochs: 1,
             cycles_per_epoch: 2,
