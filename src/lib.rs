@@ -1,26 +1,13 @@
 //! autotelic: object-centred autotelic agents in a deterministic manipulation world, with
 //! bit-exact traces and a replay-and-analysis toolkit. See ARCHITECTURE.md for the map.
 
-pub mod agent;
-pub mod app;
-pub mod compare;
-pub mod demo;
-pub mod diagnose;
-pub mod document;
-pub mod eval;
-pub mod goals;
-pub mod nn;
-pub mod plots;
-pub mod replay;
-pub mod report;
-pub mod rng;
-pub mod rollout;
-pub mod stats;
-pub mod tables;
-pub mod trace;
-pub mod train;
-pub mod viz;
-pub mod world;
+// The stages of the data flow, each using only the stages above it (ARCHITECTURE.md):
+pub mod sim; // 1. the world, goals, the scripted builder, random streams
+pub mod trace; // 2. the trace format and recording an episode (rollout)
+pub mod learn; // 3. networks, SAC, training
+pub mod analysis; // 4. replay, failure taxonomy, comparison, diagnosis, statistics
+pub mod output; // 5. summary, tables, charts, documents, rerun scenes
+pub mod app; // 6. the commands as library functions, and their exit codes
 
 /// Prints a line to stdout, for the binaries: a closed pipe (`| head`) ends the output quietly
 /// instead of panicking.

@@ -5,19 +5,19 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use autotelic::compare::{
+use autotelic::analysis::compare::{
     agent_name, compare, render_comparison, render_transfer, transfer_rows, RunOutcomes,
 };
-use autotelic::eval::cases::CaseSelection;
-use autotelic::eval::evaluate_episode;
-use autotelic::replay::world_config;
-use autotelic::report::RerunCases;
-use autotelic::report::{render_text, summarise, write_report};
+use autotelic::analysis::eval::cases::CaseSelection;
+use autotelic::analysis::eval::evaluate_episode;
+use autotelic::analysis::replay::world_config;
+use autotelic::output::report::RerunCases;
+use autotelic::output::report::{render_text, summarise, write_report};
 use autotelic::say;
 use autotelic::trace::{TraceError, TraceReader};
-use autotelic::viz::rrd::{self, RerunSink, RrdError};
-use autotelic::viz::scene;
-use autotelic::{document, plots, tables};
+use autotelic::output::viz::rrd::{self, RerunSink, RrdError};
+use autotelic::output::viz::scene;
+use autotelic::output::{document, plots, tables};
 use clap::Parser;
 use rayon::prelude::*;
 
@@ -177,8 +177,8 @@ fn diagnose_main() -> ExitCode {
             Err(code) => worst = worst.max(code),
         }
     }
-    let d = autotelic::diagnose::diagnose(&runs);
-    let text = autotelic::diagnose::render(&d);
+    let d = autotelic::analysis::diagnose::diagnose(&runs);
+    let text = autotelic::analysis::diagnose::render(&d);
     say!("{}", text.trim_end());
     let json = serde_json::to_string_pretty(&d).expect("a diagnosis serialises") + "\n";
     worst = worst.max(write_files(
@@ -203,7 +203,7 @@ fn fetch_episodes(
     ids: &std::collections::BTreeSet<u64>,
 ) -> Result<
     (
-        autotelic::world::WorldConfig,
+        autotelic::sim::world::WorldConfig,
         std::collections::BTreeMap<u64, autotelic::trace::Episode>,
     ),
     String,
@@ -227,13 +227,13 @@ fn fetch_episodes(
 /// Streams, per departure with a contrast, its first failed episode beside the other seed's
 /// success, one tab each.
 fn stream_side_by_sides(
-    d: &autotelic::diagnose::Diagnosis,
+    d: &autotelic::analysis::diagnose::Diagnosis,
     sink: &RerunSink,
 ) -> Result<(), String> {
     use std::collections::{BTreeMap, BTreeSet};
     let pairs: Vec<(
-        &autotelic::diagnose::Departure,
-        &autotelic::diagnose::Case,
+        &autotelic::analysis::diagnose::Departure,
+        &autotelic::analysis::diagnose::Case,
         &str,
         u64,
     )> = d
@@ -272,7 +272,7 @@ fn stream_side_by_sides(
     let mut scenes = Vec::new();
     let mut names = Vec::new();
     for (k, (p, case, trace, ok_id)) in pairs.iter().enumerate() {
-        let failing = autotelic::eval::FailureKind::from_name(&case.kind);
+        let failing = autotelic::analysis::eval::FailureKind::from_name(&case.kind);
         let mut side = Vec::new();
         for (which, tr, id, kind) in [
             ("failing", p.trace.as_str(), case.episode_id, failing),
@@ -281,7 +281,7 @@ fn stream_side_by_sides(
             let ep = episodes
                 .get(&(tr, id))
                 .ok_or_else(|| format!("{tr}: episode {id} not found"))?;
-            let (_, trajectory) = autotelic::replay::replay_episode_with(&configs[tr], ep, true);
+            let (_, trajectory) = autotelic::analysis::replay::replay_episode_with(&configs[tr], ep, true);
             let trajectory =
                 trajectory.ok_or_else(|| format!("{tr}: episode {id} does not replay"))?;
             let root = format!("diagnose/{k:02}/{which}");
@@ -553,7 +553,7 @@ fn verify(
     let mut charts = plots::success_charts(&compare(std::slice::from_ref(&run), ""));
     charts.extend(plots::curriculum_charts(&metrics));
     charts.extend(plots::failure_chart(&summary));
-    let epochs = autotelic::report::epoch_table(&run.outcomes);
+    let epochs = autotelic::output::report::epoch_table(&run.outcomes);
     if let Err(e) = tables::epochs_frame(&epochs)
         .and_then(|mut df| tables::write_frame(&mut df, &out, "epochs"))
     {
@@ -596,7 +596,7 @@ fn verify(
 /// Streams the selected failure cases to rerun as `--rerun` says (default OUT/failures.rrd);
 /// what went where, or `None` with nothing to show or `--rerun off`.
 fn stream_failures(
-    config: &autotelic::world::WorldConfig,
+    config: &autotelic::sim::world::WorldConfig,
     trace_name: &str,
     stem: &str,
     out: &std::path::Path,
@@ -618,7 +618,7 @@ fn stream_failures(
     let mut scenes = Vec::new();
     let mut names = Vec::new();
     for (k, (kind, ep)) in cases.into_cases().into_iter().enumerate() {
-        let (_, trajectory) = autotelic::replay::replay_episode_with(config, &ep, true);
+        let (_, trajectory) = autotelic::analysis::replay::replay_episode_with(config, &ep, true);
         let Some(trajectory) = trajectory else {
             continue;
         };

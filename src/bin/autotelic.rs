@@ -5,11 +5,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use autotelic::app::{self, DemoOptions};
-use autotelic::demo::Strategy;
-use autotelic::goals::{classes_for, SemanticClass};
+use autotelic::sim::demo::Strategy;
+use autotelic::sim::goals::{classes_for, SemanticClass};
 use autotelic::say;
 use autotelic::trace::TraceWriter;
-use autotelic::world::WorldConfig;
+use autotelic::sim::world::WorldConfig;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
@@ -54,10 +54,10 @@ enum Command {
         #[arg(long, default_value_t = 5)]
         n_blocks: usize,
         /// Carrying a stack: the largest action (x 0.05 m per step).
-        #[arg(long, default_value_t = autotelic::demo::CARRY_MAX_ACTION)]
+        #[arg(long, default_value_t = autotelic::sim::demo::CARRY_MAX_ACTION)]
         carry_max: f32,
         /// Carrying a stack: the largest change of the action per step (the acceleration).
-        #[arg(long, default_value_t = autotelic::demo::CARRY_RAMP_PER_STEP)]
+        #[arg(long, default_value_t = autotelic::sim::demo::CARRY_RAMP_PER_STEP)]
         carry_ramp: f32,
         /// Output trace.
         #[arg(long, default_value = "demo.mcap")]
@@ -376,7 +376,7 @@ fn main() -> ExitCode {
         } => {
             if let Some(dir) = resume {
                 let mut bar = TrainBar::new(quiet);
-                return match autotelic::train::session::resume(&dir, epochs, &mut bar) {
+                return match autotelic::learn::train::session::resume(&dir, epochs, &mut bar) {
                     Ok(()) => {
                         bar.finish();
                         say!("wrote {}", dir.join("trace.mcap").display());
@@ -389,7 +389,7 @@ fn main() -> ExitCode {
                 };
             }
             let mut cfg = match &config {
-                None => autotelic::train::config::TrainConfig::default(),
+                None => autotelic::learn::train::config::TrainConfig::default(),
                 Some(path) => {
                     let text = match std::fs::read_to_string(path) {
                         Ok(t) => t,
@@ -398,7 +398,7 @@ fn main() -> ExitCode {
                             return ExitCode::from(1);
                         }
                     };
-                    match autotelic::train::config::TrainConfig::from_toml(
+                    match autotelic::learn::train::config::TrainConfig::from_toml(
                         &text,
                         &path.display().to_string(),
                     ) {
@@ -439,7 +439,7 @@ fn main() -> ExitCode {
                 .collect::<Vec<_>>()
                 .join(" ");
             let mut bar = TrainBar::new(quiet);
-            match autotelic::train::session::start(cfg, seed, &out, &command, &mut bar) {
+            match autotelic::learn::train::session::start(cfg, seed, &out, &command, &mut bar) {
                 Ok(()) => {
                     bar.finish();
                     say!("wrote {}", out.join("trace.mcap").display());
@@ -492,11 +492,11 @@ fn main() -> ExitCode {
                     seed,
                 },
         } => {
-            let goal_kind: autotelic::goals::GoalKind = match goal_kind.parse() {
+            let goal_kind: autotelic::sim::goals::GoalKind = match goal_kind.parse() {
                 Ok(k) => k,
                 Err(e) => return usage(format!("--goal-kind: {e}")),
             };
-            let config = if goal_kind == autotelic::goals::GoalKind::Continuous {
+            let config = if goal_kind == autotelic::sim::goals::GoalKind::Continuous {
                 continuous_world_with(n_blocks)
             } else {
                 world_with(n_blocks)
@@ -509,7 +509,7 @@ fn main() -> ExitCode {
                 Ok(rates) => {
                     say!(
                         "# class    success  final reward ({})",
-                        if goal_kind == autotelic::goals::GoalKind::Continuous {
+                        if goal_kind == autotelic::sim::goals::GoalKind::Continuous {
                             "blocks placed"
                         } else {
                             "blocks whose entries match"
@@ -540,13 +540,13 @@ fn main() -> ExitCode {
                     seconds,
                 },
         } => {
-            use autotelic::agent::{Arch, Dims, EdgeFeatures, Pooling};
+            use autotelic::learn::agent::{Arch, Dims, EdgeFeatures, Pooling};
             let edge_features = match edge_features.as_str() {
                 "positions" => EdgeFeatures::Positions,
                 "all" => EdgeFeatures::All,
                 other => return usage(format!("--edge-features {other}: positions or all")),
             };
-            let goal_kind: autotelic::goals::GoalKind = match goal_kind.parse() {
+            let goal_kind: autotelic::sim::goals::GoalKind = match goal_kind.parse() {
                 Ok(k) => k,
                 Err(e) => return usage(format!("--goal-kind: {e}")),
             };
@@ -563,17 +563,17 @@ fn main() -> ExitCode {
                 node_factor,
                 ..Dims::semantic(5)
             };
-            say!("# matmul kernel {}", autotelic::nn::matmul_kernel());
+            say!("# matmul kernel {}", autotelic::learn::nn::matmul_kernel());
             for name in &arch {
                 let a: Arch = match name.parse() {
                     Ok(a) => a,
                     Err(e) => return usage(format!("--arch: {e}")),
                 };
-                let (pa, pc) = autotelic::agent::param_counts(a, dims, pooling);
+                let (pa, pc) = autotelic::learn::agent::param_counts(a, dims, pooling);
                 say!("# {}: actor {pa} / critic {pc} parameters", a.name());
-                let ups = autotelic::agent::bench_sac_updates_with(a, dims, pooling, seconds);
+                let ups = autotelic::learn::agent::bench_sac_updates_with(a, dims, pooling, seconds);
                 say!("sac_updates_per_sec_{} {ups:.2} updates/s", a.name());
-                let fps = autotelic::agent::bench_actor_forward(a, dims, pooling, seconds.min(2.0));
+                let fps = autotelic::learn::agent::bench_actor_forward(a, dims, pooling, seconds.min(2.0));
                 say!("actor_forward_per_sec_{} {fps:.0} forwards/s", a.name());
             }
             ExitCode::SUCCESS
@@ -582,7 +582,7 @@ fn main() -> ExitCode {
             what: Bench::Rollout { arch, episodes },
         } => {
             for name in &arch {
-                let a: autotelic::agent::Arch = match name.parse() {
+                let a: autotelic::learn::agent::Arch = match name.parse() {
                     Ok(a) => a,
                     Err(e) => return usage(format!("--arch: {e}")),
                 };
@@ -610,7 +610,7 @@ fn main() -> ExitCode {
             }
         },
         Command::Nets => {
-            say!("{}", autotelic::agent::parameter_table().trim_end());
+            say!("{}", autotelic::learn::agent::parameter_table().trim_end());
             ExitCode::SUCCESS
         }
     }
@@ -648,7 +648,7 @@ impl TrainBar {
     }
 }
 
-impl autotelic::train::session::Progress for TrainBar {
+impl autotelic::learn::train::session::Progress for TrainBar {
     fn begin(&mut self, done: u32, epochs: u32, cycles: u32) {
         self.epochs = epochs;
         self.bar
@@ -661,7 +661,7 @@ impl autotelic::train::session::Progress for TrainBar {
         self.bar.inc(1);
     }
 
-    fn epoch(&mut self, r: &autotelic::train::run::EpochReport) {
+    fn epoch(&mut self, r: &autotelic::learn::train::run::EpochReport) {
         if let Some(g) = r.global_success_rate {
             let best = r
                 .class_rates

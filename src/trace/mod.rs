@@ -31,6 +31,7 @@ mod reader;
 mod scan;
 mod schema;
 mod writer;
+pub mod rollout;
 
 #[cfg(test)]
 mod tests;

@@ -4,8 +4,8 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
-use autotelic::eval::{evaluate_episode, FailureKind};
-use autotelic::replay::{replay_episode, replay_episode_with, world_config};
+use autotelic::analysis::eval::{evaluate_episode, FailureKind};
+use autotelic::analysis::replay::{replay_episode, replay_episode_with, world_config};
 use autotelic::trace::read_trace_file;
 
 use crate::helpers::{autotelic, fixture, report, summary_json, TempDir};

@@ -4,10 +4,10 @@ use std::io::Cursor;
 use std::path::PathBuf;
 
 use autotelic::app::{run_demo, DemoOptions};
-use autotelic::demo::Strategy;
-use autotelic::goals::SemanticClass;
+use autotelic::sim::demo::Strategy;
+use autotelic::sim::goals::SemanticClass;
 use autotelic::trace::{read_trace, Trace, TraceWriter};
-use autotelic::world::WorldConfig;
+use autotelic::sim::world::WorldConfig;
 use prost::Message as _;
 
 use crate::helpers::{autotelic, report, TempDir};
@@ -124,8 +124,8 @@ impl Fixture {
             episodes: 2,
             seed: self.seed,
             strategy: self.strategy,
-            carry_max_action: autotelic::demo::CARRY_MAX_ACTION,
-            carry_ramp_per_step: autotelic::demo::CARRY_RAMP_PER_STEP,
+            carry_max_action: autotelic::sim::demo::CARRY_MAX_ACTION,
+            carry_ramp_per_step: autotelic::sim::demo::CARRY_RAMP_PER_STEP,
             world: WorldConfig::default(),
             // As src/bin/autotelic.rs records it: "autotelic" and the arguments.
             command: format!("autotelic {}", self.args.join(" ")),

@@ -214,7 +214,7 @@ pub fn altered_trace() -> Vec<u8> {
         1.0
     } else {
         // Zero: push away from the nearer workspace bound.
-        let cfg = autotelic::world::WorldConfig::default();
+        let cfg = autotelic::sim::world::WorldConfig::default();
         let mid = 0.5 * (cfg.workspace_min_m[0] + cfg.workspace_max_m[0]);
         if grip_x > mid {
             -1.0

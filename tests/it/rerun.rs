@@ -3,11 +3,11 @@
 
 use std::path::{Path, PathBuf};
 
-use autotelic::eval::evaluate_episode;
-use autotelic::replay::{replay_episode_with, world_config};
+use autotelic::analysis::eval::evaluate_episode;
+use autotelic::analysis::replay::{replay_episode_with, world_config};
 use autotelic::trace::{pb, read_trace_file};
-use autotelic::viz::rrd::{read_rrd, RrdContents};
-use autotelic::viz::scene;
+use autotelic::output::viz::rrd::{read_rrd, RrdContents};
+use autotelic::output::viz::scene;
 
 use crate::helpers::{autotelic, fixture, report, summary_json, write_trace, TempDir};
 
@@ -319,10 +319,10 @@ fn a_scene_has_one_state_per_step_plus_the_start_and_the_goal_targets() {
     }
     // The semantic targets satisfy the goal.
     let targets = s.targets.as_ref().expect("a target configuration");
-    let layout = autotelic::goals::GoalLayout::new(targets.len()).unwrap();
-    let achieved = autotelic::goals::semantic_achieved(layout, targets);
-    assert!(autotelic::goals::success(
-        autotelic::goals::GoalKind::Semantic,
+    let layout = autotelic::sim::goals::GoalLayout::new(targets.len()).unwrap();
+    let achieved = autotelic::sim::goals::semantic_achieved(layout, targets);
+    assert!(autotelic::sim::goals::success(
+        autotelic::sim::goals::GoalKind::Semantic,
         layout,
         &achieved,
         &ep.start.desired_goal

@@ -1,0 +1,616 @@
+//! Many runs at once: success per agent, epoch and class from the re-simulated evaluation
+//! episodes of several traces, mean +- std over seeds, and Welch's t-test of every agent's
+//! global success rate against a reference agent (the paper's stars, alpha 0.05).
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+
+use serde::Serialize;
+
+use crate::analysis::eval::EpisodeOutcome;
+use crate::analysis::stats::{mean_std, welch_t_test, Welch};
+use crate::trace::RunHeader;
+
+/// Significance level of the stars.
+pub const ALPHA: f64 = 0.05;
+
+/// One verified trace, reduced to what comparison needs.
+#[derive(Clone, Debug)]
+pub struct RunOutcomes {
+    pub trace: String,
+    /// e.g. "S-RN", "S-GN/combinations", "scripted:bottom-up".
+    pub agent: String,
+    pub seed: u64,
+    pub outcomes: Vec<EpisodeOutcome>,
+}
+
+/// The agent a run header describes: goal kind and architecture from its configuration, plus
+/// the transfer scenario when there is one.
+pub fn agent_name(header: &RunHeader) -> String {
+    let config: serde_json::Value = serde_json::from_str(&header.config_json).unwrap_or_default();
+    if let Some(strategy) = config.get("strategy").and_then(|s| s.as_str()) {
+        return format!("scripted:{strategy}");
+    }
+    let arch = config
+        .get("arch")
+        .and_then(|a| a.as_str())
+        .unwrap_or("unknown")
+        .to_uppercase();
+    let kind = match config.get("goal_kind").and_then(|g| g.as_str()) {
+        Some("continuous") => "C",
+        _ => "S",
+    };
+    match config.get("scenario").and_then(|s| s.as_str()) {
+        Some(s) if s != "none" => format!("{kind}-{arch}/{s}"),
+        _ => format!("{kind}-{arch}"),
+    }
+}
+
+/// Success of one agent in one class at one epoch, over seeds.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ClassCell {
+    pub agent: String,
+    pub epoch: u32,
+    pub class: String,
+    pub mean: f64,
+    pub std: f64,
+    pub seeds: usize,
+}
+
+/// Global success (mean of the class rates) of one agent at one epoch, over seeds, with the
+/// test against the reference agent at that epoch.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct GlobalRow {
+    pub agent: String,
+    pub epoch: u32,
+    pub mean: f64,
+    pub std: f64,
+    pub seeds: usize,
+    pub welch_vs_reference: Option<Welch>,
+    /// Significantly different from the reference (p < 0.05).
+    pub star: bool,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Comparison {
+    pub reference: String,
+    pub classes: Vec<ClassCell>,
+    pub global: Vec<GlobalRow>,
+    /// Per agent, every seed's global success at its own last evaluated epoch (runs stopped by
+    /// a time budget end at different epochs), with the test against the reference's.
+    pub last: Vec<LastRow>,
+}
+
+/// The final global success of one agent over seeds, each seed at its last evaluated epoch.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LastRow {
+    pub agent: String,
+    /// (seed, last epoch, global success there).
+    pub per_seed: Vec<(u64, u32, f64)>,
+    pub mean: f64,
+    pub std: f64,
+    pub welch_vs_reference: Option<Welch>,
+    pub star: bool,
+}
+
+/// Per seed: (epoch, class) -> last-step success rate of the run's evaluation (or demo)
+/// episodes, from the replayed states.
+fn class_rates(run: &RunOutcomes) -> BTreeMap<(u32, String), f64> {
+    let mut tally: BTreeMap<(u32, String), (usize, usize)> = BTreeMap::new();
+    for o in &run.outcomes {
+        let v = &o.verdict;
+        if !(v.verified() && (v.phase == "eval" || v.phase == "demo")) || v.goal_class.is_empty() {
+            continue;
+        }
+        let e = tally.entry((v.epoch, v.goal_class.clone())).or_default();
+        e.0 += v.success_last_step as usize;
+        e.1 += 1;
+    }
+    tally
+        .into_iter()
+        .map(|(k, (s, n))| (k, s as f64 / n as f64))
+        .collect()
+}
+
+/// Groups runs by agent and compares them. `reference` names an agent (case-insensitive
+/// match of the part before any '/', e.g. "gn" matches "S-GN").
+pub fn compare(runs: &[RunOutcomes], reference: &str) -> Comparison {
+    // agent -> seed -> (epoch, class) -> rate; BTreeMaps keep every output ordered.
+    let mut by_agent: BTreeMap<String, BTreeMap<u64, BTreeMap<(u32, String), f64>>> =
+        BTreeMap::new();
+    for run in runs {
+        by_agent
+            .entry(run.agent.clone())
+            .or_default()
+            .insert(run.seed, class_rates(run));
+    }
+    let mut classes = Vec::new();
+    // agent -> epoch -> per-seed global rates
+    let mut globals: BTreeMap<String, BTreeMap<u32, Vec<f64>>> = BTreeMap::new();
+    for (agent, seeds) in &by_agent {
+        let mut cells: BTreeMap<(u32, String), Vec<f64>> = BTreeMap::new();
+        for rates in seeds.values() {
+            let mut per_epoch: BTreeMap<u32, Vec<f64>> = BTreeMap::new();
+            for ((epoch, class), r) in rates {
+                cells.entry((*epoch, class.clone())).or_default().push(*r);
+                per_epoch.entry(*epoch).or_default().push(*r);
+            }
+            for (epoch, rs) in per_epoch {
+                globals
+                    .entry(agent.clone())
+                    .or_default()
+                    .entry(epoch)
+                    .or_default()
+                    .push(rs.iter().sum::<f64>() / rs.len() as f64);
+            }
+        }
+        for ((epoch, class), rs) in cells {
+            let (mean, std) = mean_std(&rs);
+            classes.push(ClassCell {
+                agent: agent.clone(),
+                epoch,
+                class,
+                mean,
+                std,
+                seeds: rs.len(),
+            });
+        }
+    }
+    let ref_agent = by_agent
+        .keys()
+        .find(|a| {
+            a.split('/')
+                .next()
+                .unwrap_or("")
+                .to_lowercase()
+                .ends_with(&reference.to_lowercase())
+        })
+        .cloned()
+        .unwrap_or_default();
+    let mut global = Vec::new();
+    for (agent, epochs) in &globals {
+        for (epoch, rs) in epochs {
+            let (mean, std) = mean_std(rs);
+            let welch = if *agent == ref_agent {
+                None
+            } else {
+                globals
+                    .get(&ref_agent)
+                    .and_then(|r| r.get(epoch))
+                    .and_then(|reference| welch_t_test(rs, reference))
+            };
+            global.push(GlobalRow {
+                agent: agent.clone(),
+                epoch: *epoch,
+                mean,
+                std,
+                seeds: rs.len(),
+                star: welch.is_some_and(|w| w.significant(ALPHA)),
+                welch_vs_reference: welch,
+            });
+        }
+    }
+    // Each seed at its own last epoch.
+    let finals: BTreeMap<&String, Vec<(u64, u32, f64)>> = by_agent
+        .iter()
+        .map(|(agent, seeds)| {
+            let v = seeds
+                .iter()
+                .filter_map(|(&seed, rates)| {
+                    let last = rates.keys().map(|(e, _)| *e).max()?;
+                    let at: Vec<f64> = rates
+                        .iter()
+                        .filter(|((e, _), _)| *e == last)
+                        .map(|(_, &r)| r)
+                        .collect();
+                    Some((seed, last, at.iter().sum::<f64>() / at.len() as f64))
+                })
+                .collect();
+            (agent, v)
+        })
+        .collect();
+    let values = |v: &[(u64, u32, f64)]| v.iter().map(|x| x.2).collect::<Vec<f64>>();
+    let last = finals
+        .iter()
+        .map(|(agent, per_seed)| {
+            let (mean, std) = mean_std(&values(per_seed));
+            let welch = if **agent == ref_agent {
+                None
+            } else {
+                finals
+                    .get(&ref_agent)
+                    .and_then(|r| welch_t_test(&values(per_seed), &values(r)))
+            };
+            LastRow {
+                agent: (*agent).clone(),
+                per_seed: per_seed.clone(),
+                mean,
+                std,
+                star: welch.is_some_and(|w| w.significant(ALPHA)),
+                welch_vs_reference: welch,
+            }
+        })
+        .collect();
+    Comparison {
+        reference: ref_agent,
+        classes,
+        global,
+        last,
+    }
+}
+
+/// The comparison at each agent's last epoch, as text.
+pub fn render_comparison(c: &Comparison) -> String {
+    let mut out = String::new();
+    let _ = writeln!(out, "agents (global success rate of each seed at its own last evaluated epoch, mean +- std; Welch's t-test against {})", if c.reference.is_empty() { "no reference" } else { &c.reference });
+    for row in &c.last {
+        let p = row
+            .welch_vs_reference
+            .map(|w| format!("t = {:.3}, dof = {:.2}, p = {:.4}", w.t, w.dof, w.p))
+            .unwrap_or_else(|| "-".into());
+        let seeds: Vec<String> = row
+            .per_seed
+            .iter()
+            .map(|(s, e, g)| format!("seed {s} epoch {e}: {g:.3}"))
+            .collect();
+        let _ = writeln!(
+            out,
+            "  {:24} {:.3} +- {:.3}  {}{}\n    {}",
+            row.agent,
+            row.mean,
+            row.std,
+            p,
+            if row.star { " *" } else { "" },
+            seeds.join("; ")
+        );
+    }
+    let _ = writeln!(out, "agents (global success rate at the last evaluated epoch, mean +- std over seeds; * p < {ALPHA} against {})", if c.reference.is_empty() { "no reference" } else { &c.reference });
+    let mut last: BTreeMap<&str, &GlobalRow> = BTreeMap::new();
+    for row in &c.global {
+        last.insert(&row.agent, row);
+    }
+    for row in last.values() {
+        let p = row
+            .welch_vs_reference
+            .map(|w| format!("p = {:.4}", w.p))
+            .unwrap_or_else(|| "-".into());
+        let _ = writeln!(
+            out,
+            "  {:24} epoch {:>4}  {:.3} +- {:.3}  ({} seeds)  {}{}",
+            row.agent,
+            row.epoch,
+            row.mean,
+            row.std,
+            row.seeds,
+            p,
+            if row.star { " *" } else { "" }
+        );
+    }
+    out
+}
+
+/// One row of the paper's transfer tables: an agent's success on a scenario's held-out test
+/// classes at its last evaluated epoch, mean +- std over seeds.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TransferRow {
+    /// The agent without its scenario suffix ("S-GN").
+    pub agent: String,
+    /// The paper's scenario number, 1..=3.
+    pub scenario: u8,
+    pub epoch: u32,
+    /// Scenario global SR: per seed, the mean of the test classes' rates; then over seeds.
+    pub global_mean: f64,
+    pub global_std: f64,
+    /// (class, mean, std) per test class.
+    pub classes: Vec<(String, f64, f64)>,
+    pub seeds: usize,
+}
+
+/// The transfer tables (the paper's Tables 2 and 3) of every transfer agent in `runs`: agents
+/// named "<agent>/combinations" give scenario 1, "<agent>/pyramids-and-stacks" scenarios 2
+/// and 3 (the same runs).
+pub fn transfer_rows(runs: &[RunOutcomes]) -> Vec<TransferRow> {
+    use crate::sim::goals::paper_test_classes;
+    use crate::sim::goals::TransferScenario;
+    let mut out = Vec::new();
+    let mut by_agent: BTreeMap<&str, Vec<&RunOutcomes>> = BTreeMap::new();
+    for r in runs {
+        by_agent.entry(&r.agent).or_default().push(r);
+    }
+    for (agent, group) in by_agent {
+        let Some((base, scenario)) = agent.split_once('/') else {
+            continue;
+        };
+        let scenario = match scenario {
+            "combinations" => TransferScenario::Combinations,
+            "pyramids-and-stacks" => TransferScenario::PyramidsAndStacks,
+            _ => continue,
+        };
+        let rates: Vec<BTreeMap<(u32, String), f64>> =
+            group.iter().map(|r| class_rates(r)).collect();
+        let Some(epoch) = rates
+            .iter()
+            .filter_map(|r| r.keys().map(|(e, _)| *e).max())
+            .min()
+        else {
+            continue;
+        };
+        for &number in scenario.paper_scenarios() {
+            let classes: Vec<&str> = paper_test_classes(number)
+                .iter()
+                .map(|c| c.name())
+                .collect();
+            let per_seed: Vec<Vec<f64>> = rates
+                .iter()
+                .map(|r| {
+                    classes
+                        .iter()
+                        .filter_map(|c| r.get(&(epoch, c.to_string())).copied())
+                        .collect()
+                })
+                .filter(|v: &Vec<f64>| v.len() == classes.len())
+                .collect();
+            if per_seed.is_empty() {
+                continue;
+            }
+            let globals: Vec<f64> = per_seed
+                .iter()
+                .map(|v| v.iter().sum::<f64>() / v.len() as f64)
+                .collect();
+            let (global_mean, global_std) = mean_std(&globals);
+            let class_stats = classes
+                .iter()
+                .enumerate()
+                .map(|(k, c)| {
+                    let v: Vec<f64> = per_seed.iter().map(|s| s[k]).collect();
+                    let (m, sd) = mean_std(&v);
+                    (c.to_string(), m, sd)
+                })
+                .collect();
+            out.push(TransferRow {
+                agent: base.to_string(),
+                scenario: number,
+                epoch,
+                global_mean,
+                global_std,
+                classes: class_stats,
+                seeds: per_seed.len(),
+            });
+        }
+    }
+    out.sort_by(|a, b| (a.scenario, &a.agent).cmp(&(b.scenario, &b.agent)));
+    out
+}
+
+/// The transfer tables as Markdown: Table 2 (scenario global SR per agent) and Table 3 (per
+/// class).
+pub fn render_transfer(rows: &[TransferRow]) -> String {
+    let mut out = String::new();
+    if rows.is_empty() {
+        return out;
+    }
+    let mut agents: Vec<&str> = rows.iter().map(|r| r.agent.as_str()).collect();
+    agents.sort();
+    agents.dedup();
+    let cell = |agent: &str, scenario: u8| {
+        rows.iter()
+            .find(|r| r.agent == agent && r.scenario == scenario)
+            .map(|r| {
+                format!(
+                    "{:.2} +- {:.2} ({} seeds, epoch {})",
+                    r.global_mean, r.global_std, r.seeds, r.epoch
+                )
+            })
+            .unwrap_or_else(|| "-".into())
+    };
+    let _ = writeln!(
+        out,
+        "Transfer, global success rate of the held-out test classes:\n"
+    );
+    let _ = writeln!(
+        out,
+        "| agent | scenario 1 | scenario 2 | scenario 3 |\n| --- | --- | --- | --- |"
+    );
+    for a in &agents {
+        let _ = writeln!(
+            out,
+            "| {a} | {} | {} | {} |",
+            cell(a, 1),
+            cell(a, 2),
+            cell(a, 3)
+        );
+    }
+    let _ = writeln!(out, "\nTransfer, per class:\n");
+    let _ = write!(out, "| class |");
+    for a in &agents {
+        let _ = write!(out, " {a} |");
+    }
+    let _ = writeln!(out, "\n|{}", " --- |".repeat(agents.len() + 1));
+    for number in 1..=3u8 {
+        let mut classes: Vec<&str> = Vec::new();
+        for r in rows.iter().filter(|r| r.scenario == number) {
+            for (c, _, _) in &r.classes {
+                if !classes.contains(&c.as_str()) {
+                    classes.push(c);
+                }
+            }
+        }
+        for c in classes {
+            let _ = write!(out, "| {number}: {c} |");
+            for a in &agents {
+                let v = rows
+                    .iter()
+                    .find(|r| &r.agent == a && r.scenario == number)
+                    .and_then(|r| r.classes.iter().find(|(k, _, _)| k == c))
+                    .map(|(_, m, s)| format!("{m:.2} +- {s:.2}"))
+                    .unwrap_or_else(|| "-".into());
+                let _ = write!(out, " {v} |");
+            }
+            out.push('\n');
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::analysis::replay::EpisodeVerdict;
+
+    fn outcome(epoch: u32, class: &str, success: bool) -> EpisodeOutcome {
+        EpisodeOutcome {
+            verdict: EpisodeVerdict {
+                episode_id: 0,
+                phase: "eval".into(),
+                goal_kind: "semantic".into(),
+                goal_class: class.into(),
+                policy: String::new(),
+                epoch,
+                steps_recorded: 1,
+                steps_verified: 1,
+                complete: true,
+                divergence: None,
+                success_last_step: success,
+                success_ever: success,
+                recorded_success_last_step: Some(success),
+                recorded_success_ever: Some(success),
+                final_reward: 0.0,
+                final_positions: Vec::new(),
+                goal_key: 0,
+            },
+            failure: None,
+        }
+    }
+
+    /// A run whose C1 succeeds `c1` times of 4 and S2 `s2` times of 4 at epoch 3.
+    fn run(agent: &str, seed: u64, c1: usize, s2: usize) -> RunOutcomes {
+        let mut outcomes = Vec::new();
+        for i in 0..4 {
+            outcomes.push(outcome(3, "C1", i < c1));
+            outcomes.push(outcome(3, "S2", i < s2));
+        }
+        RunOutcomes {
+            trace: format!("{agent}-{seed}"),
+            agent: agent.into(),
+            seed,
+            outcomes,
+        }
+    }
+
+    #[test]
+    fn means_over_seeds_and_the_test_against_the_reference() {
+        let runs = vec![
+            run("S-GN", 0, 4, 3),
+            run("S-GN", 1, 4, 4),
+            run("S-GN", 2, 3, 4),
+            run("S-DS", 0, 1, 0),
+            run("S-DS", 1, 2, 0),
+            run("S-DS", 2, 1, 1),
+        ];
+        let c = compare(&runs, "gn");
+        assert_eq!(c.reference, "S-GN");
+        let gn_c1 = c
+            .classes
+            .iter()
+            .find(|x| x.agent == "S-GN" && x.class == "C1")
+            .unwrap();
+        assert!((gn_c1.mean - 11.0 / 12.0).abs() < 1e-12 && gn_c1.seeds == 3);
+        // Global per seed: GN 0.875, 1.0, 0.875; DS 0.125, 0.25, 0.25.
+        let ds = c.global.iter().find(|g| g.agent == "S-DS").unwrap();
+        let w = crate::analysis::stats::welch_t_test(&[0.125, 0.25, 0.25], &[0.875, 1.0, 0.875]).unwrap();
+        assert_eq!(ds.welch_vs_reference, Some(w));
+        assert!(ds.star);
+        assert!(c
+            .global
+            .iter()
+            .find(|g| g.agent == "S-GN")
+            .unwrap()
+            .welch_vs_reference
+            .is_none());
+        let text = render_comparison(&c);
+        assert!(text.contains("S-DS") && text.contains(" *"), "{text}");
+    }
+
+    #[test]
+    fn final_rows_take_each_seed_at_its_own_last_epoch() {
+        let at = |agent: &str, seed: u64, epoch: u32, wins: usize| RunOutcomes {
+            trace: String::new(),
+            agent: agent.into(),
+            seed,
+            outcomes: (0..4)
+                .flat_map(|k| [outcome(0, "C1", false), outcome(epoch, "C1", k < wins)])
+                .collect(),
+        };
+        let runs = vec![
+            at("S-RN", 0, 60, 4),
+            at("S-RN", 1, 65, 3),
+            at("S-RN", 2, 61, 4),
+            at("S-FLAT", 0, 108, 0),
+            at("S-FLAT", 1, 110, 1),
+            at("S-FLAT", 2, 99, 0),
+        ];
+        let c = compare(&runs, "rn");
+        let flat = c.last.iter().find(|r| r.agent == "S-FLAT").unwrap();
+        assert_eq!(
+            flat.per_seed,
+            vec![(0, 108, 0.0), (1, 110, 0.25), (2, 99, 0.0)]
+        );
+        assert!(flat.star, "{:?}", flat.welch_vs_reference);
+        let rn = c.last.iter().find(|r| r.agent == "S-RN").unwrap();
+        assert!((rn.mean - 11.0 / 12.0).abs() < 1e-12 && rn.welch_vs_reference.is_none());
+    }
+
+    #[test]
+    fn transfer_tables_average_the_held_out_classes_per_seed() {
+        let held = |agent: &str, seed: u64, rate: [usize; 3]| {
+            let mut outcomes = Vec::new();
+            for (class, r) in ["P3", "P3&S2", "S3"].iter().zip(rate) {
+                for k in 0..4 {
+                    outcomes.push(outcome(4, class, k < r));
+                }
+            }
+            RunOutcomes {
+                trace: format!("{agent}{seed}"),
+                agent: agent.into(),
+                seed,
+                outcomes,
+            }
+        };
+        let runs = vec![
+            held("S-GN/pyramids-and-stacks", 0, [4, 2, 1]),
+            held("S-GN/pyramids-and-stacks", 1, [2, 2, 3]),
+            held("S-GN", 0, [4, 4, 4]),
+        ];
+        let rows = transfer_rows(&runs);
+        assert_eq!(rows.len(), 2, "scenarios 2 and 3 from one run: {rows:?}");
+        let s2 = &rows[0];
+        assert_eq!(
+            (s2.agent.as_str(), s2.scenario, s2.epoch, s2.seeds),
+            ("S-GN", 2, 4, 2)
+        );
+        // Seed 0: (1.0 + 0.5) / 2 = 0.75; seed 1: (0.5 + 0.5) / 2 = 0.5.
+        assert!((s2.global_mean - 0.625).abs() < 1e-12);
+        let s3 = &rows[1];
+        assert_eq!(s3.scenario, 3);
+        assert!((s3.global_mean - 0.5).abs() < 1e-12, "S3: 0.25 and 0.75");
+        let text = render_transfer(&rows);
+        assert!(text.contains("| S-GN | - | 0.62 +- 0.18"), "{text}");
+        assert!(text.contains("| 3: S3 | 0.50 +- 0.35 |"), "{text}");
+    }
+
+    #[test]
+    fn unverified_and_training_episodes_do_not_count() {
+        let mut r = run("S-RN", 0, 4, 4);
+        r.outcomes[0].verdict.divergence = Some(crate::analysis::replay::Divergence {
+            episode_id: 0,
+            step: Some(1),
+            quantity: "reward".into(),
+            recorded: String::new(),
+            replayed: String::new(),
+        });
+        r.outcomes[1].verdict.phase = "train".into();
+        let rates = class_rates(&r);
+        assert_eq!(rates[&(3, "C1".to_string())], 1.0);
+        assert_eq!(rates[&(3, "S2".to_string())], 1.0);
+    }
+}

@@ -1,0 +1,199 @@
+//! The object graph (REFERENCE section 7) and the network inputs gathered from it.
+//!
+//! One node per block; directed edges (i, j), i != j, in ordered-pair order
+//! (0,1), (0,2), ..., (1,0), (1,2), ...; edge (i, j) is aggregated into node i, so node i's
+//! edges are rows `(n - 1) i .. (n - 1) (i + 1)` of the edge matrix. Edge (i, j) carries the
+//! goal entries relating i and j of `g - ag`: semantic `[close{i,j}, above(i,j)]`, continuous
+//! block i's three target-minus-achieved coordinates.
+
+use super::{Dims, GoalObs, DIM_ACT, DIM_BODY, DIM_OBJ};
+use crate::sim::goals::GoalKind;
+
+/// Index tables of the fully connected graph on `n` blocks.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Graph {
+    pub dims: Dims,
+    /// (sender i, receiver j) of each edge.
+    pub edges: Vec<(usize, usize)>,
+    /// Goal indices of each edge, `dims.edge_goal()` per edge, flattened: semantic
+    /// `[close{i,j}, above(i,j)]`, continuous block i's three coordinates.
+    pub edge_goal: Vec<usize>,
+}
+
+/// Index of `close{a, b}` in the goal: unordered pairs in lexicographic order.
+pub fn close_index(n: usize, a: usize, b: usize) -> usize {
+    let (a, b) = if a < b { (a, b) } else { (b, a) };
+    // Pairs (a', b') with a' < a come first: (n - 1) + (n - 2) + ... + (n - a).
+    a * (2 * n - a - 1) / 2 + (b - a - 1)
+}
+
+/// Index of `above(a, b)` in the goal: after the close entries, ordered pairs in order.
+pub fn above_index(n: usize, a: usize, b: usize) -> usize {
+    assert_ne!(a, b);
+    n * (n - 1) / 2 + a * (n - 1) + if b < a { b } else { b - 1 }
+}
+
+impl Graph {
+    pub fn new(dims: Dims) -> Graph {
+        let n = dims.n_obj;
+        let mut edges = Vec::new();
+        let mut edge_goal = Vec::new();
+        for i in 0..n {
+            for j in 0..n {
+                if i != j {
+                    edges.push((i, j));
+                    match dims.goal_kind {
+                        GoalKind::Semantic => {
+                            edge_goal.extend([close_index(n, i, j), above_index(n, i, j)])
+                        }
+                        GoalKind::Continuous => edge_goal.extend(3 * i..3 * i + 3),
+                    }
+                }
+            }
+        }
+        Graph {
+            dims,
+            edges,
+            edge_goal,
+        }
+    }
+
+    /// Edge width besides the globals: the edge goal and both blocks' features (8 for
+    /// semantic goals and positions, 9 continuous; 32 / 33 with all 15 features).
+    pub fn edge_local(&self) -> usize {
+        self.dims.edge_goal() + 2 * self.dims.edge_features.per_block()
+    }
+
+    /// Edges per node (the size of each node's incoming set).
+    pub fn per_node(&self) -> usize {
+        self.dims.n_obj - 1
+    }
+
+    /// Edge input width: globals (body, plus the action for a critic) and
+    /// [`Graph::edge_local`].
+    pub fn edge_width(&self, with_action: bool) -> usize {
+        DIM_BODY + if with_action { DIM_ACT } else { 0 } + self.edge_local()
+    }
+
+    /// Edge inputs, (batch * edges) x width, row `b * edges + e`:
+    /// `[body, act (critic only), edge goal of g - ag, obj_i, obj_j]` (obj: the block's
+    /// position, or all 15 features).
+    pub fn edge_inputs(&self, x: &GoalObs, act: Option<&[f32]>, out: &mut [f32]) {
+        self.write_edges(x, true, act, out);
+    }
+
+    /// Edge inputs without globals (the interaction network's), (batch * edges) x
+    /// [`Graph::edge_local`]: `[edge goal of g - ag, obj_i, obj_j]`.
+    pub fn edge_inputs_local(&self, x: &GoalObs, out: &mut [f32]) {
+        self.write_edges(x, false, None, out);
+    }
+
+    fn write_edges(&self, x: &GoalObs, body: bool, act: Option<&[f32]>, out: &mut [f32]) {
+        let (d_obs, d_goal, ne) = (self.dims.obs(), self.dims.goal(), self.edges.len());
+        let w = if body {
+            self.edge_width(act.is_some())
+        } else {
+            self.edge_local()
+        };
+        let (gw, ow) = (self.dims.edge_goal(), self.dims.edge_features.per_block());
+        for b in 0..x.batch {
+            let obs = &x.obs[b * d_obs..(b + 1) * d_obs];
+            let (g, ag) = (
+                &x.g[b * d_goal..(b + 1) * d_goal],
+                &x.ag[b * d_goal..(b + 1) * d_goal],
+            );
+            for (e, (&(i, j), gi)) in self
+                .edges
+                .iter()
+                .zip(self.edge_goal.chunks_exact(gw))
+                .enumerate()
+            {
+                let row = &mut out[(b * ne + e) * w..(b * ne + e + 1) * w];
+                let mut c = 0;
+                if body {
+                    row[..DIM_BODY].copy_from_slice(&obs[..DIM_BODY]);
+                    c += DIM_BODY;
+                }
+                // Edge input: the action comes right after the body (critic).
+                if let Some(a) = act {
+                    row[c..c + DIM_ACT].copy_from_slice(&a[b * DIM_ACT..(b + 1) * DIM_ACT]);
+                    c += DIM_ACT;
+                }
+                for (v, &k) in row[c..c + gw].iter_mut().zip(gi) {
+                    *v = g[k] - ag[k];
+                }
+                c += gw;
+                row[c..c + ow].copy_from_slice(&obs[block(i)..block(i) + ow]);
+                row[c + ow..c + 2 * ow].copy_from_slice(&obs[block(j)..block(j) + ow]);
+            }
+        }
+    }
+
+    /// Node inputs, (batch * n) x width, row `b * n + i`: actor `[body, obj_i, agg_i]`, critic
+    /// `[act, body, obj_i, agg_i]` (the action comes *first* here, unlike the edge input);
+    /// `agg` is (batch * n) x `agg_w`.
+    pub fn node_inputs(
+        &self,
+        x: &GoalObs,
+        act: Option<&[f32]>,
+        agg: &[f32],
+        agg_w: usize,
+        out: &mut [f32],
+    ) {
+        let (d_obs, n) = (self.dims.obs(), self.dims.n_obj);
+        let lead = if act.is_some() { DIM_ACT } else { 0 };
+        let w = lead + DIM_BODY + DIM_OBJ + agg_w;
+        for b in 0..x.batch {
+            let obs = &x.obs[b * d_obs..(b + 1) * d_obs];
+            for i in 0..n {
+                let r = b * n + i;
+                let row = &mut out[r * w..(r + 1) * w];
+                if let Some(a) = act {
+                    row[..DIM_ACT].copy_from_slice(&a[b * DIM_ACT..(b + 1) * DIM_ACT]);
+                }
+                let mut c = lead;
+                row[c..c + DIM_BODY].copy_from_slice(&obs[..DIM_BODY]);
+                c += DIM_BODY;
+                row[c..c + DIM_OBJ].copy_from_slice(&obs[block(i)..block(i) + DIM_OBJ]);
+                c += DIM_OBJ;
+                row[c..].copy_from_slice(&agg[r * agg_w..(r + 1) * agg_w]);
+            }
+        }
+    }
+}
+
+/// Offset of block i's features in the observation.
+fn block(i: usize) -> usize {
+    DIM_BODY + DIM_OBJ * i
+}
+
+/// `d_act[b] (+)= sum over the `per` rows of sample b of columns `col .. col + 4` of `d_in``
+/// (rows of width `w`): the backward of broadcasting the action to every edge or node.
+pub fn sum_action_grad(
+    d_in: &[f32],
+    w: usize,
+    col: usize,
+    per: usize,
+    batch: usize,
+    d_act: &mut [f32],
+    accumulate: bool,
+) {
+    for b in 0..batch {
+        let da = &mut d_act[b * DIM_ACT..(b + 1) * DIM_ACT];
+        if !accumulate {
+            da.fill(0.0);
+        }
+        for r in b * per..(b + 1) * per {
+            for (d, &v) in da.iter_mut().zip(&d_in[r * w + col..r * w + col + DIM_ACT]) {
+                *d += v;
+            }
+        }
+    }
+}
+
+/// Copy columns `col .. col + width` of `src` (rows of width `w`) into the dense `dst`.
+pub fn take_cols(src: &[f32], w: usize, col: usize, width: usize, rows: usize, dst: &mut [f32]) {
+    for r in 0..rows {
+        dst[r * width..(r + 1) * width].copy_from_slice(&src[r * w + col..r * w + col + width]);
+    }
+}

@@ -1,0 +1,301 @@
+//! The learner: SAC with twin critics for the Flat, RN, GN, IN and DS actor-critics of
+//! REFERENCE sections 6 and 7 (semantic goals, block positions on the edges, node width 2x), on
+//! the hand-written layer in [`crate::learn::nn`].
+//!
+//! The networks reproduce the PyTorch peer (`gnn_sac_update.py`, its "vec" style) exactly:
+//! same feature order, same parameter names and shapes (`state_dict`), so its weights load
+//! directly and the committed reference update (`fixtures/reference/`) can be replayed to float
+//! tolerance. [`Sac::update`] is one gradient step, readable top to bottom.
+//!
+//! | arch | actor | critic |
+//! | --- | --- | --- |
+//! | GN | 234,956 | 356,884 |
+//! | RN | 46,758 | 60,320 |
+//! | Flat | 97,544 | 193,538 |
+//! | IN | 115,066 | 193,670 |
+//! | DS | 72,202 | 133,886 |
+//!
+//! IN and DS have no PyTorch peer; they follow GN's conventions (module names, feature order,
+//! init) and are checked by finite differences. Every graph network can pool its sets with a
+//! sum instead of attention ([`Pooling::Sum`], the ablation), which drops the attention
+//! parameters.
+//!
+//! The paper claims matched parameter counts; the public code does not match them. With
+//! [`Dims::matched`] RN stacks a second edge MLP, DS a second node MLP and Flat gets a third
+//! hidden layer (GN and IN, the reference capacity, are unchanged):
+//!
+//! | arch, matched | actor | critic |
+//! | --- | --- | --- |
+//! | RN | 74,716 | 88,278 |
+//! | Flat | 163,336 | 325,122 |
+//! | DS | 110,420 | 218,530 |
+//!
+//! [`parameter_table`] (`autotelic nets`) lists every architecture under every width setting:
+//! all 15 block features on the edges and node width 3x (the paper's semantic runs), continuous
+//! goals, matched capacity, sum pooling.
+
+mod bench;
+mod ds;
+mod flat;
+mod gn;
+pub mod graph;
+mod heads;
+mod nets;
+mod pool;
+mod rn;
+mod sac;
+
+pub use bench::{
+    bench_actor_forward, bench_sac_updates, bench_sac_updates_with, random_batch, OwnedBatch,
+};
+pub use ds::{DsActor, DsCritic};
+pub use flat::{FlatActor, FlatCritic};
+pub use gn::{GnActor, GnCritic};
+pub use heads::{ActorHead, ActorHeadTape};
+pub use nets::{param_counts, parameter_table};
+pub use pool::Pooling;
+pub use rn::{RnActor, RnCritic};
+pub use sac::{AnySac, Batch, Sac, SacConfig, UpdateStats};
+
+use crate::sim::goals::GoalKind;
+use crate::learn::nn::Layout;
+
+/// Body features at the start of the observation (grip point, fingers, their velocities).
+pub const DIM_BODY: usize = 10;
+/// Features per block in the observation; the first 3 are its position.
+pub const DIM_OBJ: usize = 15;
+/// Action size.
+pub const DIM_ACT: usize = 4;
+/// Hidden width of every MLP.
+pub const HIDDEN: usize = 256;
+
+/// Which block values the edge network sees of its two blocks (REFERENCE section 7).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EdgeFeatures {
+    /// The block positions, 3 values each (the public refactor and the PyTorch peer).
+    Positions,
+    /// All 15 block features (the paper's semantic runs).
+    All,
+}
+
+impl EdgeFeatures {
+    /// Values per block on an edge: 3 or 15.
+    pub fn per_block(&self) -> usize {
+        match self {
+            EdgeFeatures::Positions => 3,
+            EdgeFeatures::All => DIM_OBJ,
+        }
+    }
+}
+
+/// The input sizes and the width settings every network is built from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Dims {
+    /// Blocks in the world (nodes of the graph).
+    pub n_obj: usize,
+    /// Semantic predicates or continuous target coordinates.
+    pub goal_kind: GoalKind,
+    /// What the edge network sees of each block.
+    pub edge_features: EdgeFeatures,
+    /// Output width of NN_node (GN, IN, DS) as a multiple of its input: 2 (the refactor and
+    /// the PyTorch peer) or 3 (the paper's semantic runs).
+    pub node_factor: usize,
+    /// Matched capacity (REFERENCE section 7): RN stacks a second edge MLP, DS a second node
+    /// MLP, Flat gets a third hidden layer; GN and IN, the reference capacity, are unchanged.
+    /// Off in the PyTorch peer and the public code.
+    pub matched: bool,
+}
+
+impl Default for Dims {
+    /// Five blocks, semantic goals, the PyTorch peer's widths.
+    fn default() -> Self {
+        Dims::semantic(5)
+    }
+}
+
+impl Dims {
+    /// `n_obj` blocks, semantic goals, positions on the edges, node width 2x.
+    pub fn semantic(n_obj: usize) -> Dims {
+        Dims {
+            n_obj,
+            goal_kind: GoalKind::Semantic,
+            edge_features: EdgeFeatures::Positions,
+            node_factor: 2,
+            matched: false,
+        }
+    }
+
+    /// `n_obj` blocks, continuous goals (3 target coordinates per block).
+    pub fn continuous(n_obj: usize) -> Dims {
+        Dims {
+            goal_kind: GoalKind::Continuous,
+            ..Dims::semantic(n_obj)
+        }
+    }
+
+    /// Observation size, 10 + 15 n (85 for 5 blocks).
+    pub fn obs(&self) -> usize {
+        DIM_BODY + DIM_OBJ * self.n_obj
+    }
+
+    /// Number of `close` entries, n (n - 1) / 2; they come first in a semantic goal.
+    pub fn n_close(&self) -> usize {
+        self.n_obj * (self.n_obj - 1) / 2
+    }
+
+    /// Directed edges (ordered pairs), n (n - 1); also the number of `above` entries.
+    pub fn n_edges(&self) -> usize {
+        self.n_obj * (self.n_obj - 1)
+    }
+
+    /// Goal size: semantic n (n - 1) / 2 + n (n - 1) (30 for 5 blocks), continuous 3 n.
+    pub fn goal(&self) -> usize {
+        match self.goal_kind {
+            GoalKind::Semantic => self.n_close() + self.n_edges(),
+            GoalKind::Continuous => 3 * self.n_obj,
+        }
+    }
+
+    /// Goal values on each edge (i, j): semantic `[close{i,j}, above(i,j)]` (2), continuous
+    /// block i's 3 coordinates.
+    pub fn edge_goal(&self) -> usize {
+        match self.goal_kind {
+            GoalKind::Semantic => 2,
+            GoalKind::Continuous => 3,
+        }
+    }
+
+    /// Goal values of one block (deep sets): semantic 3 (n - 1), continuous 3.
+    pub fn block_goal(&self) -> usize {
+        match self.goal_kind {
+            GoalKind::Semantic => 3 * (self.n_obj - 1),
+            GoalKind::Continuous => 3,
+        }
+    }
+
+    /// Goal indices of block i (deep sets), ascending.
+    pub fn block_goal_entries(&self, i: usize) -> Vec<usize> {
+        match self.goal_kind {
+            GoalKind::Semantic => crate::sim::goals::GoalLayout {
+                n_blocks: self.n_obj,
+            }
+            .block_entries(i),
+            GoalKind::Continuous => (3 * i..3 * i + 3).collect(),
+        }
+    }
+}
+
+/// Which actor-critic.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Arch {
+    Flat,
+    Rn,
+    Gn,
+    /// Interaction network: GN without the globals in the edge input.
+    In,
+    /// Deep sets: node update only.
+    Ds,
+}
+
+impl Arch {
+    pub const ALL: [Arch; 5] = [Arch::Flat, Arch::Rn, Arch::Gn, Arch::In, Arch::Ds];
+
+    pub fn name(&self) -> &'static str {
+        match self {
+            Arch::Flat => "flat",
+            Arch::Rn => "rn",
+            Arch::Gn => "gn",
+            Arch::In => "in",
+            Arch::Ds => "ds",
+        }
+    }
+}
+
+impl std::str::FromStr for Arch {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Arch, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "flat" => Ok(Arch::Flat),
+            "rn" => Ok(Arch::Rn),
+            "gn" => Ok(Arch::Gn),
+            "in" => Ok(Arch::In),
+            "ds" => Ok(Arch::Ds),
+            _ => Err(format!("unknown architecture {s:?} (flat, rn, gn, in, ds)")),
+        }
+    }
+}
+
+/// A batch of network inputs: observations (batch x obs), achieved and desired goals
+/// (batch x goal). The networks see `g - ag`.
+#[derive(Clone, Copy, Debug)]
+pub struct GoalObs<'a> {
+    pub obs: &'a [f32],
+    pub ag: &'a [f32],
+    pub g: &'a [f32],
+    pub batch: usize,
+}
+
+/// A policy network: observation and goal to the mean and raw (unclamped) log-std of the
+/// Gaussian before the tanh.
+pub trait Actor {
+    /// Activations of one forward pass, kept for the backward pass.
+    type Tape: Default;
+    fn layout(&self) -> &Layout;
+    fn dims(&self) -> Dims;
+    fn forward(&self, p: &[f32], x: &GoalObs, tape: &mut Self::Tape);
+    /// (mean, raw log-std) of the last forward pass, batch x 4 each.
+    fn head<'t>(&self, tape: &'t Self::Tape, batch: usize) -> (&'t [f32], &'t [f32]);
+    /// Adds the parameter gradients of the last forward pass to `grad`, given the gradients of
+    /// its outputs.
+    fn backward(
+        &self,
+        p: &[f32],
+        grad: &mut [f32],
+        batch: usize,
+        tape: &mut Self::Tape,
+        d_mean: &[f32],
+        d_log_std: &[f32],
+    );
+}
+
+/// Twin Q networks in one module (they share parts in RN, GN, IN and DS).
+pub trait Critic {
+    type Tape: Default;
+    fn layout(&self) -> &Layout;
+    fn dims(&self) -> Dims;
+    fn forward(&self, p: &[f32], x: &GoalObs, act: &[f32], tape: &mut Self::Tape);
+    /// (q1, q2) of the last forward pass, batch values each.
+    fn q<'t>(&self, tape: &'t Self::Tape, batch: usize) -> (&'t [f32], &'t [f32]);
+    /// Backward of the last forward pass given dL/dq1 and dL/dq2: adds the parameter gradients
+    /// to `grad` when given, and writes dL/d(action) (batch x 4) to `d_act` when given.
+    #[allow(clippy::too_many_arguments)]
+    fn backward(
+        &self,
+        p: &[f32],
+        grad: Option<&mut [f32]>,
+        batch: usize,
+        tape: &mut Self::Tape,
+        dq1: &[f32],
+        dq2: &[f32],
+        d_act: Option<&mut [f32]>,
+    );
+}
+
+/// `Some(buf)` when `want`: an optional gradient output.
+fn maybe(buf: &mut [f32], want: bool) -> Option<&mut [f32]> {
+    if want {
+        Some(buf)
+    } else {
+        None
+    }
+}
+
+#[cfg(test)]
+mod reference;
+#[cfg(test)]
+mod tests;
+#[cfg(test)]
+mod tests_in_ds;
+#[cfg(test)]
+mod tests_options;

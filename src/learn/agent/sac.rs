@@ -1,0 +1,581 @@
+//! Soft actor-critic with twin critics, a fixed entropy weight and Polyak-averaged targets
+//! (REFERENCE section 6), in the PyTorch peer's order of operations.
+
+use super::{
+    Actor, Arch, Critic, Dims, DsActor, DsCritic, FlatActor, FlatCritic, GnActor, GnCritic,
+    GoalObs, Pooling, RnActor, RnCritic, DIM_ACT,
+};
+use crate::learn::nn::{
+    ensure_len, mse, mse_backward, polyak, tanh_gaussian_backward, tanh_gaussian_sample, Adam,
+    AdamConfig, SampleTape,
+};
+use crate::sim::rng::Rng;
+
+/// SAC's settings (REFERENCE section 6).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SacConfig {
+    /// Discount (the code's 0.98; the paper's table says 0.99).
+    pub gamma: f64,
+    /// Entropy weight: fixed, or the initial value when `tune_alpha`.
+    pub alpha: f64,
+    /// Tune log(alpha) by Adam towards `target_entropy` (off by default, as the paper).
+    pub tune_alpha: bool,
+    /// The entropy target of the tuning: -|A| = -4.
+    pub target_entropy: f64,
+    /// target <- polyak * target + (1 - polyak) * online.
+    pub polyak: f64,
+    /// The target critic is averaged every this many updates.
+    pub target_every: u64,
+    /// Adam for actor and critic alike.
+    pub adam: AdamConfig,
+}
+
+impl Default for SacConfig {
+    fn default() -> Self {
+        SacConfig {
+            gamma: 0.98,
+            alpha: 0.2,
+            tune_alpha: false,
+            target_entropy: -(DIM_ACT as f64),
+            polyak: 0.95,
+            target_every: 2,
+            adam: AdamConfig::default(),
+        }
+    }
+}
+
+/// One replay batch, row-major: obs / obs_next (batch x obs), ag / g / ag_next
+/// (batch x goal), actions (batch x 4), rewards (batch). The desired goal `g` is the same for
+/// both steps of a transition.
+#[derive(Clone, Copy, Debug)]
+pub struct Batch<'a> {
+    pub obs: &'a [f32],
+    pub ag: &'a [f32],
+    pub g: &'a [f32],
+    pub obs_next: &'a [f32],
+    pub ag_next: &'a [f32],
+    pub actions: &'a [f32],
+    pub rewards: &'a [f32],
+    pub batch: usize,
+}
+
+impl Batch<'_> {
+    /// Panics unless every array has the shape `dims` and `batch` imply.
+    pub fn check(&self, dims: Dims) {
+        let n = self.batch;
+        let shapes = [
+            ("obs", self.obs.len(), n * dims.obs()),
+            ("obs_next", self.obs_next.len(), n * dims.obs()),
+            ("ag", self.ag.len(), n * dims.goal()),
+            ("g", self.g.len(), n * dims.goal()),
+            ("ag_next", self.ag_next.len(), n * dims.goal()),
+            ("actions", self.actions.len(), n * DIM_ACT),
+            ("rewards", self.rewards.len(), n),
+        ];
+        for (name, len, want) in shapes {
+            assert_eq!(
+                len, want,
+                "batch array {name}: {len} values, expected {want}"
+            );
+        }
+    }
+}
+
+/// The two losses of an update, before its steps.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UpdateStats {
+    /// mse(q1, y) + mse(q2, y).
+    pub critic_loss: f32,
+    /// mean(alpha log pi - min(q1_pi, q2_pi)).
+    pub policy_loss: f32,
+}
+
+/// Tapes and scratch of one update, allocated on the first update and reused.
+#[derive(Default)]
+struct Workspace<AT, CT> {
+    actor_next: AT,
+    actor_pi: AT,
+    actor_act: AT,
+    critic_target: CT,
+    critic_pi: CT,
+    critic_data: CT,
+    sample_next: SampleTape<f32>,
+    sample_pi: SampleTape<f32>,
+    sample_act: SampleTape<f32>,
+    /// The critic target y (batch).
+    y: Vec<f32>,
+    dq1: Vec<f32>,
+    dq2: Vec<f32>,
+    d_pi: Vec<f32>,
+    d_logp: Vec<f32>,
+    d_mean: Vec<f32>,
+    d_log_std: Vec<f32>,
+}
+
+/// An actor, twin critics, the target critics and both optimisers.
+pub struct Sac<A: Actor, C: Critic> {
+    pub config: SacConfig,
+    pub actor: A,
+    pub critic: C,
+    /// Flat parameter vectors in the networks' layouts (PyTorch state_dict names and shapes).
+    pub actor_params: Vec<f32>,
+    pub critic_params: Vec<f32>,
+    pub target_params: Vec<f32>,
+    /// Gradients of the last update: of the policy loss (actor) and of the critic loss.
+    pub actor_grad: Vec<f32>,
+    pub critic_grad: Vec<f32>,
+    /// log(alpha), tuned when `config.tune_alpha`, and its gradient of the last update.
+    pub log_alpha: f32,
+    pub alpha_grad: f32,
+    actor_opt: Adam<f32>,
+    critic_opt: Adam<f32>,
+    alpha_opt: Adam<f32>,
+    /// Updates done so far.
+    pub updates: u64,
+    ws: Workspace<A::Tape, C::Tape>,
+}
+
+impl<A: Actor, C: Critic> Sac<A, C> {
+    /// Fresh networks initialised from `seed` (Xavier-uniform, zero biases; PyTorch's default
+    /// for the attention layers); the target critic starts as a copy of the critic.
+    pub fn new(actor: A, critic: C, config: SacConfig, seed: u64) -> Sac<A, C> {
+        let actor_params = actor.layout().init(&mut Rng::derive(seed, "actor-init", 0));
+        let critic_params = critic
+            .layout()
+            .init(&mut Rng::derive(seed, "critic-init", 0));
+        let (na, nc) = (actor_params.len(), critic_params.len());
+        Sac {
+            config,
+            actor,
+            critic,
+            target_params: critic_params.clone(),
+            actor_params,
+            critic_params,
+            actor_grad: vec![0.0; na],
+            critic_grad: vec![0.0; nc],
+            log_alpha: (config.alpha as f32).ln(),
+            alpha_grad: 0.0,
+            actor_opt: Adam::new(na, config.adam),
+            critic_opt: Adam::new(nc, config.adam),
+            alpha_opt: Adam::new(1, config.adam),
+            updates: 0,
+            ws: Workspace::default(),
+        }
+    }
+
+    /// Copy the critic into the target critic (after loading weights).
+    pub fn sync_target(&mut self) {
+        self.target_params.copy_from_slice(&self.critic_params);
+    }
+
+    /// The critic target y of the last update (batch values).
+    pub fn last_target(&self) -> &[f32] {
+        &self.ws.y
+    }
+
+    /// One SAC update on `b`, with the standard-normal noise of the two policy samples:
+    /// `eps_next` for a' ~ pi(s') in the target, `eps_pi` for pi(s) in the policy loss
+    /// (batch x 4 each): [`Sac::gradients`], then [`Sac::step`].
+    pub fn update(&mut self, b: &Batch, eps_next: &[f32], eps_pi: &[f32]) -> UpdateStats {
+        let stats = self.gradients(b, eps_next, eps_pi);
+        self.step();
+        stats
+    }
+
+    /// The first half of an update: both losses and their gradients (into `actor_grad` and
+    /// `critic_grad`), every parameter unchanged. Workers sum these before [`Sac::step`].
+    pub fn gradients(&mut self, b: &Batch, eps_next: &[f32], eps_pi: &[f32]) -> UpdateStats {
+        let n = b.batch;
+        b.check(self.actor.dims());
+        assert_eq!(eps_next.len(), n * DIM_ACT, "eps_next");
+        assert_eq!(eps_pi.len(), n * DIM_ACT, "eps_pi");
+        let gamma = self.config.gamma as f32;
+        let alpha = self.alpha();
+        let ws = &mut self.ws;
+        for buf in [&mut ws.y, &mut ws.dq1, &mut ws.dq2, &mut ws.d_logp] {
+            ensure_len(buf, n);
+        }
+        for buf in [&mut ws.d_pi, &mut ws.d_mean, &mut ws.d_log_std] {
+            ensure_len(buf, n * DIM_ACT);
+        }
+        let now = GoalObs {
+            obs: b.obs,
+            ag: b.ag,
+            g: b.g,
+            batch: n,
+        };
+        let next = GoalObs {
+            obs: b.obs_next,
+            ag: b.ag_next,
+            g: b.g,
+            batch: n,
+        };
+
+        // 1. Critic target, no gradients: a' ~ pi(.|s'), y = r + gamma (min Q'(s', a') -
+        //    alpha log pi(a'|s')), with the *target* critic. No done mask (REFERENCE 4).
+        self.actor
+            .forward(&self.actor_params, &next, &mut ws.actor_next);
+        let (mean, log_std) = self.actor.head(&ws.actor_next, n);
+        tanh_gaussian_sample(mean, log_std, eps_next, n, DIM_ACT, &mut ws.sample_next);
+        self.critic.forward(
+            &self.target_params,
+            &next,
+            &ws.sample_next.action,
+            &mut ws.critic_target,
+        );
+        let (q1t, q2t) = self.critic.q(&ws.critic_target, n);
+        for i in 0..n {
+            ws.y[i] = b.rewards[i] + gamma * (q1t[i].min(q2t[i]) - alpha * ws.sample_next.logp[i]);
+        }
+
+        // 2. Policy loss: pi ~ pi(.|s) (reparameterised) through the online critic.
+        self.actor
+            .forward(&self.actor_params, &now, &mut ws.actor_pi);
+        let (mean, log_std) = self.actor.head(&ws.actor_pi, n);
+        tanh_gaussian_sample(mean, log_std, eps_pi, n, DIM_ACT, &mut ws.sample_pi);
+        self.critic.forward(
+            &self.critic_params,
+            &now,
+            &ws.sample_pi.action,
+            &mut ws.critic_pi,
+        );
+        let (q1_pi, q2_pi) = self.critic.q(&ws.critic_pi, n);
+        let mut policy_loss = 0.0f64;
+        for i in 0..n {
+            policy_loss += (alpha * ws.sample_pi.logp[i] - q1_pi[i].min(q2_pi[i])) as f64;
+        }
+        let policy_loss = (policy_loss / n as f64) as f32;
+
+        // 3. Critic loss on the stored actions (before any step, as in the peer).
+        self.critic
+            .forward(&self.critic_params, &now, b.actions, &mut ws.critic_data);
+        let (q1, q2) = self.critic.q(&ws.critic_data, n);
+        let critic_loss = mse(q1, &ws.y[..n]) + mse(q2, &ws.y[..n]);
+
+        // 4. Actor gradient. d(policy loss) flows into the actor through the critic's input
+        //    gradient only: the critic's parameters get no gradient and no step from it.
+        let inv_n = 1.0 / n as f32;
+        for i in 0..n {
+            ws.d_logp[i] = alpha * inv_n;
+            // d min(a, b): the smaller one takes the gradient; a tie splits it (PyTorch).
+            let (d1, d2) = min_grad(q1_pi[i], q2_pi[i], -inv_n);
+            ws.dq1[i] = d1;
+            ws.dq2[i] = d2;
+        }
+        self.critic.backward(
+            &self.critic_params,
+            None,
+            n,
+            &mut ws.critic_pi,
+            &ws.dq1,
+            &ws.dq2,
+            Some(&mut ws.d_pi),
+        );
+        tanh_gaussian_backward(
+            &ws.sample_pi,
+            &ws.d_pi,
+            &ws.d_logp,
+            n,
+            DIM_ACT,
+            &mut ws.d_mean,
+            &mut ws.d_log_std,
+        );
+        self.actor_grad.fill(0.0);
+        self.actor.backward(
+            &self.actor_params,
+            &mut self.actor_grad,
+            n,
+            &mut ws.actor_pi,
+            &ws.d_mean,
+            &ws.d_log_std,
+        );
+
+        // 5. Critic gradient of mse(q1, y) + mse(q2, y), from the same (unchanged) critic.
+        let (q1, q2) = self.critic.q(&ws.critic_data, n);
+        mse_backward(q1, &ws.y[..n], &mut ws.dq1);
+        mse_backward(q2, &ws.y[..n], &mut ws.dq2);
+        self.critic_grad.fill(0.0);
+        self.critic.backward(
+            &self.critic_params,
+            Some(&mut self.critic_grad),
+            n,
+            &mut ws.critic_data,
+            &ws.dq1,
+            &ws.dq2,
+            None,
+        );
+        // 6. Entropy tuning: d/d(log alpha) of -log alpha * mean(log pi + target), with
+        //    log pi detached.
+        self.alpha_grad = if self.config.tune_alpha {
+            let mean_logp = ws.sample_pi.logp[..n]
+                .iter()
+                .map(|&v| f64::from(v))
+                .sum::<f64>()
+                / n as f64;
+            -(mean_logp + self.config.target_entropy) as f32
+        } else {
+            0.0
+        };
+        UpdateStats {
+            critic_loss,
+            policy_loss,
+        }
+    }
+
+    /// The entropy weight in use.
+    pub fn alpha(&self) -> f32 {
+        if self.config.tune_alpha {
+            self.log_alpha.exp()
+        } else {
+            self.config.alpha as f32
+        }
+    }
+
+    /// Adam states of actor, critic and log(alpha): (t, m, v) each.
+    pub fn optimizer_state(&self) -> [(u64, &[f32], &[f32]); 3] {
+        [&self.actor_opt, &self.critic_opt, &self.alpha_opt].map(|o| {
+            let (m, v) = o.moments();
+            (o.t, m, v)
+        })
+    }
+
+    /// Restores what [`Sac::optimizer_state`] returned.
+    pub fn set_optimizer_state(&mut self, state: [(u64, &[f32], &[f32]); 3]) {
+        for (o, (t, m, v)) in [
+            &mut self.actor_opt,
+            &mut self.critic_opt,
+            &mut self.alpha_opt,
+        ]
+        .into_iter()
+        .zip(state)
+        {
+            o.set_moments(t, m, v);
+        }
+    }
+
+    /// The second half of an update: one Adam step of actor and critic on `actor_grad` and
+    /// `critic_grad` (one worker's, or the sum over workers), then every `target_every`
+    /// updates the Polyak average of the target critic.
+    pub fn step(&mut self) {
+        self.actor_opt
+            .step(&mut self.actor_params, &self.actor_grad);
+        self.critic_opt
+            .step(&mut self.critic_params, &self.critic_grad);
+        if self.config.tune_alpha {
+            let mut la = [self.log_alpha];
+            self.alpha_opt.step(&mut la, &[self.alpha_grad]);
+            self.log_alpha = la[0];
+        }
+        self.updates += 1;
+        if self.updates % self.config.target_every == 0 {
+            polyak(
+                &mut self.target_params,
+                &self.critic_params,
+                self.config.polyak,
+            );
+        }
+    }
+
+    /// The policy's action for each row of `x` (batch x 4): `tanh(mean)` when `eps` is `None`
+    /// (deterministic evaluation), else the sample `tanh(mean + eps std)`.
+    pub fn act(&mut self, x: &GoalObs, eps: Option<&[f32]>, out: &mut [f32]) {
+        let n = x.batch;
+        self.actor
+            .forward(&self.actor_params, x, &mut self.ws.actor_act);
+        let (mean, log_std) = self.actor.head(&self.ws.actor_act, n);
+        match eps {
+            None => {
+                for (o, &m) in out[..n * DIM_ACT].iter_mut().zip(mean) {
+                    *o = m.tanh();
+                }
+            }
+            Some(eps) => {
+                let tape = &mut self.ws.sample_act;
+                tanh_gaussian_sample(mean, log_std, eps, n, DIM_ACT, tape);
+                out[..n * DIM_ACT].copy_from_slice(&tape.action[..n * DIM_ACT]);
+            }
+        }
+    }
+
+    /// Online twin Q values of `act` (batch x 4) in `x`, into `q1` and `q2`.
+    pub fn q_values(&mut self, x: &GoalObs, act: &[f32], q1: &mut [f32], q2: &mut [f32]) {
+        let n = x.batch;
+        self.critic
+            .forward(&self.critic_params, x, act, &mut self.ws.critic_pi);
+        let (a, b) = self.critic.q(&self.ws.critic_pi, n);
+        q1[..n].copy_from_slice(a);
+        q2[..n].copy_from_slice(b);
+    }
+}
+
+/// Gradient of `min(a, b)` times `g`: to the smaller argument; split in half on a tie.
+fn min_grad(a: f32, b: f32, g: f32) -> (f32, f32) {
+    if a < b {
+        (g, 0.0)
+    } else if b < a {
+        (0.0, g)
+    } else {
+        (0.5 * g, 0.5 * g)
+    }
+}
+
+/// A SAC learner of any architecture.
+#[allow(clippy::large_enum_variant)] // one long-lived value; the GN tapes are just bigger
+pub enum AnySac {
+    Flat(Sac<FlatActor, FlatCritic>),
+    Rn(Sac<RnActor, RnCritic>),
+    Gn(Sac<GnActor, GnCritic>),
+    /// The interaction network: GN's networks without globals on the edges.
+    In(Sac<GnActor, GnCritic>),
+    Ds(Sac<DsActor, DsCritic>),
+}
+
+/// Run `$body` with `$s` bound to the concrete learner.
+macro_rules! with_sac {
+    ($any:expr, $s:ident => $body:expr) => {
+        match $any {
+            AnySac::Flat($s) => $body,
+            AnySac::Rn($s) => $body,
+            AnySac::Gn($s) => $body,
+            AnySac::In($s) => $body,
+            AnySac::Ds($s) => $body,
+        }
+    };
+}
+
+impl AnySac {
+    pub fn new(arch: Arch, dims: Dims, config: SacConfig, seed: u64) -> AnySac {
+        AnySac::with_pooling(arch, dims, Pooling::Attention, config, seed)
+    }
+
+    /// Like [`AnySac::new`], the graph networks pooling every set with `pooling` (Flat has no
+    /// sets and ignores it).
+    pub fn with_pooling(
+        arch: Arch,
+        dims: Dims,
+        pooling: Pooling,
+        config: SacConfig,
+        seed: u64,
+    ) -> AnySac {
+        match arch {
+            Arch::Flat => AnySac::Flat(Sac::new(
+                FlatActor::new(dims),
+                FlatCritic::new(dims),
+                config,
+                seed,
+            )),
+            Arch::Rn => AnySac::Rn(Sac::new(
+                RnActor::with_pooling(dims, pooling),
+                RnCritic::with_pooling(dims, pooling),
+                config,
+                seed,
+            )),
+            Arch::Gn => AnySac::Gn(Sac::new(
+                GnActor::with_options(dims, true, pooling),
+                GnCritic::with_options(dims, true, pooling),
+                config,
+                seed,
+            )),
+            Arch::In => AnySac::In(Sac::new(
+                GnActor::with_options(dims, false, pooling),
+                GnCritic::with_options(dims, false, pooling),
+                config,
+                seed,
+            )),
+            Arch::Ds => AnySac::Ds(Sac::new(
+                DsActor::with_pooling(dims, pooling),
+                DsCritic::with_pooling(dims, pooling),
+                config,
+                seed,
+            )),
+        }
+    }
+
+    pub fn arch(&self) -> Arch {
+        match self {
+            AnySac::Flat(_) => Arch::Flat,
+            AnySac::Rn(_) => Arch::Rn,
+            AnySac::Gn(_) => Arch::Gn,
+            AnySac::In(_) => Arch::In,
+            AnySac::Ds(_) => Arch::Ds,
+        }
+    }
+
+    /// (actor, critic) parameter counts.
+    pub fn param_counts(&self) -> (usize, usize) {
+        with_sac!(self, s => (s.actor_params.len(), s.critic_params.len()))
+    }
+
+    pub fn update(&mut self, b: &Batch, eps_next: &[f32], eps_pi: &[f32]) -> UpdateStats {
+        with_sac!(self, s => s.update(b, eps_next, eps_pi))
+    }
+
+    pub fn act(&mut self, x: &GoalObs, eps: Option<&[f32]>, out: &mut [f32]) {
+        with_sac!(self, s => s.act(x, eps, out))
+    }
+
+    pub fn gradients(&mut self, b: &Batch, eps_next: &[f32], eps_pi: &[f32]) -> UpdateStats {
+        with_sac!(self, s => s.gradients(b, eps_next, eps_pi))
+    }
+
+    pub fn step(&mut self) {
+        with_sac!(self, s => s.step())
+    }
+
+    /// (actor, critic) gradients of the last [`AnySac::gradients`].
+    pub fn grads_mut(&mut self) -> (&mut [f32], &mut [f32]) {
+        with_sac!(self, s => (&mut s.actor_grad[..], &mut s.critic_grad[..]))
+    }
+
+    /// Actor, critic and target parameters.
+    pub fn params(&self) -> (&[f32], &[f32], &[f32]) {
+        with_sac!(self, s => (&s.actor_params[..], &s.critic_params[..], &s.target_params[..]))
+    }
+
+    /// Mutable actor, critic and target parameters (broadcast, checkpoint loading).
+    pub fn params_mut(&mut self) -> (&mut [f32], &mut [f32], &mut [f32]) {
+        with_sac!(self, s => (
+            &mut s.actor_params[..],
+            &mut s.critic_params[..],
+            &mut s.target_params[..],
+        ))
+    }
+
+    /// Updates done so far.
+    pub fn updates(&self) -> u64 {
+        with_sac!(self, s => s.updates)
+    }
+
+    /// The gradient of log(alpha) of the last update (0 unless tuning).
+    pub fn alpha_grad_mut(&mut self) -> &mut f32 {
+        with_sac!(self, s => &mut s.alpha_grad)
+    }
+
+    pub fn alpha(&self) -> f32 {
+        with_sac!(self, s => s.alpha())
+    }
+
+    /// (log alpha, updates done): the scalar state besides parameters and optimisers.
+    pub fn scalars(&self) -> (f32, u64) {
+        with_sac!(self, s => (s.log_alpha, s.updates))
+    }
+
+    pub fn set_scalars(&mut self, log_alpha: f32, updates: u64) {
+        with_sac!(self, s => {
+            s.log_alpha = log_alpha;
+            s.updates = updates;
+        })
+    }
+
+    pub fn optimizer_state(&self) -> [(u64, &[f32], &[f32]); 3] {
+        with_sac!(self, s => s.optimizer_state())
+    }
+
+    pub fn set_optimizer_state(&mut self, state: [(u64, &[f32], &[f32]); 3]) {
+        with_sac!(self, s => s.set_optimizer_state(state))
+    }
+
+    pub fn q_values(&mut self, x: &GoalObs, act: &[f32], q1: &mut [f32], q2: &mut [f32]) {
+        with_sac!(self, s => s.q_values(x, act, q1, q2))
+    }
+}

@@ -1,0 +1,395 @@
+//! The width settings of REFERENCE section 7 on every architecture: matched capacity (its
+//! parameter counts worked out by hand, its backward passes against finite differences, RN's
+//! permutation symmetry), all 15 block features on the edges, node width 3x, continuous goals,
+//! and the parameter table.
+
+use super::nets::{table_rows, table_settings, Uses};
+use super::tests::check_permutation_symmetry_in;
+use super::tests_in_ds::{actor_head, att, check_backward, lin, mlp2, q_head};
+use super::*;
+use crate::sim::goals::GoalKind;
+use crate::learn::nn::Layout;
+use crate::sim::rng::Rng;
+
+/// `d` with matched capacity.
+fn matched(d: Dims) -> Dims {
+    Dims { matched: true, ..d }
+}
+
+/// The paper's semantic widths: all 15 block features on the edges, node width 3x.
+fn paper(d: Dims) -> Dims {
+    Dims {
+        edge_features: EdgeFeatures::All,
+        node_factor: 3,
+        ..d
+    }
+}
+
+/// (actor, critic) parameter counts by hand for any `Dims`; `sum` drops the attention.
+fn by_hand(arch: Arch, d: Dims, sum: bool) -> (usize, usize) {
+    let a = |h: usize| if sum { 0 } else { att(h) };
+    // The stacked edge or node MLP of matched capacity, Linear(h, 256) - ReLU - Linear(256, h).
+    let stack = |h: usize| if d.matched { mlp2(h, h) } else { 0 };
+    let nf = d.node_factor;
+    // Edge input besides the globals: edge goal, both blocks' features.
+    let local = d.edge_goal() + 2 * d.edge_features.per_block();
+    match arch {
+        Arch::Flat => {
+            let inp = d.obs() + d.goal();
+            let extra = if d.matched { 2 } else { 1 }; // hidden Linear(256, 256) layers
+            (
+                lin(inp, HIDDEN) + extra * lin(HIDDEN, HIDDEN) + 2 * lin(HIDDEN, DIM_ACT),
+                2 * (lin(inp + DIM_ACT, HIDDEN) + extra * lin(HIDDEN, HIDDEN) + lin(HIDDEN, 1)),
+            )
+        }
+        Arch::Rn => {
+            let (ein_a, ein_c) = (DIM_BODY + local, DIM_BODY + DIM_ACT + local);
+            let eout = 3 * ein_a;
+            (
+                mlp2(ein_a, eout) + stack(eout) + a(eout) + actor_head(eout),
+                mlp2(ein_c, eout) + stack(eout) + a(eout) + 2 * q_head(eout),
+            )
+        }
+        Arch::Gn | Arch::In => {
+            let (ein_a, ein_c) = if arch == Arch::Gn {
+                (DIM_BODY + local, DIM_BODY + DIM_ACT + local)
+            } else {
+                (local, local)
+            };
+            let eout = 3 * ein_a;
+            let nin_a = DIM_BODY + DIM_OBJ + eout;
+            let nin_c = DIM_ACT + nin_a;
+            let (na, nc) = (nf * nin_a, nf * nin_c);
+            (
+                mlp2(ein_a, eout) + a(eout) + mlp2(nin_a, na) + a(na) + actor_head(na),
+                mlp2(ein_c, eout) + a(eout) + 2 * mlp2(nin_c, nc) + a(nc) + 2 * q_head(nc),
+            )
+        }
+        Arch::Ds => {
+            let nin_a = DIM_BODY + DIM_OBJ + d.block_goal();
+            let nin_c = DIM_ACT + nin_a;
+            let (na, nc) = (nf * nin_a, nf * nin_c);
+            (
+                mlp2(nin_a, na) + stack(na) + a(na) + actor_head(na),
+                2 * (mlp2(nin_c, nc) + stack(nc)) + a(nc) + 2 * q_head(nc),
+            )
+        }
+    }
+}
+
+#[test]
+fn matched_parameter_counts_by_hand() {
+    let d = matched(Dims::default());
+    let counts = |a: Arch| AnySac::new(a, d, SacConfig::default(), 0).param_counts();
+    // 5 blocks, semantic goals, positions on the edges, node width 2x, attention:
+    // Flat: one more Linear(256, 256), 256*256+256 = 65,792, in the actor and in each Q:
+    //   actor 97,544 + 65,792 = 163,336; critic 193,538 + 2*65,792 = 325,122.
+    // RN: the stacked edge MLP on the 54-wide edges, 54*256+256 + 256*54+54 = 27,958, in the
+    //   actor and once in the critic (shared by the twin Qs):
+    //   actor 46,758 + 27,958 = 74,716; critic 60,320 + 27,958 = 88,278.
+    // DS: the stacked node MLP, actor on 74-wide nodes 74*256+256 + 256*74+74 = 38,218, critic
+    //   on 82-wide nodes 82*256+256 + 256*82+82 = 42,322 in each of the two copies:
+    //   actor 72,202 + 38,218 = 110,420; critic 133,886 + 2*42,322 = 218,530.
+    // GN and IN are the reference capacity and do not change.
+    assert_eq!(counts(Arch::Flat), (163_336, 325_122));
+    assert_eq!(counts(Arch::Rn), (74_716, 88_278));
+    assert_eq!(counts(Arch::Ds), (110_420, 218_530));
+    assert_eq!(counts(Arch::Gn), (234_956, 356_884));
+    assert_eq!(counts(Arch::In), (115_066, 193_670));
+    for arch in Arch::ALL {
+        assert_eq!(counts(arch), by_hand(arch, d, false), "{arch:?}");
+    }
+}
+
+#[test]
+fn matched_parameter_names_are_readable() {
+    let d = matched(Dims::default());
+    let names = |l: &Layout| -> Vec<String> {
+        l.params
+            .iter()
+            .map(|p| p.name.clone())
+            .filter(|n| n.ends_with(".weight"))
+            .collect()
+    };
+    let w = |s: &[&str]| -> Vec<String> { s.iter().map(|n| format!("{n}.weight")).collect() };
+    assert_eq!(
+        names(RnActor::new(d).layout()),
+        w(&[
+            "mp.l1",
+            "mp.l2",
+            "mp_stack.l1",
+            "mp_stack.l2",
+            "edge_att.q",
+            "edge_att.k",
+            "edge_att.v",
+            "edge_att.dense",
+            "rho.l1",
+            "rho.mean",
+            "rho.log_std"
+        ])
+    );
+    let rn_critic = names(RnCritic::new(d).layout());
+    assert_eq!(
+        rn_critic[..4],
+        w(&["mp.l1", "mp.l2", "mp_stack.l1", "mp_stack.l2"])
+    );
+    assert_eq!(
+        names(DsActor::new(d).layout())[..4],
+        w(&["phi.l1", "phi.l2", "phi_stack.l1", "phi_stack.l2"])
+    );
+    assert_eq!(
+        names(DsCritic::new(d).layout())[..8],
+        w(&[
+            "phi1.l1",
+            "phi1.l2",
+            "phi1_stack.l1",
+            "phi1_stack.l2",
+            "phi2.l1",
+            "phi2.l2",
+            "phi2_stack.l1",
+            "phi2_stack.l2"
+        ])
+    );
+    assert_eq!(
+        names(FlatActor::new(d).layout()),
+        w(&["l1", "l2", "l3", "mean", "log_std"])
+    );
+    assert_eq!(
+        names(FlatCritic::new(d).layout()),
+        w(&["q1.0", "q1.2", "q1.4", "q1.6", "q2.0", "q2.2", "q2.4", "q2.6"])
+    );
+}
+
+/// The layouts of `arch`'s actor and critic.
+fn layouts(arch: Arch, d: Dims, pooling: Pooling) -> (Layout, Layout) {
+    match arch {
+        Arch::Flat => (
+            FlatActor::new(d).layout().clone(),
+            FlatCritic::new(d).layout().clone(),
+        ),
+        Arch::Rn => (
+            RnActor::with_pooling(d, pooling).layout().clone(),
+            RnCritic::with_pooling(d, pooling).layout().clone(),
+        ),
+        Arch::Gn | Arch::In => {
+            let globals = arch == Arch::Gn;
+            (
+                GnActor::with_options(d, globals, pooling).layout().clone(),
+                GnCritic::with_options(d, globals, pooling).layout().clone(),
+            )
+        }
+        Arch::Ds => (
+            DsActor::with_pooling(d, pooling).layout().clone(),
+            DsCritic::with_pooling(d, pooling).layout().clone(),
+        ),
+    }
+}
+
+#[test]
+fn settings_an_architecture_ignores_leave_its_networks_unchanged() {
+    // What the parameter table's `-` claims.
+    for arch in Arch::ALL {
+        let u = Uses::of(arch);
+        for d in table_settings() {
+            let base = layouts(arch, d, Pooling::Attention);
+            let mut variants = Vec::new();
+            if !u.edge_features {
+                let other = match d.edge_features {
+                    EdgeFeatures::Positions => EdgeFeatures::All,
+                    EdgeFeatures::All => EdgeFeatures::Positions,
+                };
+                variants.push((
+                    Dims {
+                        edge_features: other,
+                        ..d
+                    },
+                    Pooling::Attention,
+                ));
+            }
+            if !u.node_factor {
+                let nf = 5 - d.node_factor; // 2 <-> 3
+                variants.push((
+                    Dims {
+                        node_factor: nf,
+                        ..d
+                    },
+                    Pooling::Attention,
+                ));
+            }
+            if !u.pooling {
+                variants.push((d, Pooling::Sum));
+            }
+            if !u.matched {
+                variants.push((matched(d), Pooling::Attention));
+            }
+            for (v, pooling) in variants {
+                assert_eq!(
+                    layouts(arch, v, pooling),
+                    base,
+                    "{arch:?} {v:?} {pooling:?}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn parameter_table_counts_match_the_layout_by_hand() {
+    let rows = table_rows();
+    for &(arch, d, pooling) in &rows {
+        let got = nets::param_counts(arch, d, pooling);
+        assert_eq!(
+            got,
+            by_hand(arch, d, pooling == Pooling::Sum),
+            "{arch:?} {d:?} {pooling:?}"
+        );
+    }
+    // Every architecture appears under every setting, pooling and matched option at least once
+    // (a repeat only where the architecture ignores the difference).
+    for arch in Arch::ALL {
+        for base in table_settings() {
+            for pooling in [Pooling::Attention, Pooling::Sum] {
+                for m in [false, true] {
+                    let d = Dims { matched: m, ..base };
+                    let want = nets::param_counts(arch, d, pooling);
+                    assert!(
+                        rows.iter()
+                            .any(|&(a, rd, rp)| a == arch && nets::param_counts(a, rd, rp) == want),
+                        "{arch:?} {d:?} {pooling:?}"
+                    );
+                }
+            }
+        }
+    }
+    let table = parameter_table();
+    println!("{table}");
+    assert_eq!(
+        table.lines().filter(|l| l.starts_with("| ")).count(),
+        rows.len() + 2
+    );
+    // The PyTorch peer's counts.
+    for line in [
+        "| flat | semantic | - | - | - | no | 97,544 | 193,538 |",
+        "| rn | semantic | positions | - | attention | no | 46,758 | 60,320 |",
+        "| gn | semantic | positions | 2x | attention | - | 234,956 | 356,884 |",
+    ] {
+        assert!(table.contains(line), "{line}\n{table}");
+    }
+}
+
+#[test]
+fn matched_backward_matches_finite_differences() {
+    let d = matched(Dims::default());
+    check_backward("flat matched", FlatActor::new(d), FlatCritic::new(d));
+    check_backward("rn matched", RnActor::new(d), RnCritic::new(d));
+    check_backward("ds matched", DsActor::new(d), DsCritic::new(d));
+    let s = Pooling::Sum;
+    check_backward(
+        "rn matched sum",
+        RnActor::with_pooling(d, s),
+        RnCritic::with_pooling(d, s),
+    );
+    check_backward(
+        "ds matched sum",
+        DsActor::with_pooling(d, s),
+        DsCritic::with_pooling(d, s),
+    );
+}
+
+/// Finite-difference checks of every architecture built from `d`.
+fn check_backward_all(label: &str, d: Dims) {
+    check_backward(
+        &format!("flat {label}"),
+        FlatActor::new(d),
+        FlatCritic::new(d),
+    );
+    check_backward(&format!("rn {label}"), RnActor::new(d), RnCritic::new(d));
+    check_backward(&format!("gn {label}"), GnActor::new(d), GnCritic::new(d));
+    check_backward(
+        &format!("in {label}"),
+        GnActor::interaction(d),
+        GnCritic::interaction(d),
+    );
+    check_backward(&format!("ds {label}"), DsActor::new(d), DsCritic::new(d));
+}
+
+#[test]
+fn paper_widths_backward_matches_finite_differences() {
+    check_backward_all("all-15 3x matched", matched(paper(Dims::semantic(5))));
+}
+
+#[test]
+fn continuous_goals_backward_matches_finite_differences() {
+    check_backward_all("continuous", Dims::continuous(5));
+    check_backward_all(
+        "continuous all-15 3x matched",
+        matched(paper(Dims::continuous(5))),
+    );
+}
+
+#[test]
+fn matched_rn_is_invariant_to_relabelling_blocks() {
+    let d = matched(Dims::default());
+    for pooling in [Pooling::Attention, Pooling::Sum] {
+        check_permutation_symmetry_in(d, Arch::Rn, pooling, false);
+    }
+}
+
+#[test]
+fn paper_widths_keep_the_graph_networks_invariant() {
+    let d = matched(paper(Dims::default()));
+    for arch in [Arch::Rn, Arch::Gn, Arch::In] {
+        check_permutation_symmetry_in(d, arch, Pooling::Attention, false);
+    }
+    check_permutation_symmetry_in(d, Arch::Ds, Pooling::Attention, true);
+}
+
+#[test]
+fn every_setting_of_every_architecture_updates() {
+    // Every arch x goal kind x edge input x node width x matched x pooling: one SAC update on
+    // a random batch, finite losses, the networks of the parameter table.
+    let batch = 4;
+    let mut cases = 0;
+    for arch in Arch::ALL {
+        for kind in GoalKind::ALL {
+            for edge_features in [EdgeFeatures::Positions, EdgeFeatures::All] {
+                for node_factor in [2, 3] {
+                    for matched in [false, true] {
+                        for pooling in [Pooling::Attention, Pooling::Sum] {
+                            let base = match kind {
+                                GoalKind::Semantic => Dims::semantic(5),
+                                GoalKind::Continuous => Dims::continuous(5),
+                            };
+                            let d = Dims {
+                                edge_features,
+                                node_factor,
+                                matched,
+                                ..base
+                            };
+                            let mut rng = Rng::new(cases);
+                            let b = random_batch(d, batch, &mut rng);
+                            let eps: Vec<f32> =
+                                (0..batch * DIM_ACT).map(|_| rng.normal_f32()).collect();
+                            let mut sac =
+                                AnySac::with_pooling(arch, d, pooling, SacConfig::default(), 7);
+                            assert_eq!(sac.param_counts(), nets::param_counts(arch, d, pooling));
+                            assert_eq!(
+                                sac.param_counts(),
+                                by_hand(arch, d, pooling == Pooling::Sum)
+                            );
+                            let s = sac.update(&b.view(), &eps, &eps);
+                            assert!(
+                                s.critic_loss.is_finite() && s.policy_loss.is_finite(),
+                                "{arch:?} {d:?} {pooling:?}: {s:?}"
+                            );
+                            let (a, c, _) = sac.params();
+                            assert!(a.iter().chain(c).all(|v| v.is_finite()));
+                            cases += 1;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    assert_eq!(cases, 160);
+}

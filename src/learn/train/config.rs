@@ -1,0 +1,280 @@
+//! Every hyperparameter of a training run, one documented field each, read from TOML. The
+//! defaults are the paper's schedule (REFERENCE sections 6 and 9) for one worker; the presets
+//! in `configs/` name the paper's agents.
+
+use serde::{Deserialize, Serialize};
+
+use crate::learn::agent::EdgeFeatures;
+use crate::sim::goals::{GoalKind, TransferScenario};
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Actor-critic architecture: "flat", "rn", "gn", "in" or "ds".
+    pub arch: String,
+    /// Goal space: "semantic" (close / above predicates, goal discovery) or "continuous"
+    /// (target coordinates, the learning-progress curriculum).
+    pub goal_kind: GoalKind,
+    /// What the edge network sees of its two blocks: "positions" (3 values each, the public
+    /// refactor and the PyTorch peer) or "all" (the 15 features, the paper's semantic runs).
+    pub edge_features: EdgeFeatures,
+    /// NN_node output width as a multiple of its input, 2 or 3 (GN, IN, DS; the paper's
+    /// semantic runs used 3).
+    pub node_factor: usize,
+    /// Pooling of every set: "attention" (the paper's) or "sum" (the ablation).
+    pub pooling: String,
+    /// The "matched capacity" option: an extra stacked edge MLP for RN, an extra node MLP for
+    /// DS, a third hidden layer for Flat (GN and IN unchanged); `autotelic nets` lists the
+    /// parameter counts.
+    pub matched: bool,
+    /// Worker threads, each with its own world, replay buffer and random streams; their
+    /// gradients are summed before each Adam step (paper: 24 MPI processes). A seed gives one
+    /// run for a given number of workers.
+    pub workers: usize,
+    /// Blocks in the world, 1..=6 (one block, a push task: continuous goals and the flat
+    /// network only).
+    pub n_blocks: usize,
+    /// Transfer scenario whose held-out goals are never trained on: "none", "combinations"
+    /// (scenario 1) or "pyramids-and-stacks" (scenarios 2 and 3).
+    pub scenario: TransferScenario,
+    /// Epochs to run.
+    pub epochs: u32,
+    /// Cycles per epoch (paper: 50).
+    pub cycles_per_epoch: u32,
+    /// Training episodes per cycle and worker (paper: 2), each with its own goal.
+    pub episodes_per_cycle: u32,
+    /// Gradient updates per cycle (paper: 30).
+    pub updates_per_cycle: u32,
+    /// Transitions per update (paper: 256).
+    pub batch_size: usize,
+    /// Replay capacity per worker, in whole episodes (paper: 5000 = 1e6 transitions).
+    pub buffer_episodes: usize,
+    /// Control steps per episode (paper: 200).
+    pub episode_steps: u32,
+    /// Discount (the original code's 0.98; the paper's table says 0.99).
+    pub gamma: f64,
+    /// Entropy weight; the initial one when `tune_alpha`.
+    pub alpha: f64,
+    /// Tune the entropy weight towards the target entropy -4 (off in the paper).
+    pub tune_alpha: bool,
+    /// Adam learning rate of actor and critics.
+    pub lr: f64,
+    /// Polyak factor of the target critics: target <- polyak target + (1 - polyak) online.
+    pub polyak: f64,
+    /// Target critics are averaged every this many updates.
+    pub target_update_every: u64,
+    /// MC-HER: probability of relabelling each block of a sampled transition (k = 4: 0.8).
+    pub her_future_p: f64,
+    /// Evaluate every this many epochs (0: never).
+    pub eval_every_epochs: u32,
+    /// Evaluation goals per class (paper: 24).
+    pub eval_goals_per_class: usize,
+    /// Write every this many-th training episode to the trace in full (0: none). Evaluation
+    /// episodes are always written.
+    pub trace_train_every: u32,
+    /// Continuous goals: draw training classes by learning progress (REFERENCE section 8);
+    /// false draws them uniformly (the ablation).
+    pub curriculum: bool,
+    /// Continuous goals: probability that a cycle is a self-evaluation feeding the curriculum.
+    pub self_eval_p: f64,
+    /// Continuous goals: probability that a training episode starts from an exact stack of
+    /// 2..5 blocks (the biased reset; 0 is the ablation).
+    pub biased_reset_p: f64,
+    /// Write a checkpoint every this many epochs (0: only at the end).
+    pub checkpoint_every_epochs: u32,
+    /// Probability that a training step takes a uniform random action in [-1, 1]^4 instead of
+    /// the policy's sample (the original HER code's `random_eps`, 0.3 there; not in the paper's
+    /// SAC, so 0 by default). Evaluation and self-evaluation never do.
+    pub random_action_p: f64,
+    /// Keep the fingers shut in every episode (the finger command is replaced by "close"), as
+    /// Fetch's Push task blocks its gripper: a diagnostic setting for pushing-only problems;
+    /// off in the paper.
+    pub fingers_closed: bool,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            arch: "rn".into(),
+            goal_kind: GoalKind::Semantic,
+            edge_features: EdgeFeatures::Positions,
+            node_factor: 2,
+            pooling: "attention".into(),
+            matched: false,
+            workers: 1,
+            n_blocks: 5,
+            scenario: TransferScenario::None,
+            epochs: 150,
+            cycles_per_epoch: 50,
+            episodes_per_cycle: 2,
+            updates_per_cycle: 30,
+            batch_size: 256,
+            buffer_episodes: 5000,
+            episode_steps: 200,
+            gamma: 0.98,
+            alpha: 0.2,
+            tune_alpha: false,
+            lr: 1e-3,
+            polyak: 0.95,
+            target_update_every: 2,
+            her_future_p: 0.8,
+            eval_every_epochs: 1,
+            eval_goals_per_class: 24,
+            trace_train_every: 50,
+            curriculum: true,
+            self_eval_p: 0.1,
+            biased_reset_p: 0.2,
+            checkpoint_every_epochs: 1,
+            random_action_p: 0.0,
+            fingers_closed: false,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: {reason}")]
+    Parse { path: String, reason: String },
+    #[error("{path}: {field} = {value}: {reason}")]
+    Invalid {
+        path: String,
+        field: &'static str,
+        value: String,
+        reason: String,
+    },
+}
+
+impl TrainConfig {
+    /// Parses TOML text; `path` only names the source in errors.
+    pub fn from_toml(text: &str, path: &str) -> Result<TrainConfig, ConfigError> {
+        let config: TrainConfig = toml::from_str(text).map_err(|e| {
+            // One line: where, then what (toml's own text spans several lines).
+            let line = e
+                .span()
+                .map(|span| text[..span.start.min(text.len())].matches('\n').count() + 1);
+            let at = line.map(|l| format!("line {l}: ")).unwrap_or_default();
+            ConfigError::Parse {
+                path: path.into(),
+                reason: format!("{at}{}", e.message()),
+            }
+        })?;
+        config.validate(path)?;
+        Ok(config)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a config serialises")
+    }
+
+    pub fn validate(&self, path: &str) -> Result<(), ConfigError> {
+        let bad = |field: &'static str, value: String, reason: &str| {
+            Err(ConfigError::Invalid {
+                path: path.into(),
+                field,
+                value,
+                reason: reason.into(),
+            })
+        };
+        if self.arch.parse::<crate::learn::agent::Arch>().is_err() {
+            return bad("arch", self.arch.clone(), "one of flat, rn, gn, in, ds");
+        }
+        if self.goal_kind == GoalKind::Continuous && self.scenario != TransferScenario::None {
+            return bad(
+                "scenario",
+                format!("{:?}", self.scenario),
+                "the transfer scenarios use semantic goals",
+            );
+        }
+        if !(2..=3).contains(&self.node_factor) {
+            return bad("node_factor", self.node_factor.to_string(), "2 or 3");
+        }
+        if self.pooling.parse::<crate::learn::agent::Pooling>().is_err() {
+            return bad("pooling", self.pooling.clone(), "attention or sum");
+        }
+        if !(1..=256).contains(&self.workers) {
+            return bad("workers", self.workers.to_string(), "1..=256");
+        }
+        for (field, p) in [
+            ("self_eval_p", self.self_eval_p),
+            ("biased_reset_p", self.biased_reset_p),
+            ("random_action_p", self.random_action_p),
+        ] {
+            if !(0.0..=1.0).contains(&p) {
+                return bad(field, p.to_string(), "a probability");
+            }
+        }
+        if self.cycles_per_epoch == 0 {
+            return bad("cycles_per_epoch", "0".into(), "at least 1");
+        }
+        if self.buffer_episodes == 0 {
+            return bad("buffer_episodes", "0".into(), "at least 1");
+        }
+        if !(1..=6).contains(&self.n_blocks) {
+            return bad("n_blocks", self.n_blocks.to_string(), "1..=6");
+        }
+        // One block is a push task (Fetch's Push): no pairs, so no semantic entries and no
+        // edges for the graph networks.
+        if self.n_blocks == 1 && (self.goal_kind != GoalKind::Continuous || self.arch != "flat") {
+            return bad(
+                "n_blocks",
+                "1".into(),
+                "2..=6 (one block needs goal_kind = \"continuous\" and arch = \"flat\")",
+            );
+        }
+        if self.batch_size == 0 || self.batch_size > 65_536 {
+            return bad("batch_size", self.batch_size.to_string(), "1..=65536");
+        }
+        if self.episode_steps == 0 || self.episode_steps > 10_000 {
+            return bad("episode_steps", self.episode_steps.to_string(), "1..=10000");
+        }
+        if !(0.0..=1.0).contains(&self.her_future_p) {
+            return bad(
+                "her_future_p",
+                self.her_future_p.to_string(),
+                "a probability",
+            );
+        }
+        if !(0.0..1.0).contains(&self.gamma) {
+            return bad("gamma", self.gamma.to_string(), "in [0, 1)");
+        }
+        if !(self.lr > 0.0 && self.lr.is_finite()) {
+            return bad("lr", self.lr.to_string(), "positive");
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_shipped_preset_parses() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+        let mut n = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let text = std::fs::read_to_string(&path).unwrap();
+            TrainConfig::from_toml(&text, &path.display().to_string()).unwrap();
+            n += 1;
+        }
+        assert!(n >= 5);
+    }
+
+    #[test]
+    fn defaults_round_trip_and_bad_fields_are_named() {
+        let c = TrainConfig::default();
+        assert_eq!(TrainConfig::from_toml(&c.to_toml(), "x").unwrap(), c);
+        let err = TrainConfig::from_toml("arch = \"rn\"\nbatch_sise = 3\n", "my.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("my.toml") && err.contains("batch_sise"),
+            "{err}"
+        );
+        let err = TrainConfig::from_toml("arch = \"resnet\"\n", "my.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("arch"), "{err}");
+    }
+}

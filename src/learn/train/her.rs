@@ -1,0 +1,137 @@
+//! Multi-criteria hindsight experience replay (REFERENCE section 6): for each sampled
+//! transition and for each block independently, with probability `future_p` (0.8, "k = 4
+//! future"), the block's goal entries (its 12 predicate entries, or its 3 coordinates) are
+//! overwritten with what was achieved at a future step t' in [t+1, T]; the reward is then
+//! recomputed on the relabelled goal.
+
+use crate::sim::goals::{self, GoalKind, GoalLayout};
+use crate::sim::rng::Rng;
+use crate::learn::train::buffer::ReplayBuffer;
+
+/// Probability of relabelling one block: 1 - 1 / (1 + k) with k = 4.
+pub const FUTURE_P: f64 = 0.8;
+
+/// A batch of transitions, row-major, `n` rows.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Batch {
+    pub n: usize,
+    pub obs: Vec<f32>,
+    pub obs_next: Vec<f32>,
+    pub achieved: Vec<f32>,
+    pub achieved_next: Vec<f32>,
+    /// The (relabelled) goals.
+    pub goal: Vec<f32>,
+    pub actions: Vec<f32>,
+    pub rewards: Vec<f32>,
+    /// Where each row came from: (episode slot, t), and the t' chosen for each block (None
+    /// where the block kept the episode's goal). For tests and diagnostics.
+    pub origin: Vec<(usize, usize)>,
+    pub relabel_steps: Vec<Vec<Option<usize>>>,
+}
+
+/// Samples `n` transitions uniformly (episode, then step) and relabels them.
+pub fn sample_batch(
+    buffer: &ReplayBuffer,
+    kind: GoalKind,
+    layout: GoalLayout,
+    n: usize,
+    future_p: f64,
+    rng: &mut Rng,
+) -> Batch {
+    sample_batch_weighted(buffer, kind, layout, n, future_p, None, rng)
+}
+
+/// Draws a buffer slot: uniformly, or first a class with probabilities `class_p` (among the
+/// classes the buffer holds, renormalised) and then an episode of that class uniformly.
+struct SlotDraw {
+    /// Slots of each class present, and the class probabilities; empty: uniform.
+    by_class: Vec<(Vec<usize>, f64)>,
+}
+
+impl SlotDraw {
+    fn new(buffer: &ReplayBuffer, class_p: Option<&[f64]>) -> SlotDraw {
+        let Some(p) = class_p else {
+            return SlotDraw { by_class: vec![] };
+        };
+        let mut slots = vec![Vec::new(); p.len()];
+        for i in 0..buffer.len() {
+            let c = buffer.episode(i).class;
+            assert!(c < p.len(), "episode class {c} without a probability");
+            slots[c].push(i);
+        }
+        let by_class: Vec<(Vec<usize>, f64)> = slots
+            .into_iter()
+            .zip(p.iter().copied())
+            .filter(|(s, w)| !s.is_empty() && *w > 0.0)
+            .collect();
+        SlotDraw { by_class }
+    }
+
+    fn draw(&self, buffer: &ReplayBuffer, rng: &mut Rng) -> usize {
+        if self.by_class.is_empty() {
+            return rng.index(buffer.len());
+        }
+        let weights: Vec<f64> = self.by_class.iter().map(|(_, w)| *w).collect();
+        let k = crate::learn::train::curriculum::sample_categorical(&weights, rng);
+        let slots = &self.by_class[k].0;
+        slots[rng.index(slots.len())]
+    }
+}
+
+/// [`sample_batch`], the episodes drawn by class with `class_p` when given (the curriculum's
+/// replay probabilities, REFERENCE section 8); uniformly otherwise, or when no class with a
+/// positive probability is held.
+pub fn sample_batch_weighted(
+    buffer: &ReplayBuffer,
+    kind: GoalKind,
+    layout: GoalLayout,
+    n: usize,
+    future_p: f64,
+    class_p: Option<&[f64]>,
+    rng: &mut Rng,
+) -> Batch {
+    assert!(!buffer.is_empty(), "sampling from an empty buffer");
+    let draw = SlotDraw::new(buffer, class_p);
+    let shape = buffer.shape();
+    let (ol, gl, al, steps) = (shape.obs_len, shape.goal_len, shape.action_len, shape.steps);
+    let mut b = Batch {
+        n,
+        ..Batch::default()
+    };
+    for _ in 0..n {
+        let slot = draw.draw(buffer, rng);
+        let ep = buffer.episode(slot);
+        let t = rng.index(steps);
+        let mut goal = ep.goal.clone();
+        let mut chosen = Vec::with_capacity(layout.n_blocks);
+        for block in 0..layout.n_blocks {
+            if rng.bernoulli(future_p) {
+                // t' in [t + 1, T]: achieved[t'] is the configuration after step t' - 1.
+                let future = t + 1 + rng.index(steps - t);
+                goals::copy_block_entries(
+                    kind,
+                    layout,
+                    block,
+                    ep.achieved_at(future, gl),
+                    &mut goal,
+                );
+                chosen.push(Some(future));
+            } else {
+                chosen.push(None);
+            }
+        }
+        // The easy-to-get-wrong line: the reward of transition t is judged on the
+        // configuration *after* the step (achieved[t + 1]) against the relabelled goal.
+        let reward = goals::reward(kind, layout, ep.achieved_at(t + 1, gl), &goal);
+        b.obs.extend_from_slice(ep.obs_at(t, ol));
+        b.obs_next.extend_from_slice(ep.obs_at(t + 1, ol));
+        b.achieved.extend_from_slice(ep.achieved_at(t, gl));
+        b.achieved_next.extend_from_slice(ep.achieved_at(t + 1, gl));
+        b.actions.extend_from_slice(ep.action_at(t, al));
+        b.goal.extend_from_slice(&goal);
+        b.rewards.push(reward);
+        b.origin.push((slot, t));
+        b.relabel_steps.push(chosen);
+    }
+    b
+}

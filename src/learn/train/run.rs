@@ -1,0 +1,1109 @@
+//! The training loop, read top to bottom:
+//!
+//! for each epoch, for each cycle:
+//!   1. every worker runs `episodes_per_cycle` episodes in its own thread, each pursuing its
+//!      own goal with the stochastic policy: semantic goals drawn uniformly from the
+//!      discovered ones; continuous goals of a class drawn by learning progress, from the
+//!      biased reset with probability `biased_reset_p`. With probability `self_eval_p`
+//!      (continuous goals) the cycle is a self-evaluation instead: uniform classes,
+//!      deterministic policy, unbiased reset, outcomes to the curriculum, nothing stored;
+//!   2. in worker order, an episode that touches a held-out goal is dropped whole; otherwise it
+//!      is stored in its worker's buffer, feeds the normalisers and (semantic) adds its final
+//!      configuration to the discovered goals;
+//!   3. `updates_per_cycle` synchronous updates: every worker computes the SAC gradients of an
+//!      MC-HER batch from its own buffer, the gradients are summed in worker order (then over
+//!      processes, [`Collective`]), one Adam step, the parameters copied to every worker;
+//!
+//! then every `eval_every_epochs`: `eval_goals_per_class` goals of every evaluation class with
+//! the deterministic policy from fresh unbiased resets, every one written to the trace in full,
+//! and the epoch's metrics with the curriculum state.
+//!
+//! Determinism: each worker has its own random streams derived from (run seed, worker index);
+//! everything that crosses workers is combined in worker order, never in completion order.
+
+use std::io::{Seek, Write};
+use std::time::Instant;
+
+use crate::learn::agent::{AnySac, Arch, Dims, Pooling, SacConfig, UpdateStats};
+use crate::sim::goals::{self, GoalKind, GoalLayout};
+use crate::learn::nn::{matmul_kernel, AdamConfig};
+use crate::sim::rng::Rng;
+use crate::trace::rollout::{achieved_goal, run_episode, run_header, EpisodeSpec, RecordSink, Recorded};
+use crate::trace::{pb, TraceError, TraceWriter};
+use crate::learn::train::buffer::{EpisodeShape, ReplayBuffer, StoredEpisode};
+use crate::learn::train::collective::{Collective, SingleProcess};
+use crate::learn::train::config::TrainConfig;
+use crate::learn::train::curriculum::Curriculum;
+use crate::learn::train::discovery::{touches_held_out, DiscoveredGoals};
+use crate::learn::train::learner::Learner;
+use crate::learn::train::normalizer::Normalizer;
+use crate::sim::world::{ResetKind, World, WorldConfig, ACTION_LEN};
+
+/// What one epoch measured.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpochReport {
+    pub epoch: u32,
+    /// (class, last-step success rate) of the evaluation, if one ran.
+    pub class_rates: Vec<(String, f32)>,
+    pub global_success_rate: Option<f32>,
+    pub critic_loss: f32,
+    pub policy_loss: f32,
+    /// Entropy weight after the epoch.
+    pub alpha: f32,
+    pub train_episodes: u64,
+    pub self_eval_episodes: u64,
+    pub held_out_dropped: u64,
+    pub discovered_goals: usize,
+    /// Continuous goals: (class, learning progress, competence, training probability).
+    pub curriculum: Vec<(String, f64, f64, f64)>,
+    pub env_steps_per_sec: f64,
+    pub updates_per_sec: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error("{0}")]
+    Trace(#[from] TraceError),
+    #[error("{0}")]
+    World(#[from] crate::sim::world::WorldError),
+    #[error("{0}")]
+    Goal(#[from] crate::sim::goals::GoalError),
+    #[error("{0}")]
+    Config(#[from] crate::learn::train::config::ConfigError),
+    #[error("a worker thread panicked")]
+    WorkerPanicked,
+}
+
+/// One worker: a replica of the networks (identical parameters; its own workspace), its
+/// replay buffer and its random streams.
+pub struct Worker {
+    pub learner: Learner,
+    pub buffer: ReplayBuffer,
+    pub goal_rng: Rng,
+    pub noise_rng: Rng,
+    pub batch_rng: Rng,
+    pub buffer_rng: Rng,
+}
+
+/// The random streams of worker `w`: named, derived from the run seed. Worker 0's are the
+/// single-worker run's.
+const WORKER_STREAMS: [&str; 4] = ["goals", "noise", "batches", "buffer"];
+
+/// An episode to run: by which worker, how, and whether it goes to the trace.
+#[derive(Clone, Debug)]
+struct Job {
+    worker: usize,
+    spec: EpisodeSpec,
+    deterministic: bool,
+    /// Probability of a uniform random action at each step instead of the policy's sample
+    /// (training episodes only).
+    random_action_p: f64,
+    /// Override the finger command with "close" (`fingers_closed`).
+    fingers_closed: bool,
+    traced: bool,
+    /// The curriculum class (continuous goals), else 0.
+    class: usize,
+}
+
+/// Keeps an episode's records in memory; the world hash only when it will be traced.
+struct KeepSink {
+    hash: bool,
+    kept: Recorded,
+}
+
+impl RecordSink for KeepSink {
+    fn needs_world_hash(&self) -> bool {
+        self.hash
+    }
+    fn start(&mut self, s: &pb::EpisodeStart) {
+        self.kept.start(s);
+    }
+    fn step(&mut self, s: &pb::Step) {
+        self.kept.step(s);
+    }
+    fn end(&mut self, e: &pb::EpisodeEnd) {
+        self.kept.end(e);
+    }
+}
+
+impl Worker {
+    fn rollout(
+        &mut self,
+        world: &WorldConfig,
+        kind: GoalKind,
+        layout: GoalLayout,
+        job: &Job,
+    ) -> Result<Recorded, TrainError> {
+        let goal = job.spec.desired_goal.clone();
+        let mut sink = KeepSink {
+            hash: job.traced,
+            kept: Recorded::default(),
+        };
+        let (learner, noise) = (&mut self.learner, &mut self.noise_rng);
+        let deterministic = job.deterministic;
+        let random_p = job.random_action_p;
+        let mut policy = |w: &World| {
+            let obs = w.observation();
+            let ag = achieved_goal(kind, layout, &w.block_positions());
+            if deterministic {
+                learner.act(&obs, &ag, &goal, None)
+            } else if random_p > 0.0 && noise.bernoulli(random_p) {
+                // Uniform exploration (the original HER code's random_eps); no draw at all
+                // when the probability is 0, so such runs keep their streams.
+                std::array::from_fn(|_| noise.range_f32(-1.0, 1.0))
+            } else {
+                let eps: [f32; ACTION_LEN] = std::array::from_fn(|_| noise.normal_f32());
+                learner.act(&obs, &ag, &goal, Some(&eps))
+            }
+        };
+        let fingers_closed = job.fingers_closed;
+        let mut policy = |w: &World| {
+            let mut a = policy(w);
+            if fingers_closed {
+                // As Fetch's Push: the fingers stay shut whatever the policy's fourth output.
+                a[3] = -1.0;
+            }
+            a
+        };
+        run_episode(world, &job.spec, &mut policy, &mut sink)?;
+        Ok(sink.kept)
+    }
+}
+
+/// The learner and everything it keeps between cycles.
+pub struct Trainer {
+    pub config: TrainConfig,
+    pub world: WorldConfig,
+    pub layout: GoalLayout,
+    pub kind: GoalKind,
+    pub seed: u64,
+    pub workers: Vec<Worker>,
+    /// The run's normaliser statistics (every worker's episodes); workers hold copies.
+    pub obs_norm: Normalizer,
+    pub goal_norm: Option<Normalizer>,
+    pub discovered: DiscoveredGoals,
+    pub curriculum: Curriculum,
+    /// Decides which cycles are self-evaluations.
+    pub cycle_rng: Rng,
+    pub collective: Box<dyn Collective>,
+    pub episodes_started: u64,
+    pub held_out_dropped: u64,
+    /// Epochs completed (the next epoch to run).
+    pub epochs_done: u32,
+}
+
+impl Trainer {
+    pub fn new(config: TrainConfig, seed: u64) -> Result<Trainer, TrainError> {
+        Trainer::with_collective(config, seed, Box::new(SingleProcess))
+    }
+
+    pub fn with_collective(
+        config: TrainConfig,
+        seed: u64,
+        mut collective: Box<dyn Collective>,
+    ) -> Result<Trainer, TrainError> {
+        config.validate("config")?;
+        let world = WorldConfig {
+            n_blocks: config.n_blocks,
+            ..WorldConfig::default()
+        };
+        world.validate()?;
+        let layout = GoalLayout::new(config.n_blocks)?;
+        let kind = config.goal_kind;
+        let arch: Arch = config.arch.parse().expect("validated");
+        let pooling: Pooling = config.pooling.parse().expect("validated");
+        let sac_config = SacConfig {
+            gamma: config.gamma,
+            alpha: config.alpha,
+            tune_alpha: config.tune_alpha,
+            polyak: config.polyak,
+            target_every: config.target_update_every,
+            adam: AdamConfig {
+                lr: config.lr,
+                ..AdamConfig::default()
+            },
+            ..SacConfig::default()
+        };
+        let dims = Dims {
+            goal_kind: kind,
+            edge_features: config.edge_features,
+            node_factor: config.node_factor,
+            matched: config.matched,
+            ..Dims::semantic(config.n_blocks)
+        };
+        let shape = EpisodeShape {
+            obs_len: world.obs_len(),
+            goal_len: layout.goal_len(kind),
+            action_len: ACTION_LEN,
+            steps: config.episode_steps as usize,
+        };
+        // Every worker starts from the same parameters (the networks' seed), then rank 0's
+        // are broadcast, as the paper's MPI workers.
+        let net_seed = Rng::derive_seed(seed, "networks", 0);
+        let rank = collective.rank();
+        let mut workers: Vec<Worker> = (0..config.workers)
+            .map(|w| {
+                let stream = (rank * config.workers + w) as u64;
+                let sac = AnySac::with_pooling(arch, dims, pooling, sac_config, net_seed);
+                Worker {
+                    learner: Learner::new(sac, kind, layout, world.obs_len()),
+                    buffer: ReplayBuffer::new(shape, config.buffer_episodes),
+                    goal_rng: Rng::derive(seed, WORKER_STREAMS[0], stream),
+                    noise_rng: Rng::derive(seed, WORKER_STREAMS[1], stream),
+                    batch_rng: Rng::derive(seed, WORKER_STREAMS[2], stream),
+                    buffer_rng: Rng::derive(seed, WORKER_STREAMS[3], stream),
+                }
+            })
+            .collect();
+        {
+            let (a, c, t) = workers[0].learner.sac.params_mut();
+            for buf in [a, c, t] {
+                collective.broadcast_f32(buf);
+            }
+        }
+        let n_classes = goals::continuous_class_count(layout);
+        Ok(Trainer {
+            obs_norm: Normalizer::new(world.obs_len()),
+            goal_norm: (kind == GoalKind::Continuous)
+                .then(|| Normalizer::new(layout.goal_len(kind))),
+            discovered: DiscoveredGoals::new(),
+            curriculum: Curriculum::new(n_classes),
+            cycle_rng: Rng::derive(seed, "cycles", 0),
+            collective,
+            episodes_started: 0,
+            held_out_dropped: 0,
+            epochs_done: 0,
+            workers: {
+                sync_replicas(&mut workers);
+                workers
+            },
+            layout,
+            kind,
+            world,
+            config,
+            seed,
+        })
+    }
+
+    /// The seeds a trace header records: the run seed and every named stream (worker streams
+    /// with their index).
+    pub fn seeds(&self) -> Vec<pb::NamedSeed> {
+        let mut seeds = vec![pb::NamedSeed {
+            name: "run".into(),
+            seed: self.seed,
+        }];
+        for name in ["networks", "cycles", "reset", "eval-goals"] {
+            seeds.push(pb::NamedSeed {
+                name: name.to_string(),
+                seed: Rng::derive_seed(self.seed, name, 0),
+            });
+        }
+        let rank = self.collective.rank();
+        for w in 0..self.workers.len() {
+            let stream = (rank * self.workers.len() + w) as u64;
+            for name in WORKER_STREAMS {
+                seeds.push(pb::NamedSeed {
+                    name: format!("{name}/{stream}"),
+                    seed: Rng::derive_seed(self.seed, name, stream),
+                });
+            }
+        }
+        seeds
+    }
+
+    pub fn header(&self, command: &str) -> pb::RunHeader {
+        let config_json = serde_json::to_string(&self.config).expect("config serialises");
+        let mut h = run_header(
+            &self.world,
+            self.kind,
+            self.seed,
+            self.seeds(),
+            config_json,
+            command,
+        );
+        h.matmul_kernel = matmul_kernel();
+        h
+    }
+
+    /// The networks of worker 0 (every replica holds the same parameters).
+    pub fn sac(&self) -> &AnySac {
+        &self.workers[0].learner.sac
+    }
+
+    fn next_spec(
+        &mut self,
+        phase: pb::Phase,
+        class: String,
+        goal: Vec<f32>,
+        epoch: u32,
+        reset_kind: ResetKind,
+    ) -> EpisodeSpec {
+        let episode_id = self.episodes_started;
+        self.episodes_started += 1;
+        EpisodeSpec {
+            episode_id,
+            phase,
+            goal_kind: self.kind,
+            goal_class: class,
+            desired_goal: goal,
+            reset_kind,
+            reset_seed: Rng::derive_seed(self.seed, "reset", episode_id),
+            policy: format!(
+                "sac:{}:{}",
+                self.config.arch,
+                if phase == pb::Phase::Train {
+                    "stochastic"
+                } else {
+                    "deterministic"
+                }
+            ),
+            epoch,
+            steps: self.config.episode_steps,
+        }
+    }
+
+    /// A training goal for worker `w`: (class index, class name, goal, reset).
+    fn training_goal(&mut self, w: usize, self_eval: bool) -> (usize, String, Vec<f32>, ResetKind) {
+        let layout = self.layout;
+        let rng = &mut self.workers[w].goal_rng;
+        match self.kind {
+            GoalKind::Semantic => {
+                let goal = self.discovered.sample(layout, rng);
+                let class = goals::classify_semantic(layout, &goal)
+                    .map(|c| c.name().to_string())
+                    .unwrap_or_default();
+                (0, class, goal, ResetKind::Semantic)
+            }
+            GoalKind::Continuous => {
+                let n_classes = self.curriculum.n_classes();
+                let k = if self_eval || !self.config.curriculum {
+                    rng.index(n_classes)
+                } else {
+                    self.curriculum.sample_class(rng)
+                };
+                let [gx, gy, _] = self.world.gripper_start_m;
+                let goal = goals::sample_continuous_goal(layout, k, [gx, gy], rng);
+                let max_height = layout.n_blocks.min(5);
+                // A stack needs two blocks: one block never draws (the draws of n >= 2 stand).
+                let reset =
+                    if !self_eval && max_height >= 2 && rng.bernoulli(self.config.biased_reset_p) {
+                        ResetKind::Stacked {
+                            height: 2 + rng.index(max_height - 1),
+                        }
+                    } else {
+                        ResetKind::Semantic
+                    };
+                let name = goals::continuous_class_name(k).unwrap_or("").to_string();
+                (k, name, goal, reset)
+            }
+        }
+    }
+
+    /// Runs `jobs`, each on its worker; worker threads run in parallel, each through its own
+    /// jobs in order. The records come back in job order.
+    fn run_jobs(&mut self, jobs: &[Job]) -> Result<Vec<Recorded>, TrainError> {
+        let (world, kind, layout) = (&self.world, self.kind, self.layout);
+        let mut out: Vec<Option<Recorded>> = vec![None; jobs.len()];
+        if self.workers.len() == 1 {
+            for (slot, job) in out.iter_mut().zip(jobs) {
+                *slot = Some(self.workers[0].rollout(world, kind, layout, job)?);
+            }
+        } else {
+            let results = std::thread::scope(|s| {
+                let handles: Vec<_> = self
+                    .workers
+                    .iter_mut()
+                    .enumerate()
+                    .map(|(w, worker)| {
+                        s.spawn(move || {
+                            jobs.iter()
+                                .enumerate()
+                                .filter(|(_, j)| j.worker == w)
+                                .map(|(i, j)| Ok((i, worker.rollout(world, kind, layout, j)?)))
+                                .collect::<Result<Vec<_>, TrainError>>()
+                        })
+                    })
+                    .collect();
+                handles
+                    .into_iter()
+                    .map(|h| h.join().map_err(|_| TrainError::WorkerPanicked)?)
+                    .collect::<Result<Vec<_>, TrainError>>()
+            })?;
+            for (i, rec) in results.into_iter().flatten() {
+                out[i] = Some(rec);
+            }
+        }
+        Ok(out.into_iter().map(|r| r.expect("every job ran")).collect())
+    }
+
+    /// Step 3 of a cycle: one synchronous update of every worker's replica.
+    fn update(&mut self) -> Option<UpdateStats> {
+        let n = self.config.batch_size;
+        let p = self.config.her_future_p;
+        let class_p = (self.kind == GoalKind::Continuous && self.config.curriculum)
+            .then(|| self.curriculum.replay_probabilities());
+        let class_p = class_p.as_deref();
+        let grad_one = |w: &mut Worker| {
+            (!w.buffer.is_empty()).then(|| {
+                w.learner
+                    .gradients(&w.buffer, n, p, class_p, &mut w.batch_rng, &mut w.noise_rng)
+            })
+        };
+        let stats: Vec<Option<UpdateStats>> = if self.workers.len() == 1 {
+            vec![grad_one(&mut self.workers[0])]
+        } else {
+            std::thread::scope(|s| {
+                let handles: Vec<_> = self
+                    .workers
+                    .iter_mut()
+                    .map(|w| s.spawn(move || grad_one(w)))
+                    .collect();
+                handles
+                    .into_iter()
+                    .map(|h| h.join().expect("a gradient thread panicked"))
+                    .collect()
+            })
+        };
+        if stats.iter().all(Option::is_none) && self.collective.size() == 1 {
+            return None;
+        }
+        // The easy-to-get-wrong part: the sum is over workers in index order, and a worker
+        // without data contributes zeros (its buffers may hold a stale gradient).
+        let (first, rest) = self.workers.split_at_mut(1);
+        let lead = &mut first[0].learner.sac;
+        if stats[0].is_none() {
+            let (ga, gc) = lead.grads_mut();
+            ga.fill(0.0);
+            gc.fill(0.0);
+            *lead.alpha_grad_mut() = 0.0;
+        }
+        for (w, st) in rest.iter_mut().zip(&stats[1..]) {
+            if st.is_none() {
+                continue;
+            }
+            let alpha_grad = *w.learner.sac.alpha_grad_mut();
+            let (wa, wc) = w.learner.sac.grads_mut();
+            let (ga, gc) = lead.grads_mut();
+            for (g, &v) in ga.iter_mut().zip(wa.iter()) {
+                *g += v;
+            }
+            for (g, &v) in gc.iter_mut().zip(wc.iter()) {
+                *g += v;
+            }
+            *lead.alpha_grad_mut() += alpha_grad;
+        }
+        {
+            let (ga, gc) = lead.grads_mut();
+            self.collective.all_reduce_sum_f32(ga);
+            self.collective.all_reduce_sum_f32(gc);
+            let mut ag = [*lead.alpha_grad_mut()];
+            self.collective.all_reduce_sum_f32(&mut ag);
+            *lead.alpha_grad_mut() = ag[0];
+        }
+        lead.step();
+        sync_replicas(&mut self.workers);
+        let done: Vec<&UpdateStats> = stats.iter().flatten().collect();
+        let k = done.len().max(1) as f32;
+        Some(UpdateStats {
+            critic_loss: done.iter().map(|s| s.critic_loss).sum::<f32>() / k,
+            policy_loss: done.iter().map(|s| s.policy_loss).sum::<f32>() / k,
+        })
+    }
+
+    /// Makes every worker's replica match worker 0's parameters and the run's normalisers
+    /// (after loading a checkpoint).
+    pub fn sync_workers(&mut self) {
+        sync_replicas(&mut self.workers);
+        self.share_normalizers();
+    }
+
+    /// Copies the run's normaliser statistics into every worker.
+    fn share_normalizers(&mut self) {
+        for w in &mut self.workers {
+            w.learner.obs_norm = self.obs_norm.clone();
+            w.learner.goal_norm = self.goal_norm.clone();
+        }
+    }
+
+    /// One cycle: rollouts, storage, updates. Returns (env steps, episodes trained on or
+    /// self-evaluated, critic and policy loss sums, updates).
+    fn cycle<W: Write + Seek>(
+        &mut self,
+        epoch: u32,
+        writer: &mut TraceWriter<W>,
+        acc: &mut EpochAccumulator,
+    ) -> Result<(), TrainError> {
+        let t0 = Instant::now();
+        let self_eval = self.kind == GoalKind::Continuous
+            && self.config.curriculum
+            && self.cycle_rng.bernoulli(self.config.self_eval_p);
+        let phase = if self_eval {
+            pb::Phase::SelfEval
+        } else {
+            pb::Phase::Train
+        };
+        let every = u64::from(self.config.trace_train_every);
+        let mut jobs = Vec::new();
+        for w in 0..self.workers.len() {
+            for _ in 0..self.config.episodes_per_cycle {
+                let (class, name, goal, reset) = self.training_goal(w, self_eval);
+                let spec = self.next_spec(phase, name, goal, epoch, reset);
+                let traced = every > 0 && spec.episode_id % every == 0;
+                jobs.push(Job {
+                    worker: w,
+                    spec,
+                    deterministic: self_eval,
+                    random_action_p: if self_eval {
+                        0.0
+                    } else {
+                        self.config.random_action_p
+                    },
+                    fingers_closed: self.config.fingers_closed,
+                    traced,
+                    class,
+                });
+            }
+        }
+        let records = self.run_jobs(&jobs)?;
+        let (gl, ol) = (self.layout.goal_len(self.kind), self.world.obs_len());
+        let mut obs_delta = Normalizer::new(ol);
+        let mut goal_delta = Normalizer::new(gl);
+        let mut new_goals: Vec<f32> = Vec::new();
+        let mut outcomes: Vec<f32> = Vec::new();
+        for (job, rec) in jobs.iter().zip(&records) {
+            if job.traced {
+                write_recorded(writer, rec)?;
+            }
+            acc.env_steps += rec.steps.len() as u64;
+            if self_eval {
+                let success = rec.end.as_ref().is_some_and(|e| e.success_last_step);
+                outcomes.extend([job.class as f32, if success { 1.0 } else { 0.0 }]);
+                acc.self_eval_episodes += 1;
+                continue;
+            }
+            acc.train_episodes += 1;
+            let stored = to_stored(rec, &job.spec.desired_goal, job.class);
+            // Held-out goals never reach the learner: not the buffer, not the normalisers,
+            // not goal discovery (the last step included).
+            if touches_held_out(
+                self.config.scenario,
+                self.layout,
+                stored.achieved.chunks_exact(gl),
+            ) {
+                self.held_out_dropped += 1;
+                continue;
+            }
+            obs_delta.update(&stored.obs);
+            goal_delta.update(&stored.achieved);
+            if self.kind == GoalKind::Semantic {
+                new_goals.extend_from_slice(stored.achieved_at(stored.steps, gl));
+            }
+            let worker = &mut self.workers[job.worker];
+            worker
+                .buffer
+                .store(stored, &mut worker.buffer_rng)
+                .expect("shapes follow the config");
+        }
+        // Across processes: normaliser sums, discovered goals and self-evaluation outcomes.
+        let mut sums = obs_delta.sums();
+        self.collective.all_reduce_sum_f64(&mut sums);
+        self.obs_norm.add_sums(&sums);
+        self.obs_norm.recompute();
+        if let Some(g) = self.goal_norm.as_mut() {
+            let mut sums = goal_delta.sums();
+            self.collective.all_reduce_sum_f64(&mut sums);
+            g.add_sums(&sums);
+            g.recompute();
+        }
+        self.share_normalizers();
+        for goal in self.collective.all_gather_f32(&new_goals).chunks_exact(gl) {
+            self.discovered.add(goal);
+        }
+        for pair in self.collective.all_gather_f32(&outcomes).chunks_exact(2) {
+            self.curriculum.record(pair[0] as usize, pair[1] > 0.5);
+        }
+        acc.env_secs += t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        for _ in 0..self.config.updates_per_cycle {
+            if let Some(st) = self.update() {
+                acc.critic_loss += f64::from(st.critic_loss);
+                acc.policy_loss += f64::from(st.policy_loss);
+                acc.updates += 1;
+            }
+        }
+        acc.update_secs += t1.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// The evaluation: every class's goals, deterministic, unbiased resets, all traced.
+    fn evaluate<W: Write + Seek>(
+        &mut self,
+        epoch: u32,
+        writer: &mut TraceWriter<W>,
+    ) -> Result<Vec<(String, f32)>, TrainError> {
+        let per_class = self.config.eval_goals_per_class;
+        let mut classes: Vec<(usize, String, Vec<Vec<f32>>)> = Vec::new();
+        match self.kind {
+            GoalKind::Semantic => {
+                for class in goals::classes_for(self.config.n_blocks) {
+                    let mut rng = Rng::derive(
+                        self.seed,
+                        "eval-goals",
+                        u64::from(epoch) * 64 + class.index() as u64,
+                    );
+                    let g = goals::sample_class(self.layout, class, &mut rng, per_class);
+                    classes.push((class.index(), class.name().to_string(), g));
+                }
+            }
+            GoalKind::Continuous => {
+                let [gx, gy, _] = self.world.gripper_start_m;
+                for k in goals::continuous_classes_for(self.config.n_blocks) {
+                    let mut rng =
+                        Rng::derive(self.seed, "eval-goals", u64::from(epoch) * 64 + k as u64);
+                    let g = goals::sample_continuous_class(
+                        self.layout,
+                        k,
+                        [gx, gy],
+                        &mut rng,
+                        per_class,
+                    );
+                    let name = goals::continuous_class_name(k).unwrap_or("").to_string();
+                    classes.push((k, name, g));
+                }
+            }
+        }
+        let mut jobs = Vec::new();
+        for (k, name, goals_) in &classes {
+            for goal in goals_ {
+                let spec = self.next_spec(
+                    pb::Phase::Eval,
+                    name.clone(),
+                    goal.clone(),
+                    epoch,
+                    ResetKind::Semantic,
+                );
+                jobs.push(Job {
+                    worker: jobs.len() % self.workers.len(),
+                    spec,
+                    deterministic: true,
+                    random_action_p: 0.0,
+                    fingers_closed: self.config.fingers_closed,
+                    traced: true,
+                    class: *k,
+                });
+            }
+        }
+        let records = self.run_jobs(&jobs)?;
+        let mut rates = Vec::new();
+        let mut i = 0;
+        for (_, name, goals_) in &classes {
+            let mut successes = 0usize;
+            for _ in goals_ {
+                let rec = &records[i];
+                write_recorded(writer, rec)?;
+                successes += rec.end.as_ref().is_some_and(|e| e.success_last_step) as usize;
+                i += 1;
+            }
+            rates.push((name.clone(), successes as f32 / per_class.max(1) as f32));
+        }
+        Ok(rates)
+    }
+
+    /// One training epoch and its evaluation; `on_cycle` is told each finished cycle.
+    pub fn epoch<W: Write + Seek>(
+        &mut self,
+        epoch: u32,
+        writer: &mut TraceWriter<W>,
+        mut on_cycle: impl FnMut(u32),
+    ) -> Result<EpochReport, TrainError> {
+        let mut acc = EpochAccumulator::default();
+        for cycle in 0..self.config.cycles_per_epoch {
+            self.cycle(epoch, writer, &mut acc)?;
+            on_cycle(cycle + 1);
+        }
+        let evaluate =
+            self.config.eval_every_epochs > 0 && (epoch + 1) % self.config.eval_every_epochs == 0;
+        let class_rates = if evaluate {
+            self.evaluate(epoch, writer)?
+        } else {
+            Vec::new()
+        };
+        let global = (!class_rates.is_empty())
+            .then(|| class_rates.iter().map(|(_, r)| r).sum::<f32>() / class_rates.len() as f32);
+        let curriculum = if self.kind == GoalKind::Continuous {
+            let p = self.curriculum.probabilities();
+            (0..self.curriculum.n_classes())
+                .map(|k| {
+                    (
+                        goals::continuous_class_name(k).unwrap_or("").to_string(),
+                        self.curriculum.learning_progress(k),
+                        self.curriculum.competence(k),
+                        p[k],
+                    )
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let report = EpochReport {
+            epoch,
+            global_success_rate: global,
+            critic_loss: (acc.critic_loss / acc.updates.max(1) as f64) as f32,
+            policy_loss: (acc.policy_loss / acc.updates.max(1) as f64) as f32,
+            alpha: self.sac().alpha(),
+            train_episodes: acc.train_episodes,
+            self_eval_episodes: acc.self_eval_episodes,
+            held_out_dropped: self.held_out_dropped,
+            discovered_goals: self.discovered.len(),
+            curriculum,
+            env_steps_per_sec: acc.env_steps as f64 / acc.env_secs.max(1e-9),
+            updates_per_sec: acc.updates as f64 / acc.update_secs.max(1e-9),
+            class_rates,
+        };
+        writer.write_metrics(&metrics_record(&report, self.config.eval_goals_per_class))?;
+        writer.flush()?;
+        self.epochs_done = epoch + 1;
+        Ok(report)
+    }
+}
+
+/// Sums over the cycles of an epoch.
+#[derive(Default)]
+struct EpochAccumulator {
+    env_steps: u64,
+    env_secs: f64,
+    update_secs: f64,
+    updates: u64,
+    critic_loss: f64,
+    policy_loss: f64,
+    train_episodes: u64,
+    self_eval_episodes: u64,
+}
+
+/// Copies worker 0's parameters and entropy weight into every other worker.
+fn sync_replicas(workers: &mut [Worker]) {
+    let (first, rest) = workers.split_at_mut(1);
+    let lead = &first[0].learner.sac;
+    let (a, c, t) = lead.params();
+    let (log_alpha, updates) = lead.scalars();
+    for w in rest {
+        let (wa, wc, wt) = w.learner.sac.params_mut();
+        wa.copy_from_slice(a);
+        wc.copy_from_slice(c);
+        wt.copy_from_slice(t);
+        w.learner.sac.set_scalars(log_alpha, updates);
+    }
+}
+
+/// Writes one kept episode to the trace.
+fn write_recorded<W: Write + Seek>(
+    writer: &mut TraceWriter<W>,
+    rec: &Recorded,
+) -> Result<(), TrainError> {
+    writer.start_episode(rec.start.as_ref().expect("a rollout starts"))?;
+    for s in &rec.steps {
+        writer.step(s)?;
+    }
+    writer.end_episode(rec.end.as_ref().expect("a rollout ends"))?;
+    Ok(())
+}
+
+/// The epoch's metrics record. Wall-clock throughput stays out of it (it is shown on the
+/// progress bar): everything in a trace is a function of the seed.
+pub(crate) fn metrics_record(r: &EpochReport, per_class: usize) -> pb::EpochMetrics {
+    let metric = |name: &str, value: f64| pb::Metric {
+        name: name.into(),
+        value: Some(value),
+    };
+    pb::EpochMetrics {
+        epoch: r.epoch,
+        class_rates: r
+            .class_rates
+            .iter()
+            .map(|(c, v)| pb::ClassRate {
+                class_name: c.clone(),
+                success_rate: Some(*v),
+                n: per_class as u32,
+            })
+            .collect(),
+        global_success_rate: r.global_success_rate,
+        metrics: {
+            let mut m = vec![
+                metric("critic_loss", f64::from(r.critic_loss)),
+                metric("policy_loss", f64::from(r.policy_loss)),
+                metric("alpha", f64::from(r.alpha)),
+                metric("train_episodes", r.train_episodes as f64),
+                metric("self_eval_episodes", r.self_eval_episodes as f64),
+                metric("held_out_dropped", r.held_out_dropped as f64),
+                metric("discovered_goals", r.discovered_goals as f64),
+            ];
+            // The curriculum state: per class, learning progress, competence, probability.
+            for (class, lp, competence, p) in &r.curriculum {
+                m.push(metric(&format!("curriculum/lp/{class}"), *lp));
+                m.push(metric(
+                    &format!("curriculum/competence/{class}"),
+                    *competence,
+                ));
+                m.push(metric(&format!("curriculum/p/{class}"), *p));
+            }
+            m
+        },
+    }
+}
+
+/// The buffer's view of a recorded episode.
+fn to_stored(rec: &Recorded, goal: &[f32], class: usize) -> StoredEpisode {
+    let start = rec.start.as_ref().expect("a rollout starts");
+    let mut e = StoredEpisode {
+        obs: start.initial_observation.clone(),
+        achieved: start.initial_achieved_goal.clone(),
+        actions: Vec::new(),
+        goal: goal.to_vec(),
+        steps: rec.steps.len(),
+        class,
+    };
+    for s in &rec.steps {
+        e.obs.extend_from_slice(&s.observation);
+        e.achieved.extend_from_slice(&s.achieved_goal);
+        e.actions.extend_from_slice(&s.action);
+    }
+    e
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::goals::GoalKind;
+    use crate::analysis::replay::{replay_episode, world_config};
+    use crate::trace::read_trace;
+
+    fn tiny(arch: &str) -> TrainConfig {
+        TrainConfig {
+            arch: arch.into(),
+            n_blocks: 3,
+            epochs: 1,
+            cycles_per_epoch: 2,
+            updates_per_cycle: 2,
+            batch_size: 16,
+            episode_steps: 20,
+            eval_goals_per_class: 1,
+            trace_train_every: 2,
+            ..TrainConfig::default()
+        }
+    }
+
+    fn run(config: TrainConfig, seed: u64) -> Vec<u8> {
+        let mut trainer = Trainer::new(config, seed).unwrap();
+        let mut writer = TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
+        writer.write_header(&trainer.header("test")).unwrap();
+        let report = trainer.epoch(0, &mut writer, |_| {}).unwrap();
+        assert_eq!(
+            report.class_rates.len(),
+            6,
+            "3 blocks: six evaluation classes"
+        );
+        writer.finish().unwrap().into_inner()
+    }
+
+    #[test]
+    fn one_seed_gives_one_run_and_its_episodes_replay() {
+        for arch in ["flat", "rn", "gn"] {
+            let a = run(tiny(arch), 5);
+            assert_eq!(a, run(tiny(arch), 5), "{arch}: same seed, same bytes");
+            let trace = read_trace(&a).unwrap();
+            let config = world_config(&trace.header).unwrap();
+            assert_eq!(trace.metrics.len(), 1);
+            let evals = trace
+                .episodes
+                .iter()
+                .filter(|e| e.start.phase == pb::Phase::Eval as i32)
+                .count();
+            assert_eq!(evals, 6);
+            for ep in &trace.episodes {
+                let v = replay_episode(&config, ep);
+                assert!(v.verified(), "{arch}: {:?}", v.divergence);
+            }
+        }
+    }
+
+    #[test]
+    fn exploration_and_closed_fingers_show_in_the_recorded_actions_and_replay() {
+        let plain = read_trace(&run(tiny("flat"), 3)).unwrap();
+        let mut config = tiny("flat");
+        config.trace_train_every = 1;
+        config.random_action_p = 1.0;
+        config.fingers_closed = true;
+        let bytes = run(config, 3);
+        let t = read_trace(&bytes).unwrap();
+        let world = world_config(&t.header).unwrap();
+        let train: Vec<&crate::trace::Episode> = t
+            .episodes
+            .iter()
+            .filter(|e| e.start.phase == pb::Phase::Train as i32)
+            .collect();
+        assert!(!train.is_empty());
+        for ep in &t.episodes {
+            assert!(replay_episode(&world, ep).verified());
+            // The finger command is "close" in every episode, evaluation included.
+            assert!(ep.steps.iter().all(|s| s.action[3] == -1.0));
+        }
+        // With p = 1 every training action is uniform in [-1, 1], independent of the policy:
+        // the first training episode's actions differ from the plain run's.
+        for ep in &train {
+            assert!(ep
+                .steps
+                .iter()
+                .all(|s| s.action[..3].iter().all(|a| a.abs() <= 1.0)));
+        }
+        let plain_first = plain
+            .episodes
+            .iter()
+            .find(|e| e.start.phase == pb::Phase::Train as i32)
+            .unwrap();
+        assert_ne!(plain_first.steps[0].action, train[0].steps[0].action);
+    }
+
+    #[test]
+    fn every_training_episode_is_stored_or_dropped() {
+        // The held-out filter itself is tested in `discovery`; here, its accounting.
+        let mut config = tiny("flat");
+        config.scenario = crate::sim::goals::TransferScenario::PyramidsAndStacks;
+        let mut trainer = Trainer::new(config, 1).unwrap();
+        let mut writer = TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
+        writer.write_header(&trainer.header("test")).unwrap();
+        let r = trainer.epoch(0, &mut writer, |_| {}).unwrap();
+        assert_eq!(r.train_episodes, 4);
+        assert_eq!(
+            trainer.workers[0].buffer.len() as u64 + r.held_out_dropped,
+            4
+        );
+    }
+
+    #[test]
+    fn two_workers_give_one_run_and_stay_in_sync() {
+        let config = TrainConfig {
+            workers: 2,
+            ..tiny("rn")
+        };
+        let a = run(config.clone(), 3);
+        assert_eq!(
+            a,
+            run(config.clone(), 3),
+            "same seed, two workers, same bytes"
+        );
+        assert_ne!(a, run(tiny("rn"), 3), "one worker is another run");
+        let trace = read_trace(&a).unwrap();
+        let world = world_config(&trace.header).unwrap();
+        for ep in &trace.episodes {
+            assert!(replay_episode(&world, ep).verified());
+        }
+        let mut trainer = Trainer::new(config, 3).unwrap();
+        let mut writer = TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
+        writer.write_header(&trainer.header("test")).unwrap();
+        let r = trainer.epoch(0, &mut writer, |_| {}).unwrap();
+        assert_eq!(r.train_episodes, 8, "2 workers x 2 cycles x 2 episodes");
+        assert_eq!(
+            trainer.sac().updates(),
+            4,
+            "one synchronous update at a time"
+        );
+        let (a0, c0, t0) = trainer.workers[0].learner.sac.params();
+        let (a1, c1, t1) = trainer.workers[1].learner.sac.params();
+        assert!(
+            a0 == a1 && c0 == c1 && t0 == t1,
+            "replicas share parameters"
+        );
+        assert!(trainer.workers.iter().all(|w| !w.buffer.is_empty()));
+    }
+
+    #[test]
+    fn continuous_goals_train_with_the_curriculum_and_replay() {
+        let config = TrainConfig {
+            goal_kind: GoalKind::Continuous,
+            self_eval_p: 0.5,
+            biased_reset_p: 0.5,
+            cycles_per_epoch: 4,
+            ..tiny("gn")
+        };
+        let mut trainer = Trainer::new(config.clone(), 2).unwrap();
+        let mut writer = TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
+        writer.write_header(&trainer.header("test")).unwrap();
+        let r = trainer.epoch(0, &mut writer, |_| {}).unwrap();
+        let bytes = writer.finish().unwrap().into_inner();
+        // 3 blocks: no stack, S~2, S~3.
+        assert_eq!(r.class_rates.len(), 3, "{:?}", r.class_rates);
+        assert_eq!(r.curriculum.len(), 3);
+        assert_eq!(r.train_episodes + r.self_eval_episodes, 8);
+        assert!(
+            r.self_eval_episodes > 0,
+            "seed 2 draws a self-evaluation cycle"
+        );
+        let outcomes: usize = (0..3).map(|k| trainer.curriculum.outcomes(k)).sum();
+        assert_eq!(outcomes as u64, r.self_eval_episodes);
+        let trace = read_trace(&bytes).unwrap();
+        let world = world_config(&trace.header).unwrap();
+        let names: Vec<&str> = trace.metrics[0]
+            .metrics
+            .iter()
+            .map(|m| m.name.as_str())
+            .collect();
+        assert!(
+            names.iter().any(|n| n.starts_with("curriculum/p/")),
+            "{names:?}"
+        );
+        let mut stacked = 0;
+        for ep in &trace.episodes {
+            assert_eq!(ep.start.goal_kind, pb::GoalKind::Continuous as i32);
+            stacked += ep.start.reset_kind.starts_with("stacked") as usize;
+            let v = replay_episode(&world, ep);
+            assert!(v.verified(), "{:?}", v.divergence);
+        }
+        let _ = stacked;
+    }
+
+    #[test]
+    fn one_block_push_trains_with_a_biased_reset_it_cannot_draw_and_replays() {
+        let config = TrainConfig {
+            goal_kind: GoalKind::Continuous,
+            n_blocks: 1,
+            biased_reset_p: 1.0,
+            self_eval_p: 0.0,
+            ..tiny("flat")
+        };
+        let mut trainer = Trainer::new(config, 4).unwrap();
+        let mut writer = TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
+        writer.write_header(&trainer.header("test")).unwrap();
+        let r = trainer.epoch(0, &mut writer, |_| {}).unwrap();
+        assert_eq!(r.class_rates.len(), 1, "one block: the no-stack class only");
+        assert_eq!(r.train_episodes, 4);
+        let trace = read_trace(&writer.finish().unwrap().into_inner()).unwrap();
+        let world = world_config(&trace.header).unwrap();
+        assert_eq!(world.n_blocks, 1);
+        for ep in &trace.episodes {
+            assert_eq!(ep.start.reset_kind, "semantic", "no stack of one block");
+            let v = replay_episode(&world, ep);
+            assert!(v.verified(), "{:?}", v.divergence);
+        }
+    }
+
+    #[test]
+    fn one_block_needs_continuous_goals_and_the_flat_network() {
+        let one = |arch: &str, kind| TrainConfig {
+            goal_kind: kind,
+            n_blocks: 1,
+            ..tiny(arch)
+        };
+        assert!(one("flat", GoalKind::Continuous).validate("t.toml").is_ok());
+        for (arch, kind) in [
+            ("flat", GoalKind::Semantic),
+            ("rn", GoalKind::Continuous),
+            ("gn", GoalKind::Continuous),
+        ] {
+            let e = one(arch, kind).validate("t.toml").unwrap_err().to_string();
+            assert!(
+                e.contains("n_blocks") && e.contains("one block"),
+                "{arch}: {e}"
+            );
+        }
+    }
+}

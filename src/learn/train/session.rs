@@ -1,0 +1,226 @@
+//! A training run in a directory, started fresh or resumed:
+//!
+//! - `trace.mcap`: the run header, sampled training episodes, every evaluation episode, the
+//!   per-epoch metrics (with the curriculum state); flushed at the end of every epoch;
+//! - `checkpoint.safetensors`: the whole trainer after the last completed epoch
+//!   ([`crate::learn::train::checkpoint`]);
+//! - `config.toml`: the configuration; `metrics.csv`: per-epoch success rates and losses.
+//!
+//! Resuming reads the checkpoint, copies the trace's records of the epochs the checkpoint
+//! covers into a fresh trace (dropping whatever a killed run wrote after it), replaces the old
+//! trace with it and goes on. The resumed trace has the same bytes as a run never stopped.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use crate::trace::{pb, TraceError, TraceReader, TraceRecord, TraceWriter};
+use crate::learn::train::checkpoint::{self, CheckpointError};
+use crate::learn::train::config::TrainConfig;
+use crate::learn::train::run::{EpochReport, TrainError, Trainer};
+
+pub const TRACE_FILE: &str = "trace.mcap";
+pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
+pub const CONFIG_FILE: &str = "config.toml";
+pub const METRICS_FILE: &str = "metrics.csv";
+
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    #[error("{0}")]
+    Train(#[from] TrainError),
+    #[error("{0}")]
+    Checkpoint(#[from] CheckpointError),
+    #[error("{0}")]
+    Trace(#[from] TraceError),
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: {reason}")]
+    Resume { path: PathBuf, reason: String },
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> SessionError + '_ {
+    move |source| SessionError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// How a run reports progress.
+pub trait Progress {
+    /// Before the first epoch: epochs already done and in all, cycles per epoch.
+    fn begin(&mut self, _epochs_done: u32, _epochs: u32, _cycles: u32) {}
+    /// After every cycle.
+    fn cycle(&mut self) {}
+    /// After every epoch.
+    fn epoch(&mut self, _report: &EpochReport) {}
+}
+
+/// Reports nothing.
+pub struct Silent;
+impl Progress for Silent {}
+
+/// A fresh run of `config` with `seed` in `out`.
+pub fn start(
+    config: TrainConfig,
+    seed: u64,
+    out: &Path,
+    command: &str,
+    progress: &mut dyn Progress,
+) -> Result<(), SessionError> {
+    std::fs::create_dir_all(out).map_err(io(out))?;
+    let config_path = out.join(CONFIG_FILE);
+    std::fs::write(&config_path, config.to_toml()).map_err(io(&config_path))?;
+    let trainer = Trainer::new(config, seed)?;
+    let mut writer = TraceWriter::create(out.join(TRACE_FILE))?;
+    writer.write_header(&trainer.header(command))?;
+    run_epochs(trainer, writer, Vec::new(), out, progress)
+}
+
+/// Continues the run in `out` from its checkpoint, up to `epochs` in all when given (else the
+/// config's).
+pub fn resume(
+    out: &Path,
+    epochs: Option<u32>,
+    progress: &mut dyn Progress,
+) -> Result<(), SessionError> {
+    let ckpt = out.join(CHECKPOINT_FILE);
+    let (mut config, seed, done) = checkpoint::peek(&ckpt)?;
+    let mut trainer = Trainer::new(config.clone(), seed)?;
+    checkpoint::load(&mut trainer, &ckpt)?;
+    if let Some(e) = epochs {
+        config.epochs = e;
+        trainer.config.epochs = e;
+    }
+    // Copy the records of the checkpointed epochs into a fresh trace, then replace the old one.
+    let trace_path = out.join(TRACE_FILE);
+    let fresh_path = out.join("trace.mcap.resume");
+    let mut reader = TraceReader::open(&trace_path)?;
+    let mut writer = TraceWriter::create(&fresh_path)?;
+    writer.write_header(reader.header())?;
+    let mut metrics = Vec::new();
+    let mut copying = false;
+    while let Some(record) = reader.next_record()? {
+        match record {
+            TraceRecord::Header(_) => {}
+            TraceRecord::EpisodeStart(s) => {
+                copying = s.epoch < done;
+                if copying {
+                    writer.start_episode(&s)?;
+                }
+            }
+            TraceRecord::Step(s) if copying => writer.step(&s)?,
+            TraceRecord::EpisodeEnd(e) if copying => writer.end_episode(&e)?,
+            TraceRecord::EpochMetrics(m) if m.epoch < done => {
+                writer.write_metrics(&m)?;
+                metrics.push(m);
+            }
+            _ => {}
+        }
+    }
+    let open = writer.open_episodes();
+    // Every epoch ends with its metrics record.
+    if !open.is_empty() || metrics.len() as u32 != done {
+        return Err(SessionError::Resume {
+            path: trace_path,
+            reason: format!(
+                "the trace does not hold the {done} epochs the checkpoint covers \
+                 ({} metrics records, episodes {open:?} incomplete)",
+                metrics.len()
+            ),
+        });
+    }
+    writer.flush()?;
+    std::fs::rename(&fresh_path, &trace_path).map_err(io(&trace_path))?;
+    let config_path = out.join(CONFIG_FILE);
+    std::fs::write(&config_path, config.to_toml()).map_err(io(&config_path))?;
+    run_epochs(trainer, writer, metrics, out, progress)
+}
+
+fn run_epochs(
+    mut trainer: Trainer,
+    mut writer: TraceWriter<std::io::BufWriter<std::fs::File>>,
+    mut metrics: Vec<pb::EpochMetrics>,
+    out: &Path,
+    progress: &mut dyn Progress,
+) -> Result<(), SessionError> {
+    let config = trainer.config.clone();
+    let ckpt = out.join(CHECKPOINT_FILE);
+    let csv_path = out.join(METRICS_FILE);
+    progress.begin(trainer.epochs_done, config.epochs, config.cycles_per_epoch);
+    for epoch in trainer.epochs_done..config.epochs {
+        let report = trainer.epoch(epoch, &mut writer, |_| progress.cycle())?;
+        metrics.push(crate::learn::train::run::metrics_record(
+            &report,
+            config.eval_goals_per_class,
+        ));
+        std::fs::write(&csv_path, metrics_csv(&metrics)).map_err(io(&csv_path))?;
+        let every = config.checkpoint_every_epochs;
+        if (every > 0 && (epoch + 1) % every == 0) || epoch + 1 == config.epochs {
+            checkpoint::save(&trainer, &ckpt)?;
+        }
+        progress.epoch(&report);
+    }
+    writer.finish()?;
+    Ok(())
+}
+
+/// The metrics records as CSV: one row per epoch, one column per class rate and metric, in
+/// the order they first appear.
+pub fn metrics_csv(metrics: &[pb::EpochMetrics]) -> String {
+    let mut classes: Vec<String> = Vec::new();
+    let mut names: Vec<String> = Vec::new();
+    for m in metrics {
+        for c in &m.class_rates {
+            if !classes.contains(&c.class_name) {
+                classes.push(c.class_name.clone());
+            }
+        }
+        for x in &m.metrics {
+            if !names.contains(&x.name) {
+                names.push(x.name.clone());
+            }
+        }
+    }
+    let mut s = String::from("epoch,global_success_rate");
+    for c in &classes {
+        let _ = write!(s, ",{c}");
+    }
+    for n in &names {
+        let _ = write!(s, ",{n}");
+    }
+    s.push('\n');
+    for m in metrics {
+        let _ = write!(s, "{}", m.epoch);
+        match m.global_success_rate {
+            Some(g) => {
+                let _ = write!(s, ",{g}");
+            }
+            None => s.push(','),
+        }
+        for c in &classes {
+            match m.class_rates.iter().find(|r| &r.class_name == c) {
+                Some(r) => {
+                    let _ = write!(s, ",{}", r.success_rate.unwrap_or(f32::NAN));
+                }
+                None => s.push(','),
+            }
+        }
+        for n in &names {
+            match m
+                .metrics
+                .iter()
+                .find(|x| &x.name == n)
+                .and_then(|x| x.value)
+            {
+                Some(v) => {
+                    let _ = write!(s, ",{v}");
+                }
+                None => s.push(','),
+            }
+        }
+        s.push('\n');
+    }
+    s
+}

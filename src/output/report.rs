@@ -1,0 +1,507 @@
+//! The verification report of one trace: what was read, what replayed bit for bit, where
+//! anything parted, success per class from the re-simulated states, and the kind of every
+//! failed episode ([`crate::analysis::eval::failure`], whose rules the report also carries). A pure
+//! function of the trace and the episode outcomes; the writers below are its thin IO shell.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::analysis::eval::{EpisodeOutcome, FailureKind};
+use crate::sim::goals::SemanticClass;
+use crate::analysis::replay::{Divergence, EpisodeVerdict};
+use crate::trace::{DataLoss, Integrity, RunHeader};
+
+/// Success of one class, replayed and recorded.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ClassSummary {
+    pub class: String,
+    pub phase: String,
+    pub episodes: usize,
+    /// From the replayed states.
+    pub success_last_step: f64,
+    pub success_ever: f64,
+    /// From the end records (complete episodes only).
+    pub recorded_success_last_step: f64,
+    /// Episodes whose recorded and replayed success disagree.
+    pub disagreements: usize,
+    /// Failed episodes of the class by kind: every kind, in priority order.
+    pub failures: Vec<FailureCount>,
+}
+
+/// How many episodes failed in one way.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FailureCount {
+    pub kind: String,
+    pub episodes: usize,
+}
+
+/// A failed episode and its kind.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FailedEpisode {
+    pub episode_id: u64,
+    pub phase: String,
+    pub class: String,
+    pub kind: String,
+}
+
+/// One classification rule, as written in [`crate::analysis::eval::failure`].
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FailureRule {
+    pub kind: String,
+    pub rule: String,
+}
+
+/// The whole verification result of a trace.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    pub trace: String,
+    pub format_version: u32,
+    pub program: String,
+    pub crate_version: String,
+    pub crate_versions: Vec<(String, String)>,
+    pub run_seed: u64,
+    pub seeds: Vec<(String, u64)>,
+    pub n_blocks: u32,
+    pub created_by_command: String,
+    pub file_bytes: u64,
+    pub chunks: u64,
+    pub chunk_crcs_checked: u64,
+    pub data_section_crc_checked: bool,
+    pub summary_crc_checked: bool,
+    pub episodes: usize,
+    pub complete_episodes: usize,
+    pub steps: u64,
+    pub verified_episodes: usize,
+    pub verified_steps: u64,
+    pub divergences: Vec<Divergence>,
+    pub data_loss: Option<String>,
+    pub incomplete_episodes: Vec<u64>,
+    pub classes: Vec<ClassSummary>,
+    /// Every verified episode that failed at its last step, in trace order, with its kind.
+    pub failed_episodes: Vec<FailedEpisode>,
+    /// The rules that gave the kinds, in the order they are checked (the first that holds).
+    pub failure_rules: Vec<FailureRule>,
+    /// Everything replayed bit-exactly and nothing was lost.
+    pub all_verified: bool,
+    /// The failure cases streamed to rerun, when they were.
+    pub rerun: Option<RerunCases>,
+}
+
+/// Failure cases sent to rerun by the report.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RerunCases {
+    /// The `.rrd` file (relative to the report) or the viewer they went to.
+    pub destination: String,
+    /// At most this many per failure kind (evaluation episodes, latest epochs first).
+    pub per_kind: usize,
+    /// The episodes shown, by id, in the order of their tabs.
+    pub episodes: Vec<u64>,
+}
+
+/// Builds the summary. `outcomes` in trace order.
+pub fn summarise(
+    trace_name: &str,
+    file_bytes: u64,
+    header: &RunHeader,
+    integrity: &Integrity,
+    loss: Option<&DataLoss>,
+    outcomes: &[EpisodeOutcome],
+) -> Summary {
+    let verdicts: Vec<&EpisodeVerdict> = outcomes.iter().map(|o| &o.verdict).collect();
+    let mut classes: BTreeMap<(String, String), Vec<&EpisodeOutcome>> = BTreeMap::new();
+    for o in outcomes.iter().filter(|o| o.verdict.complete) {
+        classes
+            .entry((o.verdict.phase.clone(), o.verdict.goal_class.clone()))
+            .or_default()
+            .push(o);
+    }
+    let classes = classes
+        .into_iter()
+        .map(|((phase, class), os)| {
+            let failures = FailureKind::ALL
+                .iter()
+                .map(|&k| FailureCount {
+                    kind: k.name().to_string(),
+                    episodes: os.iter().filter(|o| o.failure == Some(k)).count(),
+                })
+                .collect();
+            let vs: Vec<&EpisodeVerdict> = os.iter().map(|o| &o.verdict).collect();
+            let n = vs.len() as f64;
+            let rate =
+                |f: &dyn Fn(&EpisodeVerdict) -> bool| vs.iter().filter(|v| f(v)).count() as f64 / n;
+            ClassSummary {
+                class,
+                phase,
+                episodes: vs.len(),
+                success_last_step: rate(&|v| v.success_last_step),
+                success_ever: rate(&|v| v.success_ever),
+                recorded_success_last_step: rate(&|v| v.recorded_success_last_step == Some(true)),
+                disagreements: vs
+                    .iter()
+                    .filter(|v| {
+                        v.recorded_success_last_step != Some(v.success_last_step)
+                            || v.recorded_success_ever != Some(v.success_ever)
+                    })
+                    .count(),
+                failures,
+            }
+        })
+        .collect::<Vec<ClassSummary>>();
+    let mut classes = classes;
+    // The evaluation classes in their canonical order (C1 ... S5), anything else after them.
+    classes.sort_by_key(|c| (c.phase.clone(), class_rank(&c.class), c.class.clone()));
+    let divergences: Vec<Divergence> = verdicts
+        .iter()
+        .filter_map(|v| v.divergence.clone())
+        .collect();
+    let incomplete: Vec<u64> = verdicts
+        .iter()
+        .filter(|v| !v.complete)
+        .map(|v| v.episode_id)
+        .collect();
+    let verified_episodes = verdicts.iter().filter(|v| v.verified()).count();
+    let failed_episodes = outcomes
+        .iter()
+        .filter_map(|o| {
+            o.failure.map(|k| FailedEpisode {
+                episode_id: o.verdict.episode_id,
+                phase: o.verdict.phase.clone(),
+                class: o.verdict.goal_class.clone(),
+                kind: k.name().to_string(),
+            })
+        })
+        .collect();
+    let failure_rules = FailureKind::ALL
+        .iter()
+        .map(|k| FailureRule {
+            kind: k.name().to_string(),
+            rule: k.rule().to_string(),
+        })
+        .collect();
+    Summary {
+        trace: trace_name.to_string(),
+        format_version: header.format_version,
+        program: header.program.clone(),
+        crate_version: header.crate_version.clone(),
+        crate_versions: header
+            .crate_versions
+            .iter()
+            .map(|c| (c.name.clone(), c.version.clone()))
+            .collect(),
+        run_seed: header.run_seed,
+        seeds: header
+            .seeds
+            .iter()
+            .map(|s| (s.name.clone(), s.seed))
+            .collect(),
+        n_blocks: header.n_blocks,
+        created_by_command: header.created_by_command.clone(),
+        file_bytes,
+        chunks: integrity.chunks,
+        chunk_crcs_checked: integrity.chunk_crcs_checked,
+        data_section_crc_checked: integrity.data_section_crc_checked,
+        summary_crc_checked: integrity.summary_crc_checked,
+        episodes: verdicts.len(),
+        complete_episodes: verdicts.iter().filter(|v| v.complete).count(),
+        steps: verdicts.iter().map(|v| v.steps_recorded as u64).sum(),
+        verified_episodes,
+        verified_steps: verdicts.iter().map(|v| v.steps_verified as u64).sum(),
+        all_verified: divergences.is_empty() && loss.is_none() && incomplete.is_empty(),
+        divergences,
+        data_loss: loss.map(|l| {
+            format!(
+                "{} ({} of {} bytes readable)",
+                l.reason, l.valid_up_to, l.file_len
+            )
+        }),
+        incomplete_episodes: incomplete,
+        classes,
+        failed_episodes,
+        failure_rules,
+        rerun: None,
+    }
+}
+
+fn class_rank(name: &str) -> usize {
+    SemanticClass::from_name(name)
+        .map(|c| c.index())
+        .unwrap_or(usize::MAX)
+}
+
+/// The human summary printed by `autotelic-report`.
+pub fn render_text(s: &Summary) -> String {
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "trace      {} ({} bytes, format v{}, {} {})",
+        s.trace, s.file_bytes, s.format_version, s.program, s.crate_version
+    );
+    let _ = writeln!(
+        out,
+        "integrity  {} chunks, {} chunk CRCs checked, data-section CRC {}, summary CRC {}",
+        s.chunks,
+        s.chunk_crcs_checked,
+        yes(s.data_section_crc_checked),
+        yes(s.summary_crc_checked)
+    );
+    let _ = writeln!(
+        out,
+        "episodes   {} ({} complete), {} steps",
+        s.episodes, s.complete_episodes, s.steps
+    );
+    let _ = writeln!(
+        out,
+        "verified   {} of {} episodes bit-exact, {} of {} steps",
+        s.verified_episodes, s.episodes, s.verified_steps, s.steps
+    );
+    let _ = writeln!(out, "mismatches {}", s.divergences.len());
+    for d in &s.divergences {
+        let _ = writeln!(out, "  diverged: {d}");
+    }
+    if let Some(loss) = &s.data_loss {
+        let _ = writeln!(out, "data loss  {loss}");
+    }
+    if !s.incomplete_episodes.is_empty() {
+        let _ = writeln!(out, "incomplete episodes {:?}", s.incomplete_episodes);
+    }
+    if !s.classes.is_empty() {
+        let _ = writeln!(
+            out,
+            "{:10} {:8} {:>8} {:>10} {:>8} {:>10} {:>9}",
+            "phase", "class", "episodes", "last-step", "ever", "recorded", "disagree"
+        );
+        for c in &s.classes {
+            let _ = writeln!(
+                out,
+                "{:10} {:8} {:>8} {:>10.3} {:>8.3} {:>10.3} {:>9}",
+                c.phase,
+                c.class,
+                c.episodes,
+                c.success_last_step,
+                c.success_ever,
+                c.recorded_success_last_step,
+                c.disagreements
+            );
+        }
+    }
+    render_failures(&mut out, s);
+    let _ = writeln!(
+        out,
+        "result     {}",
+        if s.all_verified {
+            "all verified"
+        } else {
+            "NOT verified (exit 3)"
+        }
+    );
+    out
+}
+
+/// Failed episodes shown by id in the text, per kind; the JSON lists them all.
+const IDS_SHOWN: usize = 12;
+
+/// The failure table (kind, episodes, per class, ids) and the rules, one line per kind.
+fn render_failures(out: &mut String, s: &Summary) {
+    if s.failed_episodes.is_empty() {
+        let _ = writeln!(out, "failures   none");
+        return;
+    }
+    let _ = writeln!(
+        out,
+        "failures   {} of {} verified episodes, by kind (the first rule that holds)",
+        s.failed_episodes.len(),
+        s.verified_episodes
+    );
+    let one_phase = s.classes.windows(2).all(|w| w[0].phase == w[1].phase);
+    let _ = writeln!(
+        out,
+        "  {:20} {:>8}  {:18} ids",
+        "kind", "episodes", "by class"
+    );
+    for rule in &s.failure_rules {
+        let by_class: Vec<String> = s
+            .classes
+            .iter()
+            .filter_map(|c| {
+                let n = c.failures.iter().find(|f| f.kind == rule.kind)?.episodes;
+                let name = if one_phase {
+                    c.class.clone()
+                } else {
+                    format!("{}/{}", c.phase, c.class)
+                };
+                (n > 0).then(|| format!("{name} {n}"))
+            })
+            .collect();
+        let ids: Vec<u64> = s
+            .failed_episodes
+            .iter()
+            .filter(|f| f.kind == rule.kind)
+            .map(|f| f.episode_id)
+            .collect();
+        let mut shown: Vec<String> = ids.iter().take(IDS_SHOWN).map(u64::to_string).collect();
+        if ids.len() > IDS_SHOWN {
+            shown.push(format!("... (+{} more)", ids.len() - IDS_SHOWN));
+        }
+        let line = format!(
+            "  {:20} {:>8}  {:18} {}",
+            rule.kind,
+            ids.len(),
+            by_class.join(", "),
+            shown.join(" ")
+        );
+        let _ = writeln!(out, "{}", line.trim_end());
+    }
+    let _ = writeln!(out, "rules");
+    for (i, rule) in s.failure_rules.iter().enumerate() {
+        let _ = writeln!(out, "  {} {:20} {}", i + 1, rule.kind, rule.rule);
+    }
+}
+
+fn yes(b: bool) -> &'static str {
+    if b {
+        "ok"
+    } else {
+        "absent"
+    }
+}
+
+/// Per-episode CSV: one row per episode, in trace order. `failure` is the kind of a verified
+/// failed episode, empty otherwise.
+pub fn episodes_csv(outcomes: &[EpisodeOutcome]) -> String {
+    let mut out = String::from("episode_id,phase,goal_kind,goal_class,policy,epoch,steps_recorded,steps_verified,complete,verified,success_last_step,success_ever,recorded_success_last_step,recorded_success_ever,final_reward,failure,divergence\n");
+    for o in outcomes {
+        let v = &o.verdict;
+        let opt = |b: Option<bool>| b.map(|b| b.to_string()).unwrap_or_default();
+        let div = v
+            .divergence
+            .as_ref()
+            .map(|d| d.to_string().replace('"', "'"))
+            .unwrap_or_default();
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},\"{}\"",
+            v.episode_id,
+            v.phase,
+            v.goal_kind,
+            csv_field(&v.goal_class),
+            csv_field(&v.policy),
+            v.epoch,
+            v.steps_recorded,
+            v.steps_verified,
+            v.complete,
+            v.verified(),
+            v.success_last_step,
+            v.success_ever,
+            opt(v.recorded_success_last_step),
+            opt(v.recorded_success_ever),
+            v.final_reward,
+            o.failure.map(|k| k.name()).unwrap_or_default(),
+            div
+        );
+    }
+    out
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// Success of one class (or "global": the mean of the class rates) at one evaluation epoch,
+/// replayed and recorded.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EpochClassRow {
+    pub epoch: u32,
+    pub class: String,
+    pub episodes: usize,
+    pub success_last_step: f64,
+    pub success_ever: f64,
+    /// From the end records.
+    pub recorded_success_last_step: f64,
+    /// Episodes whose recorded and replayed last-step success disagree.
+    pub disagreements: usize,
+    /// Mean reward at the last step (blocks whose goal entries match, or blocks placed):
+    /// progress that success, all or nothing, does not show.
+    pub final_reward: f64,
+}
+
+/// Per evaluation epoch (evaluation and demonstration episodes that verified), per class and
+/// global, in epoch then class order.
+pub fn epoch_table(outcomes: &[EpisodeOutcome]) -> Vec<EpochClassRow> {
+    // (epoch, class) -> (n, last, ever, recorded, disagreements), reward sum
+    let mut t: std::collections::BTreeMap<(u32, String), ([usize; 5], f64)> = Default::default();
+    for o in outcomes {
+        let v = &o.verdict;
+        if !(v.verified() && (v.phase == "eval" || v.phase == "demo")) || v.goal_class.is_empty() {
+            continue;
+        }
+        let (e, reward) = t.entry((v.epoch, v.goal_class.clone())).or_default();
+        let recorded = v.recorded_success_last_step.unwrap_or(false);
+        e[0] += 1;
+        e[1] += v.success_last_step as usize;
+        e[2] += v.success_ever as usize;
+        e[3] += recorded as usize;
+        e[4] += (recorded != v.success_last_step) as usize;
+        *reward += f64::from(v.final_reward);
+    }
+    let mut rows: Vec<EpochClassRow> = Vec::new();
+    let mut epoch_rows: Vec<EpochClassRow> = Vec::new();
+    let flush = |epoch_rows: &mut Vec<EpochClassRow>, rows: &mut Vec<EpochClassRow>| {
+        if epoch_rows.is_empty() {
+            return;
+        }
+        epoch_rows.sort_by_key(|r| (crate::sim::goals::class_order(&r.class), r.class.clone()));
+        let k = epoch_rows.len() as f64;
+        let mean = |f: fn(&EpochClassRow) -> f64| epoch_rows.iter().map(f).sum::<f64>() / k;
+        let global = EpochClassRow {
+            epoch: epoch_rows[0].epoch,
+            class: "global".into(),
+            episodes: epoch_rows.iter().map(|r| r.episodes).sum(),
+            success_last_step: mean(|r| r.success_last_step),
+            success_ever: mean(|r| r.success_ever),
+            recorded_success_last_step: mean(|r| r.recorded_success_last_step),
+            disagreements: epoch_rows.iter().map(|r| r.disagreements).sum(),
+            final_reward: mean(|r| r.final_reward),
+        };
+        rows.append(epoch_rows);
+        rows.push(global);
+    };
+    for ((epoch, class), ([n, last, ever, rec, dis], reward)) in t {
+        if epoch_rows.first().is_some_and(|r| r.epoch != epoch) {
+            flush(&mut epoch_rows, &mut rows);
+        }
+        let f = n as f64;
+        epoch_rows.push(EpochClassRow {
+            epoch,
+            class,
+            episodes: n,
+            success_last_step: last as f64 / f,
+            success_ever: ever as f64 / f,
+            recorded_success_last_step: rec as f64 / f,
+            disagreements: dis,
+            final_reward: reward / f,
+        });
+    }
+    flush(&mut epoch_rows, &mut rows);
+    rows
+}
+
+/// Writes `summary.json` and `episodes.csv` into `dir` (created if needed); the tables go
+/// through [`crate::output::tables`].
+pub fn write_report(
+    dir: &Path,
+    summary: &Summary,
+    outcomes: &[EpisodeOutcome],
+) -> std::io::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let json = serde_json::to_string_pretty(summary).map_err(std::io::Error::other)?;
+    std::fs::write(dir.join("summary.json"), json + "\n")?;
+    std::fs::write(dir.join("episodes.csv"), episodes_csv(outcomes))?;
+    Ok(())
+}
