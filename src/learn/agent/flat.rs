@@ -3,7 +3,8 @@
 //! capacity ([`Dims::matched`]) actor and critics have a third hidden Linear(256, 256)-ReLU
 //! (`l3`; `q1.4` and `q2.4`, the output layer moving to `.6`).
 
-use super::{Actor, ActorHead, ActorHeadTape, Critic, Dims, GoalObs, DIM_ACT, HIDDEN};
+use super::graph::take_cols;
+use super::{maybe, Actor, ActorHead, ActorHeadTape, Critic, Dims, GoalObs, DIM_ACT, HIDDEN};
 use crate::learn::nn::{ensure_len, Layout, Mlp, MlpTape};
 
 /// `[obs, g - ag, act?]`, batch x (obs + goal (+ 4)).
@@ -51,14 +52,6 @@ impl FlatActor {
 impl Actor for FlatActor {
     type Tape = FlatActorTape;
 
-    fn layout(&self) -> &Layout {
-        &self.layout
-    }
-
-    fn dims(&self) -> Dims {
-        self.dims
-    }
-
     fn forward(&self, p: &[f32], x: &GoalObs, tape: &mut FlatActorTape) {
         ensure_len(&mut tape.x, x.batch * self.head.trunk.inp());
         flat_inputs(self.dims, x, None, &mut tape.x);
@@ -66,8 +59,7 @@ impl Actor for FlatActor {
     }
 
     fn head<'t>(&self, tape: &'t FlatActorTape, batch: usize) -> (&'t [f32], &'t [f32]) {
-        let n = batch * DIM_ACT;
-        (&tape.head.mean[..n], &tape.head.log_std[..n])
+        tape.head.outputs(batch)
     }
 
     fn backward(
@@ -90,21 +82,28 @@ impl Actor for FlatActor {
             None,
         );
     }
+
+    fn layout(&self) -> &Layout {
+        &self.layout
+    }
+
+    fn dims(&self) -> Dims {
+        self.dims
+    }
 }
 
 #[derive(Clone, Debug)]
 pub struct FlatCritic {
     dims: Dims,
     layout: Layout,
-    q1: Mlp,
-    q2: Mlp,
+    /// The twin Q networks `q1`, `q2`.
+    q: [Mlp; 2],
 }
 
 #[derive(Clone, Debug, Default)]
 pub struct FlatCriticTape {
     x: Vec<f32>,
-    q1: MlpTape<f32>,
-    q2: MlpTape<f32>,
+    q: [MlpTape<f32>; 2],
     dx: Vec<f32>,
 }
 
@@ -115,7 +114,7 @@ impl FlatCritic {
         // nn.Sequential(Linear, ReLU, Linear, ReLU, Linear): the Linears are items 0, 2, 4
         // (0, 2, 4, 6 with the matched third hidden layer).
         let hidden = if dims.matched { 3 } else { 2 };
-        let mut q = |name: &str| {
+        let q = ["q1", "q2"].map(|name| {
             let mut layers = vec![layout.linear(&format!("{name}.0"), inp, HIDDEN, false)];
             for k in 1..hidden {
                 layers.push(layout.linear(&format!("{name}.{}", 2 * k), HIDDEN, HIDDEN, false));
@@ -125,38 +124,28 @@ impl FlatCritic {
                 layers,
                 relu_last: false,
             }
-        };
-        let (q1, q2) = (q("q1"), q("q2"));
-        FlatCritic {
-            dims,
-            layout,
-            q1,
-            q2,
-        }
+        });
+        FlatCritic { dims, layout, q }
     }
 }
 
 impl Critic for FlatCritic {
     type Tape = FlatCriticTape;
 
-    fn layout(&self) -> &Layout {
-        &self.layout
-    }
-
-    fn dims(&self) -> Dims {
-        self.dims
-    }
-
     fn forward(&self, p: &[f32], x: &GoalObs, act: &[f32], tape: &mut FlatCriticTape) {
-        ensure_len(&mut tape.x, x.batch * self.q1.inp());
+        ensure_len(&mut tape.x, x.batch * self.q[0].inp());
         flat_inputs(self.dims, x, Some(act), &mut tape.x);
-        self.q1.forward(p, &tape.x, x.batch, &mut tape.q1);
-        self.q2.forward(p, &tape.x, x.batch, &mut tape.q2);
+        for (q, qt) in self.q.iter().zip(&mut tape.q) {
+            q.forward(p, &tape.x, x.batch, qt);
+        }
     }
 
     fn q<'t>(&self, tape: &'t FlatCriticTape, batch: usize) -> (&'t [f32], &'t [f32]) {
-        let last = self.q1.layers.len() - 1;
-        (&tape.q1.acts[last][..batch], &tape.q2.acts[last][..batch])
+        let last = self.q[0].layers.len() - 1;
+        (
+            &tape.q[0].acts[last][..batch],
+            &tape.q[1].acts[last][..batch],
+        )
     }
 
     fn backward(
@@ -169,32 +158,33 @@ impl Critic for FlatCritic {
         dq2: &[f32],
         d_act: Option<&mut [f32]>,
     ) {
-        let w = self.q1.inp();
+        let w = self.q[0].inp();
         let want_dx = d_act.is_some();
         ensure_len(&mut tape.dx, batch * w);
-        self.q1.backward(
-            p,
-            grad.as_deref_mut(),
-            &tape.x,
-            batch,
-            &mut tape.q1,
-            dq1,
-            super::maybe(&mut tape.dx, want_dx),
-            false,
-        );
-        self.q2.backward(
-            p,
-            grad,
-            &tape.x,
-            batch,
-            &mut tape.q2,
-            dq2,
-            super::maybe(&mut tape.dx, want_dx),
-            true,
-        );
+        // Both Q networks read the same input: their input gradients add up.
+        for (k, dq) in [dq1, dq2].into_iter().enumerate() {
+            self.q[k].backward(
+                p,
+                grad.as_deref_mut(),
+                &tape.x,
+                batch,
+                &mut tape.q[k],
+                dq,
+                maybe(&mut tape.dx, want_dx),
+                k == 1,
+            );
+        }
         if let Some(da) = d_act {
             // The action is the last 4 input columns.
-            super::graph::take_cols(&tape.dx, w, w - DIM_ACT, DIM_ACT, batch, da);
+            take_cols(&tape.dx, w, w - DIM_ACT, DIM_ACT, batch, da);
         }
+    }
+
+    fn layout(&self) -> &Layout {
+        &self.layout
+    }
+
+    fn dims(&self) -> Dims {
+        self.dims
     }
 }

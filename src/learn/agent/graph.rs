@@ -5,7 +5,10 @@
 //! edges are rows `(n - 1) i .. (n - 1) (i + 1)` of the edge matrix. Edge (i, j) carries the
 //! goal entries relating i and j of `g - ag`: semantic `[close{i,j}, above(i,j)]`, continuous
 //! block i's three target-minus-achieved coordinates.
+//!
+//! [`EdgeInputs`] gathers the edge rows: RN's set, and the input of GN's and IN's edge stage.
 
+use super::set_net::SetInputs;
 use super::{Dims, GoalObs, DIM_ACT, DIM_BODY, DIM_OBJ};
 use crate::sim::goals::GoalKind;
 
@@ -159,6 +162,62 @@ impl Graph {
                 row[c..].copy_from_slice(&agg[r * agg_w..(r + 1) * agg_w]);
             }
         }
+    }
+}
+
+/// The edge rows of a network, (batch * edges) x width: with the globals
+/// ([`Graph::edge_inputs`]: RN, GN) or without ([`Graph::edge_inputs_local`]: IN).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct EdgeInputs {
+    pub graph: Graph,
+    /// The body first, and a critic's action right after it (RN, GN); or neither (IN).
+    globals: bool,
+    /// A critic's rows.
+    with_action: bool,
+}
+
+impl EdgeInputs {
+    /// The edge rows of `graph`: with the globals or without, a critic's (`with_action`) or an
+    /// actor's.
+    pub fn new(graph: Graph, globals: bool, with_action: bool) -> EdgeInputs {
+        EdgeInputs {
+            graph,
+            globals,
+            with_action,
+        }
+    }
+}
+
+impl SetInputs for EdgeInputs {
+    type Tape = ();
+
+    fn dims(&self) -> Dims {
+        self.graph.dims
+    }
+
+    fn per_sample(&self) -> usize {
+        self.graph.edges.len()
+    }
+
+    fn width(&self) -> usize {
+        if self.globals {
+            self.graph.edge_width(self.with_action)
+        } else {
+            self.graph.edge_local()
+        }
+    }
+
+    fn forward(&self, _: &[f32], x: &GoalObs, act: Option<&[f32]>, _: &mut (), rows: &mut [f32]) {
+        if self.globals {
+            self.graph.edge_inputs(x, act, rows);
+        } else {
+            self.graph.edge_inputs_local(x, rows);
+        }
+    }
+
+    fn action_col(&self) -> Option<usize> {
+        // The action comes right after the body.
+        (self.globals && self.with_action).then_some(DIM_BODY)
     }
 }
 

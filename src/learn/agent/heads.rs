@@ -1,6 +1,9 @@
-//! The actor's readout: hidden ReLU layers, then a mean head and a log-std head.
+//! The MLPs every network is built from: the actor's readout (hidden ReLU layers, then a mean
+//! head and a log-std head, [`ActorHead`]), the Q head ([`q_head`]), and the edge and node MLPs
+//! ([`mlp2`], stacked twice with matched capacity: [`Stacked`]). All work on rows: rows x in to
+//! rows x out.
 
-use crate::learn::nn::{ensure_len, AttentionPool, Layout, Linear, Mlp, MlpTape};
+use crate::learn::nn::{ensure_len, Layout, Linear, Mlp, MlpTape};
 
 /// `trunk` (Linear-ReLU layers) feeding two Linear heads, mean and log-std (raw: the clamp is
 /// part of the policy sample).
@@ -17,6 +20,14 @@ pub struct ActorHeadTape {
     pub mean: Vec<f32>,
     pub log_std: Vec<f32>,
     d_hidden: Vec<f32>,
+}
+
+impl ActorHeadTape {
+    /// (mean, raw log-std) of the last forward pass, rows x 4 each.
+    pub fn outputs(&self, rows: usize) -> (&[f32], &[f32]) {
+        let n = rows * super::DIM_ACT;
+        (&self.mean[..n], &self.log_std[..n])
+    }
 }
 
 impl ActorHead {
@@ -66,24 +77,13 @@ impl ActorHead {
         ensure_len(&mut tape.d_hidden, rows * hw);
         let hidden = &tape.trunk.acts[tape.trunk.acts.len() - 1];
         // Both heads read the same hidden layer: their input gradients add up.
-        self.mean.backward(
-            p,
-            Some(&mut *grad),
-            hidden,
-            d_mean,
-            rows,
-            Some(&mut tape.d_hidden),
-            false,
-        );
-        self.log_std.backward(
-            p,
-            Some(&mut *grad),
-            hidden,
-            d_log_std,
-            rows,
-            Some(&mut tape.d_hidden),
-            true,
-        );
+        for (k, (head, dy)) in [(&self.mean, d_mean), (&self.log_std, d_log_std)]
+            .into_iter()
+            .enumerate()
+        {
+            let d_hidden = Some(&mut tape.d_hidden[..]);
+            head.backward(p, Some(&mut *grad), hidden, dy, rows, d_hidden, k == 1);
+        }
         self.trunk.backward(
             p,
             Some(&mut *grad),
@@ -141,10 +141,6 @@ impl Stacked {
             mlp2(layout, &format!("{base}_stack."), out, super::HIDDEN, out)
         });
         Stacked { first, second }
-    }
-
-    pub fn inp(&self) -> usize {
-        self.first.inp()
     }
 
     pub fn out(&self) -> usize {
@@ -228,17 +224,5 @@ pub fn q_head(layout: &mut Layout, prefix: &str, inp: usize) -> Mlp {
             layout.linear(&format!("{prefix}l2"), super::HIDDEN, 1, false),
         ],
         relu_last: false,
-    }
-}
-
-/// `{prefix}q`, `k`, `v`, `dense`: one-head self-attention of width `h`, summed over the set.
-/// The peer does not apply its Xavier init to these: they keep PyTorch's default.
-pub fn attention(layout: &mut Layout, prefix: &str, h: usize) -> AttentionPool {
-    AttentionPool {
-        q: layout.linear(&format!("{prefix}q"), h, h, true),
-        k: layout.linear(&format!("{prefix}k"), h, h, true),
-        v: layout.linear(&format!("{prefix}v"), h, h, true),
-        out: layout.linear(&format!("{prefix}dense"), h, h, true),
-        h,
     }
 }

@@ -30,6 +30,11 @@
 //! | Flat | 163,336 | 325,122 |
 //! | DS | 110,420 | 218,530 |
 //!
+//! RN, DS, GN and IN are one pipeline (`set_net.rs`): per sample a set of rows (RN's edges, the
+//! nodes of the others; GN's and IN's node rows hold the output of an edge stage), a stacked
+//! MLP on every row, pooled (`PooledSet`, `pool.rs`), then the actor head or the twin Q heads
+//! (`heads.rs`). Each architecture's file states only its inputs and wiring (`SetArch`).
+//!
 //! [`parameter_table`] (`autotelic nets`) lists every architecture under every width setting:
 //! all 15 block features on the edges and node width 3x (the paper's semantic runs), continuous
 //! goals, matched capacity, sum pooling.
@@ -44,6 +49,7 @@ mod nets;
 mod pool;
 mod rn;
 mod sac;
+mod set_net;
 
 pub use bench::{
     bench_actor_forward, bench_sac_updates, bench_sac_updates_with, random_batch, OwnedBatch,
