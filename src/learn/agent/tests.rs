@@ -393,14 +393,13 @@ fn gn_is_invariant_to_relabelling_blocks() {
     check_permutation_symmetry(Arch::Gn);
 }
 
-#[test]
-fn flat_is_not_invariant_to_relabelling_blocks() {
-    // The control: the same relabelling changes the flat network's output.
+/// Relabelling the blocks of a batch with `g != ag` changes `arch`'s q1.
+pub(super) fn check_relabelling_changes_q(arch: Arch) {
     let d = Dims::default();
     let mut rng = Rng::new(11);
     let b = random_batch(d, 4, &mut rng);
     let p = relabel(d, &[1, 0, 2, 3, 4], &b);
-    let mut sac = AnySac::new(Arch::Flat, d, SacConfig::default(), 5);
+    let mut sac = AnySac::new(arch, d, SacConfig::default(), 5);
     let mut q = |b: &OwnedBatch| {
         let x = GoalObs {
             obs: &b.obs,
@@ -414,6 +413,12 @@ fn flat_is_not_invariant_to_relabelling_blocks() {
     };
     let (q0, q1) = (q(&b), q(&p));
     assert!(q0.iter().zip(&q1).any(|(a, b)| (a - b).abs() > 1e-4));
+}
+
+#[test]
+fn flat_is_not_invariant_to_relabelling_blocks() {
+    // The control: the same relabelling changes the flat network's output.
+    check_relabelling_changes_q(Arch::Flat);
 }
 
 /// `cargo test --release --lib agent::tests::bench -- --ignored --nocapture`; `BENCH_ARCHS`

@@ -3,8 +3,9 @@
 //! too, as the control), permutation symmetry, and the critic fitting a fixed batch.
 #![allow(clippy::needless_range_loop)]
 
-use super::tests::{check_permutation_symmetry_with, relabel};
+use super::tests::{check_permutation_symmetry_with, check_relabelling_changes_q};
 use super::*;
+use crate::learn::nn::Layout;
 use crate::sim::rng::Rng;
 
 /// Parameters of a Linear(i, o) with bias.
@@ -141,7 +142,7 @@ fn rel_l2(pairs: &[(f64, f64)], floor: f64) -> f64 {
 /// at 1e-2 of the network's largest |gradient|. Returns the worst tensor's.
 fn fd_coordinates(
     label: &str,
-    layout: &crate::learn::nn::Layout,
+    layout: &Layout,
     p0: &[f32],
     grad: &[f32],
     rng: &mut Rng,
@@ -199,18 +200,28 @@ fn tiny(d: Dims, rng: &mut Rng) -> OwnedBatch {
     random_batch(d, 3, rng)
 }
 
-fn fd_check_actor<A: Actor>(label: &str, actor: A, seed: u64) -> f64 {
-    let d = actor.dims();
+/// The random stream, the tiny batch and the initial parameters of a finite-difference check
+/// of a network built from `d` with `layout`.
+fn fd_setup(d: Dims, layout: &Layout, seed: u64) -> (Rng, OwnedBatch, Vec<f32>) {
     let mut rng = Rng::new(seed);
     let b = tiny(d, &mut rng);
-    let n = b.batch;
-    let x = GoalObs {
+    let p0 = layout.init::<f32>(&mut Rng::new(seed + 1));
+    (rng, b, p0)
+}
+
+/// The batch's observations and goals as network input.
+fn goal_obs(b: &OwnedBatch) -> GoalObs<'_> {
+    GoalObs {
         obs: &b.obs,
         ag: &b.ag,
         g: &b.g,
-        batch: n,
-    };
-    let p0 = actor.layout().init::<f32>(&mut Rng::new(seed + 1));
+        batch: b.batch,
+    }
+}
+
+fn fd_check_actor<A: Actor>(label: &str, actor: A, seed: u64) -> f64 {
+    let (mut rng, b, p0) = fd_setup(actor.dims(), actor.layout(), seed);
+    let (n, x) = (b.batch, goal_obs(&b));
     // Loss = sum(wm * mean + ws * log_std).
     let wm: Vec<f32> = (0..n * DIM_ACT).map(|_| rng.normal_f32()).collect();
     let ws: Vec<f32> = (0..n * DIM_ACT).map(|_| rng.normal_f32()).collect();
@@ -226,30 +237,20 @@ fn fd_check_actor<A: Actor>(label: &str, actor: A, seed: u64) -> f64 {
     let mut grad = vec![0.0f32; p0.len()];
     actor.backward(&p0, &mut grad, n, &mut tape, &wm, &ws);
     let mut t2 = A::Tape::default();
-    let e = fd_coordinates(
+    fd_coordinates(
         &format!("{label} actor"),
         actor.layout(),
         &p0,
         &grad,
         &mut rng,
         |p| loss(p, &mut t2),
-    );
-    e
+    )
 }
 
 /// Returns the worst parameter-gradient error and the worst action-gradient error.
 fn fd_check_critic<C: Critic>(label: &str, critic: C, seed: u64) -> (f64, f64) {
-    let d = critic.dims();
-    let mut rng = Rng::new(seed);
-    let b = tiny(d, &mut rng);
-    let n = b.batch;
-    let x = GoalObs {
-        obs: &b.obs,
-        ag: &b.ag,
-        g: &b.g,
-        batch: n,
-    };
-    let p0 = critic.layout().init::<f32>(&mut Rng::new(seed + 1));
+    let (mut rng, b, p0) = fd_setup(critic.dims(), critic.layout(), seed);
+    let (n, x) = (b.batch, goal_obs(&b));
     let w1: Vec<f32> = (0..n).map(|_| rng.normal_f32()).collect();
     let w2: Vec<f32> = (0..n).map(|_| rng.normal_f32()).collect();
     // Loss = sum(w1 q1 + w2 q2).
@@ -382,24 +383,7 @@ fn ds_is_invariant_to_relabelling_blocks_when_g_equals_ag() {
 fn ds_goal_entries_follow_the_block_labels() {
     // With g != ag, block i's goal entries (ascending goal index) are ordered by the other
     // blocks' labels, so relabelling changes DS's output, as it changes Flat's.
-    let d = Dims::default();
-    let mut rng = Rng::new(11);
-    let b = random_batch(d, 4, &mut rng);
-    let p = relabel(d, &[1, 0, 2, 3, 4], &b);
-    let mut sac = AnySac::new(Arch::Ds, d, SacConfig::default(), 5);
-    let mut q = |b: &OwnedBatch| {
-        let x = GoalObs {
-            obs: &b.obs,
-            ag: &b.ag,
-            g: &b.g,
-            batch: 4,
-        };
-        let (mut q1, mut q2) = (vec![0.0; 4], vec![0.0; 4]);
-        sac.q_values(&x, &b.actions, &mut q1, &mut q2);
-        q1
-    };
-    let (q0, q1) = (q(&b), q(&p));
-    assert!(q0.iter().zip(&q1).any(|(a, b)| (a - b).abs() > 1e-4));
+    check_relabelling_changes_q(Arch::Ds);
 }
 
 #[test]
