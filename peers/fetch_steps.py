@@ -23,7 +23,6 @@ Command line
       [--repeats 3] [--seed 0]
 """
 import argparse
-import statistics
 import sys
 import time
 
@@ -32,13 +31,7 @@ import gymnasium_robotics
 import mujoco
 import numpy as np
 
-
-def report(name, runs, unit):
-    med = statistics.median(runs)
-    print(f"{name} {med:.1f} {unit}")
-    print(f"#   {name}: runs={[round(r, 1) for r in runs]} min={min(runs):.1f} "
-          f"max={max(runs):.1f} spread={(max(runs) - min(runs)) / med * 100:.1f}%")
-    sys.stdout.flush()
+from common import report
 
 
 def make(env_id, seed):

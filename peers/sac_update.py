@@ -54,13 +54,14 @@ Command line
 """
 import argparse
 import math
-import statistics
 import sys
 import time
 
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from common import report
 
 N_BLOCKS = 5
 DIM_BODY = 10
@@ -504,14 +505,6 @@ def check_counts(arch, w, sac):
         verdict = f"autotelic {want[0]} / {want[1]}: {'match' if ok else 'MISMATCH'}"
     print(f"# {tag(arch, w)}: params actor={ours[0]} critic={ours[1]} ({verdict})")
     return ok
-
-
-def report(name, runs, unit):
-    med = statistics.median(runs)
-    print(f"{name} {med:.1f} {unit}")
-    print(f"#   {name}: runs={[round(r, 1) for r in runs]} min={min(runs):.1f} "
-          f"max={max(runs):.1f} spread={(max(runs) - min(runs)) / med * 100:.1f}%")
-    sys.stdout.flush()
 
 
 def time_updates(sac, batch, n_updates, warmup, repeats):

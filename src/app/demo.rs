@@ -10,7 +10,7 @@ use crate::sim::goals::{self, GoalKind, GoalLayout, SemanticClass};
 use crate::sim::rng::Rng;
 use crate::sim::world::{ResetKind, World, WorldConfig};
 use crate::trace::rollout::{run_episode, run_header, EpisodeSpec, WriterSink, EPISODE_STEPS};
-use crate::trace::{pb, TraceError, TraceWriter};
+use crate::trace::{pb, TraceWriter};
 
 /// What `autotelic demo` runs.
 #[derive(Clone, Debug)]
@@ -90,7 +90,7 @@ pub fn run_demo<W: Write + Seek>(
     opts: &DemoOptions,
     writer: &mut TraceWriter<W>,
     mut progress: impl FnMut(usize, usize),
-) -> Result<Vec<ClassTally>, DemoError> {
+) -> Result<Vec<ClassTally>, Error> {
     let layout = GoalLayout::new(opts.world.n_blocks)?;
     let seeds = vec![
         pb::NamedSeed {
@@ -127,7 +127,8 @@ pub fn run_demo<W: Write + Seek>(
         seeds,
         config_json,
         &opts.command,
-    ))?;
+    ))
+    .map_err(Error::TraceFile)?;
     let mut jobs: Vec<(String, Vec<f32>)> = Vec::new();
     if let Some(goal) = &opts.goal {
         goals::validate_goal(GoalKind::Semantic, layout, goal)?;
@@ -194,7 +195,7 @@ pub fn run_demo<W: Write + Seek>(
         };
         let outcome = run_episode(&opts.world, &spec, &mut policy, &mut sink)?;
         if let Some(e) = sink.error {
-            return Err(e.into());
+            return Err(Error::TraceFile(e));
         }
         let tally = match tallies.iter_mut().find(|t| t.class == class) {
             Some(t) => t,
@@ -216,17 +217,6 @@ pub fn run_demo<W: Write + Seek>(
         progress(episode_id as usize + 1, total);
     }
     Ok(tallies)
-}
-
-/// Why a demo stopped.
-#[derive(Debug, thiserror::Error)]
-pub enum DemoError {
-    #[error("{0}")]
-    Trace(#[from] TraceError),
-    #[error("{0}")]
-    World(#[from] crate::sim::world::WorldError),
-    #[error("{0}")]
-    Goal(#[from] crate::sim::goals::GoalError),
 }
 
 /// Runs the demo into a new trace file at `out` and finishes it.

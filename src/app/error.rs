@@ -35,7 +35,7 @@ pub enum Error {
         path: PathBuf,
         source: std::io::Error,
     },
-    /// Creating a trace file (the error names it).
+    /// Creating or writing a trace file (the error names it, or the caller adds the path).
     #[error("{0}")]
     TraceFile(TraceError),
     /// Reading or decoding a trace; damaged bytes ([`Error::is_damage`]) are data loss.

@@ -553,7 +553,7 @@ impl World {
             .collect()
     }
 
-    /// The observation, 10 + 15 n values (REFERENCE section 1 layout).
+    /// The observation, 10 + 15 n values (layout: docs/world.md#observation).
     pub fn observation(&self) -> Vec<f32> {
         let mut out = vec![0.0; self.config.obs_len()];
         self.observation_into(&mut out);

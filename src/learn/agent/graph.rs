@@ -1,13 +1,16 @@
-//! The object graph (REFERENCE section 7) and the network inputs gathered from it.
+//! The object graph (docs/learning.md#graph-networks) and the network inputs gathered from it.
 //!
 //! One node per block; directed edges (i, j), i != j, in ordered-pair order
 //! (0,1), (0,2), ..., (1,0), (1,2), ...; edge (i, j) is aggregated into node i, so node i's
 //! edges are rows `(n - 1) i .. (n - 1) (i + 1)` of the edge matrix. Edge (i, j) carries the
 //! goal entries relating i and j of `g - ag`: semantic `[close{i,j}, above(i,j)]`, continuous
 //! block i's three target-minus-achieved coordinates.
+//!
+//! [`EdgeInputs`] gathers the edge rows: RN's set, and the input of GN's and IN's edge stage.
 
+use super::set_net::SetInputs;
 use super::{Dims, GoalObs, DIM_ACT, DIM_BODY, DIM_OBJ};
-use crate::sim::goals::GoalKind;
+use crate::sim::goals::{GoalKind, GoalLayout};
 
 /// Index tables of the fully connected graph on `n` blocks.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -20,22 +23,11 @@ pub struct Graph {
     pub edge_goal: Vec<usize>,
 }
 
-/// Index of `close{a, b}` in the goal: unordered pairs in lexicographic order.
-pub fn close_index(n: usize, a: usize, b: usize) -> usize {
-    let (a, b) = if a < b { (a, b) } else { (b, a) };
-    // Pairs (a', b') with a' < a come first: (n - 1) + (n - 2) + ... + (n - a).
-    a * (2 * n - a - 1) / 2 + (b - a - 1)
-}
-
-/// Index of `above(a, b)` in the goal: after the close entries, ordered pairs in order.
-pub fn above_index(n: usize, a: usize, b: usize) -> usize {
-    assert_ne!(a, b);
-    n * (n - 1) / 2 + a * (n - 1) + if b < a { b } else { b - 1 }
-}
-
 impl Graph {
     pub fn new(dims: Dims) -> Graph {
         let n = dims.n_obj;
+        // The goal's own index formulas: the graph reads the entries the goal layout defines.
+        let layout = GoalLayout { n_blocks: n };
         let mut edges = Vec::new();
         let mut edge_goal = Vec::new();
         for i in 0..n {
@@ -44,7 +36,7 @@ impl Graph {
                     edges.push((i, j));
                     match dims.goal_kind {
                         GoalKind::Semantic => {
-                            edge_goal.extend([close_index(n, i, j), above_index(n, i, j)])
+                            edge_goal.extend([layout.close_index(i, j), layout.above_index(i, j)])
                         }
                         GoalKind::Continuous => edge_goal.extend(3 * i..3 * i + 3),
                     }
@@ -159,6 +151,62 @@ impl Graph {
                 row[c..].copy_from_slice(&agg[r * agg_w..(r + 1) * agg_w]);
             }
         }
+    }
+}
+
+/// The edge rows of a network, (batch * edges) x width: with the globals
+/// ([`Graph::edge_inputs`]: RN, GN) or without ([`Graph::edge_inputs_local`]: IN).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct EdgeInputs {
+    pub graph: Graph,
+    /// The body first, and a critic's action right after it (RN, GN); or neither (IN).
+    globals: bool,
+    /// A critic's rows.
+    with_action: bool,
+}
+
+impl EdgeInputs {
+    /// The edge rows of `graph`: with the globals or without, a critic's (`with_action`) or an
+    /// actor's.
+    pub fn new(graph: Graph, globals: bool, with_action: bool) -> EdgeInputs {
+        EdgeInputs {
+            graph,
+            globals,
+            with_action,
+        }
+    }
+}
+
+impl SetInputs for EdgeInputs {
+    type Tape = ();
+
+    fn dims(&self) -> Dims {
+        self.graph.dims
+    }
+
+    fn per_sample(&self) -> usize {
+        self.graph.edges.len()
+    }
+
+    fn width(&self) -> usize {
+        if self.globals {
+            self.graph.edge_width(self.with_action)
+        } else {
+            self.graph.edge_local()
+        }
+    }
+
+    fn forward(&self, _: &[f32], x: &GoalObs, act: Option<&[f32]>, _: &mut (), rows: &mut [f32]) {
+        if self.globals {
+            self.graph.edge_inputs(x, act, rows);
+        } else {
+            self.graph.edge_inputs_local(x, rows);
+        }
+    }
+
+    fn action_col(&self) -> Option<usize> {
+        // The action comes right after the body.
+        (self.globals && self.with_action).then_some(DIM_BODY)
     }
 }
 

@@ -1,11 +1,11 @@
 //! The learner: SAC with twin critics for the Flat, RN, GN, IN and DS actor-critics of
-//! REFERENCE sections 6 and 7 (semantic goals, block positions on the edges, node width 2x), on
+//! docs/learning.md (semantic goals, block positions on the edges, node width 2x), on
 //! the hand-written layer in [`crate::learn::nn`].
 //!
-//! The networks reproduce the PyTorch peer (`gnn_sac_update.py`, its "vec" style) exactly:
-//! same feature order, same parameter names and shapes (`state_dict`), so its weights load
-//! directly and the committed reference update (`fixtures/reference/`) can be replayed to float
-//! tolerance. [`Sac::update`] is one gradient step, readable top to bottom.
+//! The networks reproduce the PyTorch peer of the same networks (`peers/sac_update.py`)
+//! exactly: same feature order, same parameter names and shapes (`state_dict`), so its weights
+//! load directly and the committed reference update (`fixtures/reference/`, made by an earlier
+//! peer of the same networks) can be replayed to float tolerance. [`Sac::update`] is one gradient step, readable top to bottom.
 //!
 //! | arch | actor | critic |
 //! | --- | --- | --- |
@@ -30,6 +30,11 @@
 //! | Flat | 163,336 | 325,122 |
 //! | DS | 110,420 | 218,530 |
 //!
+//! RN, DS, GN and IN are one pipeline (`set_net.rs`): per sample a set of rows (RN's edges, the
+//! nodes of the others; GN's and IN's node rows hold the output of an edge stage), a stacked
+//! MLP on every row, pooled (`PooledSet`, `pool.rs`), then the actor head or the twin Q heads
+//! (`heads.rs`). Each architecture's file states only its inputs and wiring (`SetArch`).
+//!
 //! [`parameter_table`] (`autotelic nets`) lists every architecture under every width setting:
 //! all 15 block features on the edges and node width 3x (the paper's semantic runs), continuous
 //! goals, matched capacity, sum pooling.
@@ -44,6 +49,7 @@ mod nets;
 mod pool;
 mod rn;
 mod sac;
+mod set_net;
 
 pub use bench::{
     bench_actor_forward, bench_sac_updates, bench_sac_updates_with, random_batch, OwnedBatch,
@@ -77,7 +83,7 @@ const _: () = assert!(
 /// Hidden width of every MLP.
 pub const HIDDEN: usize = 256;
 
-/// Which block values the edge network sees of its two blocks (REFERENCE section 7).
+/// Which block values the edge network sees of its two blocks (docs/learning.md#width-settings).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum EdgeFeatures {
     /// The block positions, 3 values each (the public refactor and the PyTorch peer).
@@ -113,7 +119,7 @@ pub struct Dims {
     /// Output width of NN_node (GN, IN, DS) as a multiple of its input: 2 (the refactor and
     /// the PyTorch peer) or 3 (the paper's semantic runs).
     pub node_factor: usize,
-    /// Matched capacity (REFERENCE section 7): RN stacks a second edge MLP, DS a second node
+    /// docs/learning.md#matched-capacity: RN stacks a second edge MLP, DS a second node
     /// MLP, Flat gets a third hidden layer; GN and IN, the reference capacity, are unchanged.
     /// Off in the PyTorch peer and the public code.
     pub matched: bool,

@@ -1,4 +1,4 @@
-//! Parameter counts of every architecture under the width settings of REFERENCE section 7:
+//! Parameter counts of every architecture under the widths of docs/learning.md#width-settings:
 //! what the edge network sees of each block, the node MLP's output width, the pooling, and the
 //! matched-capacity option. `autotelic nets` prints [`parameter_table`].
 

@@ -1,5 +1,5 @@
 //! Soft actor-critic with twin critics, a fixed entropy weight and Polyak-averaged targets
-//! (REFERENCE section 6), in the PyTorch peer's order of operations.
+//! (docs/learning.md#sac), in the PyTorch peer's order of operations.
 
 use super::{
     Actor, Arch, Critic, Dims, DsActor, DsCritic, FlatActor, FlatCritic, GnActor, GnCritic,
@@ -11,7 +11,7 @@ use crate::learn::nn::{
 };
 use crate::sim::rng::Rng;
 
-/// SAC's settings (REFERENCE section 6).
+/// SAC's settings (docs/learning.md#sac).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SacConfig {
     /// Discount (the code's 0.98; the paper's table says 0.99).
@@ -212,7 +212,7 @@ impl<A: Actor, C: Critic> Sac<A, C> {
         };
 
         // 1. Critic target, no gradients: a' ~ pi(.|s'), y = r + gamma (min Q'(s', a') -
-        //    alpha log pi(a'|s')), with the *target* critic. No done mask (REFERENCE 4).
+        //    alpha log pi(a'|s')), with the *target* critic. No done mask (docs/goals.md#rewards).
         self.actor
             .forward(&self.actor_params, &next, &mut ws.actor_next);
         let (mean, log_std) = self.actor.head(&ws.actor_next, n);

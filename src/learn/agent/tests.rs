@@ -288,6 +288,7 @@ fn repeated_updates_on_one_batch_fit_the_critic() {
 /// entries move with the blocks.
 pub(super) fn relabel(d: Dims, perm: &[usize], b: &OwnedBatch) -> OwnedBatch {
     let (n, d_obs, d_goal) = (d.n_obj, d.obs(), d.goal());
+    let layout = crate::sim::goals::GoalLayout { n_blocks: n };
     let mut out = b.clone();
     for r in 0..b.batch {
         for k in 0..n {
@@ -304,8 +305,8 @@ pub(super) fn relabel(d: Dims, perm: &[usize], b: &OwnedBatch) -> OwnedBatch {
                 }
                 let (pa, pc) = (perm[a], perm[c]);
                 let pairs = [
-                    (graph::close_index(n, a, c), graph::close_index(n, pa, pc)),
-                    (graph::above_index(n, a, c), graph::above_index(n, pa, pc)),
+                    (layout.close_index(a, c), layout.close_index(pa, pc)),
+                    (layout.above_index(a, c), layout.above_index(pa, pc)),
                 ];
                 for (dst, src) in pairs {
                     for (o, i) in [(&mut out.g, &b.g), (&mut out.ag, &b.ag)] {
@@ -393,14 +394,13 @@ fn gn_is_invariant_to_relabelling_blocks() {
     check_permutation_symmetry(Arch::Gn);
 }
 
-#[test]
-fn flat_is_not_invariant_to_relabelling_blocks() {
-    // The control: the same relabelling changes the flat network's output.
+/// Relabelling the blocks of a batch with `g != ag` changes `arch`'s q1.
+pub(super) fn check_relabelling_changes_q(arch: Arch) {
     let d = Dims::default();
     let mut rng = Rng::new(11);
     let b = random_batch(d, 4, &mut rng);
     let p = relabel(d, &[1, 0, 2, 3, 4], &b);
-    let mut sac = AnySac::new(Arch::Flat, d, SacConfig::default(), 5);
+    let mut sac = AnySac::new(arch, d, SacConfig::default(), 5);
     let mut q = |b: &OwnedBatch| {
         let x = GoalObs {
             obs: &b.obs,
@@ -414,6 +414,12 @@ fn flat_is_not_invariant_to_relabelling_blocks() {
     };
     let (q0, q1) = (q(&b), q(&p));
     assert!(q0.iter().zip(&q1).any(|(a, b)| (a - b).abs() > 1e-4));
+}
+
+#[test]
+fn flat_is_not_invariant_to_relabelling_blocks() {
+    // The control: the same relabelling changes the flat network's output.
+    check_relabelling_changes_q(Arch::Flat);
 }
 
 /// `cargo test --release --lib agent::tests::bench -- --ignored --nocapture`; `BENCH_ARCHS`

@@ -1,4 +1,4 @@
-//! The width settings of REFERENCE section 7 on every architecture: matched capacity (its
+//! The width settings of docs/learning.md on every architecture: matched capacity (its
 //! parameter counts worked out by hand, its backward passes against finite differences, RN's
 //! permutation symmetry), all 15 block features on the edges, node width 3x, continuous goals,
 //! and the parameter table.

@@ -2,7 +2,7 @@
 
 use super::{ensure_len, Real};
 
-/// Log-std clamp of the policy head (REFERENCE section 6).
+/// Log-std clamp of the policy head (docs/learning.md#policy-head).
 pub const LOG_STD_MIN: f64 = -20.0;
 pub const LOG_STD_MAX: f64 = 2.0;
 /// Inside the log of the tanh correction: `log(1 - tanh(x)^2 + EPS)`.

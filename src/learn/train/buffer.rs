@@ -96,8 +96,8 @@ pub struct ReplayBuffer {
 }
 
 impl ReplayBuffer {
-    /// A buffer for `capacity_episodes` episodes (REFERENCE: 1e6 transitions = 5000 episodes of
-    /// 200 steps per worker).
+    /// A buffer for `capacity_episodes` episodes (1e6 transitions = 5000 episodes of
+    /// 200 steps per worker; docs/learning.md#replay-buffer).
     pub fn new(shape: EpisodeShape, capacity_episodes: usize) -> ReplayBuffer {
         ReplayBuffer {
             shape,

@@ -1,5 +1,5 @@
 //! Every hyperparameter of a training run, one documented field each, read from TOML. The
-//! defaults are the paper's schedule (REFERENCE sections 6 and 9) for one worker; the presets
+//! defaults are the paper's schedule (docs/learning.md#schedule) for one worker; the presets
 //! in `configs/` name the paper's agents.
 
 use serde::{Deserialize, Serialize};
@@ -73,7 +73,7 @@ pub struct TrainConfig {
     /// Write every this many-th training episode to the trace in full (0: none). Evaluation
     /// episodes are always written.
     pub trace_train_every: u32,
-    /// Continuous goals: draw training classes by learning progress (REFERENCE section 8);
+    /// Continuous goals: draw training classes by learning progress (docs/curriculum.md);
     /// false draws them uniformly (the ablation).
     pub curriculum: bool,
     /// Continuous goals: probability that a cycle is a self-evaluation feeding the curriculum.

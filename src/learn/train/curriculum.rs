@@ -1,4 +1,4 @@
-//! The learning-progress curriculum of continuous goals (REFERENCE section 8).
+//! The learning-progress curriculum of continuous goals (docs/curriculum.md).
 //!
 //! Self-evaluation outcomes (last-step successes with the deterministic policy) are queued per
 //! class, the last `window` of them. A class with more than `min_outcomes` outcomes has a

@@ -1,7 +1,7 @@
-//! Goal discovery for semantic goals (REFERENCE section 6): the goals an agent may pursue are
+//! Goal discovery (docs/learning.md#semantic-goal-discovery): the goals an agent may pursue are
 //! the final configurations of its episodes so far, drawn uniformly; before anything is
 //! discovered, a random +-1 vector. Held-out configurations of a transfer scenario never enter
-//! (REFERENCE section 5): an episode whose achieved configuration matches a held-out goal at
+//! (docs/goals.md#holding-goals-out): an episode reaching a held-out configuration at
 //! any step is not stored, does not update the normalisers and adds nothing here.
 
 use std::collections::BTreeSet;

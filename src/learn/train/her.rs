@@ -1,4 +1,4 @@
-//! Multi-criteria hindsight experience replay (REFERENCE section 6): for each sampled
+//! Multi-criteria hindsight experience replay (docs/learning.md#mc-her): for each sampled
 //! transition and for each block independently, with probability `future_p` (0.8, "k = 4
 //! future"), the block's goal entries (its 12 predicate entries, or its 3 coordinates) are
 //! overwritten with what was achieved at a future step t' in [t+1, T]; the reward is then
@@ -79,7 +79,7 @@ impl SlotDraw {
 }
 
 /// [`sample_batch`], the episodes drawn by class with `class_p` when given (the curriculum's
-/// replay probabilities, REFERENCE section 8); uniformly otherwise, or when no class with a
+/// replay probabilities, docs/curriculum.md); uniformly otherwise, or when no class with a
 /// positive probability is held.
 pub fn sample_batch_weighted(
     buffer: &ReplayBuffer,

@@ -1,7 +1,7 @@
 //! The learner of one worker: the SAC networks, the input normalisers, and the two things the
 //! loop asks of them, an action for an observation and the gradients of one MC-HER batch.
 //!
-//! What the networks see (REFERENCE section 6): observations normalised by the running
+//! What the networks see (docs/learning.md#network-inputs): observations normalised by the running
 //! statistics; semantic goals raw (+-1); continuous goals (desired and achieved alike)
 //! normalised by the goal statistics. The networks then take `g - ag` themselves.
 

@@ -1,4 +1,4 @@
-//! Running mean / standard deviation of network inputs (REFERENCE section 6): raw values are
+//! Running mean / std of network inputs (docs/learning.md#normalisers): raw values are
 //! clipped to +-5, normalised with the running statistics (std floored at 0.01), and the result
 //! clipped to +-5 again. Sums are kept in f64 and merge exactly across workers.
 

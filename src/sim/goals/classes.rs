@@ -1,4 +1,4 @@
-//! The semantic evaluation classes (the reference specification, section 5): enumeration,
+//! The semantic evaluation classes (docs/goals.md#evaluation-classes): enumeration,
 //! sampling and classification.
 //!
 //! Every class goal is built from *structures* on distinct blocks, with every entry not set by
@@ -18,7 +18,7 @@ use crate::sim::rng::Rng;
 use std::cmp::Reverse;
 use std::collections::BTreeSet;
 
-/// The semantic evaluation classes, in the reference specification's order.
+/// The semantic evaluation classes, in the order of docs/goals.md#evaluation-classes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum SemanticClass {
     /// One close pair.
@@ -72,7 +72,7 @@ enum Shape {
 }
 
 impl SemanticClass {
-    /// All classes in the reference specification's order (C1 first, S5 last).
+    /// All classes in the order of docs/goals.md#evaluation-classes (C1 first, S5 last).
     pub const ALL: [SemanticClass; 11] = [
         SemanticClass::C1,
         SemanticClass::C2,

@@ -1,5 +1,5 @@
-//! Continuous goal targets and exact stack placements (the reference specification, sections
-//! 1 and 3).
+//! Continuous goal targets and exact stack placements (docs/goals.md#continuous-goals and
+//! docs/world.md#stacked-reset).
 //!
 //! One placement routine, [`stack_positions`], serves three uses: continuous goal targets
 //! (a stack of `k + 1` with the identity assignment and 0.06 m table spacing), the world's

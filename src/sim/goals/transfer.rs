@@ -1,5 +1,5 @@
-//! Transfer scenarios: which semantic configurations are held out of training (the reference
-//! specification, section 5).
+//! Transfer scenarios: which semantic configurations are held out of training
+//! (docs/goals.md#transfer-scenarios).
 //!
 //! A held-out configuration is never trained on: a training episode whose achieved
 //! configuration is held out at any step is dropped from the replay buffer, the normalisers and
