@@ -28,22 +28,29 @@ pub struct UnknownName {
 }
 
 /// One name per variant of an enum, and the conventions that follow from it everywhere (the
-/// configs, the command line, the traces and the reports): `name()`, `from_name()` (exact),
-/// `Display` (the name), `FromStr` (the name, any ASCII case), and serde as the name. The
-/// error of `FromStr` is [`UnknownName`] unless the invocation gives its own, as
-/// `error: Type = |s| expression`.
+/// configs, the command line, the traces and the reports): `name()`, `from_name()`,
+/// `Display` (the name), `FromStr` (the name exactly, or in any ASCII case with `any_case`),
+/// and serde (written as the name, read through `FromStr`). The error of `FromStr` is
+/// [`UnknownName`] unless the invocation gives its own, as `error: Type = |s| expression`.
 #[macro_export]
 macro_rules! named_enum {
-    ($ty:ident, $what:literal, { $($variant:ident => $text:literal),+ $(,)? }) => {
-        $crate::named_enum!($ty, $what, { $($variant => $text),+ },
+    ($ty:ident, $what:literal, { $($variant:ident => $text:literal),+ $(,)? } $(, $any_case:ident)?) => {
+        $crate::named_enum!(@impl $ty, $what, { $($variant => $text),+ },
             error: $crate::UnknownName = |s| $crate::UnknownName {
                 what: $what,
                 given: s.to_string(),
                 known: [$($text),+].join(", "),
-            });
+            }, any_case: $crate::named_enum!(@case $($any_case)?));
     };
     ($ty:ident, $what:literal, { $($variant:ident => $text:literal),+ $(,)? },
      error: $err:ty = |$s:ident| $make:expr) => {
+        $crate::named_enum!(@impl $ty, $what, { $($variant => $text),+ },
+            error: $err = |$s| $make, any_case: false);
+    };
+    (@case any_case) => { true };
+    (@case) => { false };
+    (@impl $ty:ident, $what:literal, { $($variant:ident => $text:literal),+ },
+     error: $err:ty = |$s:ident| $make:expr, any_case: $any:expr) => {
         impl $ty {
             /// The variant's one name.
             pub fn name(&self) -> &'static str {
@@ -69,9 +76,8 @@ macro_rules! named_enum {
             fn from_str($s: &str) -> Result<$ty, $err> {
                 $ty::from_name($s)
                     .or_else(|| {
-                        [$($ty::$variant),+]
-                            .into_iter()
-                            .find(|v| v.name().eq_ignore_ascii_case($s))
+                        let mut variants = [$($ty::$variant),+].into_iter();
+                        variants.find(|v| $any && v.name().eq_ignore_ascii_case($s))
                     })
                     .ok_or_else(|| $make)
             }

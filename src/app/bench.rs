@@ -195,11 +195,10 @@ pub fn rollout_steps_per_sec(arch: crate::learn::agent::Arch, episodes: u32) -> 
 
 /// Replay throughput: verified steps per second over a whole trace, on the calling thread.
 pub fn replay_steps_per_sec(path: &Path) -> Result<(f64, u64), Error> {
-    let trace = trace::read_trace_file(path).map_err(|e| Error::trace(path, e))?;
-    let config = world_config(&trace.header).map_err(|source| Error::Header {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    // `autotelic` exits 0, 1 or 2: a trace it cannot read is an error here, never data loss.
+    let failed = |e: &dyn std::fmt::Display| Error::Failed(format!("{}: {e}", path.display()));
+    let trace = trace::read_trace_file(path).map_err(|e| failed(&e))?;
+    let config = world_config(&trace.header).map_err(|e| failed(&e))?;
     let start = Instant::now();
     let mut steps = 0u64;
     for ep in &trace.episodes {

@@ -12,24 +12,27 @@ pub fn say(line: &str) {
     let _ = writeln!(std::io::stdout().lock(), "{line}");
 }
 
-/// Prints a command's errors to standard error, one line each, after the program's name.
-pub fn print_errors(program: &str, result: &Result<super::Completion, super::Error>) {
-    match result {
-        Err(e) => eprintln!("{program}: {e}"),
-        Ok(c) => c.errors.iter().for_each(|e| eprintln!("{program}: {e}")),
+/// Prints the error that stopped a command, one line after the program's name (the errors a
+/// finished command met were printed as they happened, by [`Console`]).
+pub fn print_error(program: &str, result: &Result<super::Completion, super::Error>) {
+    if let Err(e) = result {
+        eprintln!("{program}: {e}");
     }
 }
 
 /// A progress bar for [`Progress`]: a spinner while the total is unknown, a bar once it is.
 pub struct Console {
     bar: std::sync::Mutex<ProgressBar>,
+    /// The program's name, before every line on standard error.
+    program: &'static str,
     quiet: bool,
 }
 
 impl Console {
-    pub fn new(quiet: bool) -> Console {
+    pub fn new(program: &'static str, quiet: bool) -> Console {
         Console {
             bar: std::sync::Mutex::new(ProgressBar::hidden()),
+            program,
             quiet,
         }
     }
@@ -70,7 +73,11 @@ impl Progress for Console {
     }
 
     fn warn(&self, line: &str) {
-        self.bar().suspend(|| eprintln!("{line}"));
+        self.bar().suspend(|| eprintln!("{}: {line}", self.program));
+    }
+
+    fn error(&self, error: &super::Error) {
+        self.bar().suspend(|| eprintln!("{}: {error}", self.program));
     }
 }
 

@@ -43,6 +43,14 @@ impl DemoOptions {
     }
 }
 
+/// An explicit goal as `--goal` gives it: comma-separated entries, spaces allowed.
+pub fn parse_goal(text: &str) -> Result<Vec<f32>, Error> {
+    text.split(',')
+        .map(|v| v.trim().parse::<f32>())
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| Error::Usage(format!("--goal: {e}")))
+}
+
 /// The classes a demo builds: all of the world's, or one.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum ClassChoice {

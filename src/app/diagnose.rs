@@ -5,7 +5,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-use super::report::{verify_trace, ReportOptions};
+use super::report::{verify_traces, ReportOptions};
 use super::{write_files, Completion, Error, Progress};
 use crate::analysis::diagnose::{self, Case, Departure, Diagnosis};
 use crate::analysis::eval::FailureKind;
@@ -33,22 +33,11 @@ pub fn diagnose(
     opts: &DiagnoseOptions,
     progress: &dyn Progress,
 ) -> Result<Completion, Error> {
-    let pool = super::thread_pool(opts.jobs)?;
     let report = ReportOptions {
         jobs: opts.jobs,
         ..ReportOptions::default()
     };
-    let mut completion = Completion::clean();
-    let mut runs = Vec::new();
-    for path in traces {
-        match verify_trace(path, None, &report, &pool, progress) {
-            Ok(v) => {
-                completion.absorb(v.completion);
-                runs.push(v.run);
-            }
-            Err(e) => completion.errors.push(e),
-        }
-    }
+    let (runs, mut completion) = verify_traces(traces, None, &report, progress)?;
     let d = diagnose::diagnose(&runs);
     let text = diagnose::render(&d);
     progress.say(text.trim_end());
@@ -58,11 +47,11 @@ pub fn diagnose(
         &[("diagnosis.txt", text), ("diagnosis.json", json)],
         progress,
     ) {
-        completion.errors.push(e);
+        completion.fail(e, progress);
     }
     if let Some(sink) = opts.rerun.sink(&opts.out.join("diagnosis.rrd")) {
         if let Err(e) = stream_side_by_sides(&d, &sink, progress) {
-            completion.errors.push(e);
+            completion.fail(e, progress);
         }
     }
     Ok(completion)

@@ -117,7 +117,8 @@ pub struct Completion {
     /// Data was lost or a replay diverged (exit 3 unless something worse happened).
     pub loss: bool,
     /// Errors that stopped part of the work but not the rest (one trace of several, one
-    /// output file): `main` prints each, and the worst decides the exit code.
+    /// output file), each reported through [`super::Progress::error`] when it happened; the
+    /// worst decides the exit code.
     pub errors: Vec<Error>,
 }
 
@@ -125,6 +126,12 @@ impl Completion {
     /// Nothing lost, nothing failed.
     pub fn clean() -> Completion {
         Completion::default()
+    }
+
+    /// Reports `e` now (the command goes on) and keeps it for the exit code.
+    pub fn fail(&mut self, e: Error, progress: &dyn super::Progress) {
+        progress.error(&e);
+        self.errors.push(e);
     }
 
     /// Folds another part's completion into this one.

@@ -38,6 +38,9 @@ pub trait Progress: Sync {
     /// A problem that leaves the result and the exit code as they are (a failure case that
     /// could not be drawn), for standard error.
     fn warn(&self, _line: &str) {}
+    /// An error that stops part of the work, reported when it happens; the command goes on,
+    /// and the error counts in its exit code ([`Completion::fail`]).
+    fn error(&self, _error: &Error) {}
 }
 
 /// Shows and prints nothing (tests, library callers).

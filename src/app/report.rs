@@ -64,30 +64,42 @@ pub fn report(
     opts: &ReportOptions,
     progress: &dyn Progress,
 ) -> Result<Completion, Error> {
-    let pool = super::thread_pool(opts.jobs)?;
     let single = traces.len() == 1;
-    let mut completion = Completion::clean();
-    let mut runs = Vec::new();
-    for path in traces {
-        let out = if single { opts.out.clone() } else { None };
-        match verify_trace(path, out, opts, &pool, progress) {
-            Ok(v) => {
-                completion.absorb(v.completion);
-                runs.push(v.run);
-            }
-            Err(e) => completion.errors.push(e),
-        }
-    }
+    let out = opts.out.as_deref().filter(|_| single);
+    let (runs, mut completion) = verify_traces(traces, out, opts, progress)?;
     if !single && !runs.is_empty() {
         let dir = opts
             .out
             .clone()
             .unwrap_or_else(|| PathBuf::from("reports").join("comparison"));
-        completion
-            .errors
-            .extend(write_comparison(&runs, &opts.reference, &dir, progress));
+        for e in write_comparison(&runs, &opts.reference, &dir, progress) {
+            completion.fail(e, progress);
+        }
     }
     Ok(completion)
+}
+
+/// Verifies each trace in turn (an error in one does not stop the others), its report in
+/// `out` if given, else in `reports/<run name>`: the runs that verified, and what happened.
+pub fn verify_traces(
+    traces: &[PathBuf],
+    out: Option<&Path>,
+    opts: &ReportOptions,
+    progress: &dyn Progress,
+) -> Result<(Vec<RunOutcomes>, Completion), Error> {
+    let pool = super::thread_pool(opts.jobs)?;
+    let mut completion = Completion::clean();
+    let mut runs = Vec::new();
+    for path in traces {
+        match verify_trace(path, out.map(Path::to_path_buf), opts, &pool, progress) {
+            Ok(v) => {
+                completion.absorb(v.completion);
+                runs.push(v.run);
+            }
+            Err(e) => completion.fail(e, progress),
+        }
+    }
+    Ok((runs, completion))
 }
 
 /// Compares `runs` and writes the comparison into `dir`: comparison.json, transfer.md, the
@@ -221,10 +233,14 @@ pub fn verify_trace(
     let default_file = out.join("failures.rrd");
     match stream_failures(&config, &name, &stem, &default_file, opts, cases, progress) {
         Ok(r) => summary.rerun = r,
-        Err(source) => completion.errors.push(Error::Rerun {
-            path: path.to_path_buf(),
-            source,
-        }),
+        // Said now: a later step that fails would otherwise take it with it.
+        Err(source) => completion.fail(
+            Error::Rerun {
+                path: path.to_path_buf(),
+                source,
+            },
+            progress,
+        ),
     }
     write_report(&out, &summary, &outcomes).map_err(|e| Error::write(&out, e))?;
     progress.say(&format!("wrote {}", out.join("summary.json").display()));

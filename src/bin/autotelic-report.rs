@@ -14,6 +14,10 @@ use autotelic::app::{self, Completion, Error};
 use autotelic::output::viz::rrd::RerunTarget;
 use clap::{Args, Parser, Subcommand};
 
+/// The names every error line starts with.
+const REPORT: &str = "autotelic-report";
+const DIAGNOSE: &str = "autotelic-report diagnose";
+
 #[derive(Parser)]
 #[command(
     name = "autotelic-report",
@@ -131,7 +135,7 @@ fn report(mut cli: Cli) -> Result<Completion, Error> {
         rerun,
         rerun_cases: cli.rerun_cases,
     };
-    app::report::report(&cli.traces, &opts, &Console::new(cli.shared.quiet))
+    app::report::report(&cli.traces, &opts, &Console::new(REPORT, cli.shared.quiet))
 }
 
 fn diagnose(mut args: DiagnoseArgs) -> Result<Completion, Error> {
@@ -141,7 +145,7 @@ fn diagnose(mut args: DiagnoseArgs) -> Result<Completion, Error> {
         jobs: args.shared.jobs,
         rerun,
     };
-    app::diagnose::diagnose(&args.traces, &opts, &Console::new(args.shared.quiet))
+    app::diagnose::diagnose(&args.traces, &opts, &Console::new(DIAGNOSE, args.shared.quiet))
 }
 
 fn main() -> ExitCode {
@@ -153,9 +157,9 @@ fn main() -> ExitCode {
         }
     };
     let (program, result) = match cli.command.take() {
-        Some(Command::Diagnose(args)) => ("autotelic-report diagnose", diagnose(args)),
-        None => ("autotelic-report", report(cli)),
+        Some(Command::Diagnose(args)) => (DIAGNOSE, diagnose(args)),
+        None => (REPORT, report(cli)),
     };
-    console::print_errors(program, &result);
+    console::print_error(program, &result);
     ExitCode::from(app::exit_code(&result))
 }

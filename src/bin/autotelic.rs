@@ -75,8 +75,8 @@ struct DemoArgs {
     #[arg(long, default_value = "all")]
     class: ClassChoice,
     /// An explicit semantic goal instead: comma-separated +1/-1 entries (30 for 5 blocks).
-    #[arg(long, allow_hyphen_values = true, value_delimiter = ',')]
-    goal: Option<Vec<f32>>,
+    #[arg(long, allow_hyphen_values = true)]
+    goal: Option<String>,
     /// Episodes (sampled goals) per class.
     #[arg(long, default_value_t = 24)]
     episodes: usize,
@@ -188,7 +188,7 @@ fn demo(args: DemoArgs) -> Result<Completion, Error> {
     let world = bench::world_for(GoalKind::Semantic, args.n_blocks)?;
     let opts = DemoOptions {
         classes: args.class.classes(args.n_blocks),
-        goal: args.goal,
+        goal: args.goal.as_deref().map(app::demo::parse_goal).transpose()?,
         episodes: args.episodes,
         seed: args.seed,
         strategy: args.strategy,
@@ -198,7 +198,7 @@ fn demo(args: DemoArgs) -> Result<Completion, Error> {
         command: format!("autotelic {}", command_line(1)),
     };
     opts.check()?;
-    let tallies = app::demo::demo(&opts, &args.out, &Console::new(args.quiet))?;
+    let tallies = app::demo::demo(&opts, &args.out, &Console::new("autotelic", args.quiet))?;
     console::say(app::demo::render_tallies(&tallies).trim_end());
     console::say(&format!("wrote {}", args.out.display()));
     Ok(Completion::clean())
@@ -220,7 +220,7 @@ fn train(args: TrainArgs) -> Result<Completion, Error> {
 }
 
 fn bench(what: BenchCommand) -> Result<Completion, Error> {
-    let out = Console::new(true);
+    let out = Console::new("autotelic", true);
     match what {
         BenchCommand::World {
             steps,
@@ -259,6 +259,6 @@ fn main() -> ExitCode {
         Command::Bench { what } => bench(what),
         Command::Nets => nets(),
     };
-    console::print_errors("autotelic", &result);
+    console::print_error("autotelic", &result);
     ExitCode::from(app::exit_code(&result))
 }

@@ -226,7 +226,7 @@ crate::named_enum!(Arch, "architecture", {
     Gn => "gn",
     In => "in",
     Ds => "ds",
-});
+}, any_case);
 
 /// A batch of network inputs: observations (batch x obs), achieved and desired goals
 /// (batch x goal). The networks see `g - ag`.

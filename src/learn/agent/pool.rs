@@ -24,7 +24,7 @@ pub enum Pooling {
 crate::named_enum!(Pooling, "pooling", {
     Attention => "attention",
     Sum => "sum",
-});
+}, any_case);
 
 /// `{prefix}q`, `k`, `v`, `dense`: one-head self-attention of width `h`, summed over the set.
 /// The peer does not apply its Xavier init to these: they keep PyTorch's default.
