@@ -63,7 +63,7 @@ pub struct WorldConfig {
     /// Mass of one finger (kg). 1 kg, not a real finger's 0.1-0.2: lighter pads, driven by
     /// their joints from the kinematic hand, flung the 2 kg blocks faster than the hand moved
     /// (with 0.2 kg a full-speed push launched a block at 1.8x the hand's speed, off the table;
-    /// see `contact_tests`). At 2 kg the fingers grew too slow for the scripted grasps.
+    /// see `tests/it/regression.rs`). At 2 kg the fingers grew too slow for the scripted grasps.
     pub finger_mass_kg: f32,
     /// Finger motor stiffness (N/m) and damping (N s/m) of the position motor.
     pub finger_stiffness: f32,
