@@ -18,13 +18,13 @@ pub struct Overrides {
     #[arg(long)]
     pub epochs: Option<u32>,
     /// Override: cycles per epoch.
-    #[arg(long = "cycles")]
+    #[arg(long = "cycles", value_name = "N")]
     pub cycles_per_epoch: Option<u32>,
     /// Override: updates per cycle.
-    #[arg(long = "updates")]
+    #[arg(long = "updates", value_name = "N")]
     pub updates_per_cycle: Option<u32>,
     /// Override: evaluation goals per class.
-    #[arg(long = "eval-goals")]
+    #[arg(long = "eval-goals", value_name = "N")]
     pub eval_goals_per_class: Option<usize>,
     /// Override: blocks.
     #[arg(long)]
