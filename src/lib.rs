@@ -2,12 +2,12 @@
 //! bit-exact traces and a replay-and-analysis toolkit. See ARCHITECTURE.md for the map.
 
 // The stages of the data flow, each using only the stages above it (ARCHITECTURE.md):
-pub mod sim; // 1. the world, goals, the scripted builder, random streams
-pub mod trace; // 2. the trace format and recording an episode (rollout)
-pub mod learn; // 3. networks, SAC, training
 pub mod analysis; // 4. replay, failure taxonomy, comparison, diagnosis, statistics
+pub mod app;
+pub mod learn; // 3. networks, SAC, training
 pub mod output; // 5. summary, tables, charts, documents, rerun scenes
-pub mod app; // 6. the commands as library functions, and their exit codes
+pub mod sim; // 1. the world, goals, the scripted builder, random streams
+pub mod trace; // 2. the trace format and recording an episode (rollout) // 6. the commands as library functions, and their exit codes
 
 /// Lower-case hex of `bytes`, two digits each, with `separator` between bytes (a hash: "";
 /// bytes quoted in a message: " ").

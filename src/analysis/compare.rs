@@ -517,7 +517,8 @@ mod tests {
         assert!((gn_c1.mean - 11.0 / 12.0).abs() < 1e-12 && gn_c1.seeds == 3);
         // Global per seed: GN 0.875, 1.0, 0.875; DS 0.125, 0.25, 0.25.
         let ds = c.global.iter().find(|g| g.agent == "S-DS").unwrap();
-        let w = crate::analysis::stats::welch_t_test(&[0.125, 0.25, 0.25], &[0.875, 1.0, 0.875]).unwrap();
+        let w = crate::analysis::stats::welch_t_test(&[0.125, 0.25, 0.25], &[0.875, 1.0, 0.875])
+            .unwrap();
         assert_eq!(ds.welch_vs_reference, Some(w));
         assert!(ds.star);
         assert!(c

@@ -14,8 +14,8 @@ use std::fmt::Write as _;
 use serde::Serialize;
 
 use crate::analysis::compare::{class_rates, RunOutcomes};
-use crate::trace::Phase;
 use crate::analysis::stats::mean_std;
+use crate::trace::Phase;
 
 /// Smallest gap from the other seeds' mean that counts (one in four evaluation episodes).
 pub const MIN_GAP: f64 = 0.25;

@@ -5,9 +5,9 @@
 //! states, and the recorded one is only compared against it.
 
 use crate::sim::goals::{self, GoalKind, GoalLayout};
+use crate::sim::world::{ResetKind, World, WorldConfig};
 use crate::trace::rollout::achieved_goal;
 use crate::trace::{pb, Episode, RunHeader};
-use crate::sim::world::{ResetKind, World, WorldConfig};
 
 /// Where a replay first parted from the recording.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -298,7 +298,11 @@ fn rebuild_start(
     let layout = GoalLayout::new(config.n_blocks)
         .map_err(|e| at_start("world", e.to_string(), String::new()))?;
     let reset_kind = ResetKind::parse(&start.reset_kind).ok_or_else(|| {
-        at_start("reset kind", start.reset_kind.clone(), "a known reset kind".into())
+        at_start(
+            "reset kind",
+            start.reset_kind.clone(),
+            "a known reset kind".into(),
+        )
     })?;
     let fresh = World::new(config, reset_kind, start.reset_seed)
         .map_err(|e| at_start("reset", start.reset_kind.clone(), e.to_string()))?;

@@ -128,7 +128,10 @@ mod tests {
                 },
             )
             .unwrap();
-            assert_eq!(outcomes, one_by_one, "{threads} threads, batches of {batch}");
+            assert_eq!(
+                outcomes, one_by_one,
+                "{threads} threads, batches of {batch}"
+            );
             assert_eq!(handed_back, eps.len());
             assert_eq!(progressed.load(Ordering::SeqCst), eps.len());
             assert!(
@@ -136,7 +139,10 @@ mod tests {
                 "{most_held} episodes held with batches of {batch}"
             );
             if batch < eps.len() / 2 {
-                assert!(most_held > batch, "the next batch is decoded during the replay");
+                assert!(
+                    most_held > batch,
+                    "the next batch is decoded during the replay"
+                );
             }
         }
     }
@@ -144,7 +150,10 @@ mod tests {
     #[test]
     fn a_stream_error_ends_the_replay_with_it() {
         let (world, eps) = episodes(2);
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
         let mut stream = eps
             .iter()
             .cloned()

@@ -33,7 +33,12 @@ pub fn world_for(kind: GoalKind, n_blocks: usize) -> Result<WorldConfig, Error> 
 }
 
 /// `bench world`: the median over `repeat` runs of [`world_steps_per_sec`].
-pub fn world(n_blocks: usize, steps: u64, repeat: usize, progress: &dyn Progress) -> Result<f64, Error> {
+pub fn world(
+    n_blocks: usize,
+    steps: u64,
+    repeat: usize,
+    progress: &dyn Progress,
+) -> Result<f64, Error> {
     let config = world_for(GoalKind::Semantic, n_blocks)?;
     let mut runs = Vec::new();
     for r in 0..repeat.max(1) {
@@ -93,14 +98,26 @@ pub fn sac(opts: &SacBench, progress: &dyn Progress) -> Result<(), Error> {
         node_factor: opts.node_factor,
         ..Dims::semantic(5)
     };
-    progress.say(&format!("# matmul kernel {}", crate::learn::nn::matmul_kernel()));
+    progress.say(&format!(
+        "# matmul kernel {}",
+        crate::learn::nn::matmul_kernel()
+    ));
     for &a in &opts.archs {
         let (pa, pc) = agent::param_counts(a, dims, opts.pooling);
-        progress.say(&format!("# {}: actor {pa} / critic {pc} parameters", a.name()));
+        progress.say(&format!(
+            "# {}: actor {pa} / critic {pc} parameters",
+            a.name()
+        ));
         let ups = agent::bench_sac_updates_with(a, dims, opts.pooling, opts.seconds);
-        progress.say(&format!("sac_updates_per_sec_{} {ups:.2} updates/s", a.name()));
+        progress.say(&format!(
+            "sac_updates_per_sec_{} {ups:.2} updates/s",
+            a.name()
+        ));
         let fps = agent::bench_actor_forward(a, dims, opts.pooling, opts.seconds.min(2.0));
-        progress.say(&format!("actor_forward_per_sec_{} {fps:.0} forwards/s", a.name()));
+        progress.say(&format!(
+            "actor_forward_per_sec_{} {fps:.0} forwards/s",
+            a.name()
+        ));
     }
     Ok(())
 }
@@ -109,7 +126,10 @@ pub fn sac(opts: &SacBench, progress: &dyn Progress) -> Result<(), Error> {
 pub fn rollout(archs: &[Arch], episodes: u32, progress: &dyn Progress) -> Result<(), Error> {
     for &a in archs {
         let v = rollout_steps_per_sec(a, episodes)?;
-        progress.say(&format!("rollout_steps_per_sec_{} {v:.0} control_steps/s", a.name()));
+        progress.say(&format!(
+            "rollout_steps_per_sec_{} {v:.0} control_steps/s",
+            a.name()
+        ));
     }
     Ok(())
 }
@@ -174,8 +194,12 @@ pub fn rollout_steps_per_sec(arch: crate::learn::agent::Arch, episodes: u32) -> 
         SacConfig::default(),
         0,
     );
-    let mut learner =
-        crate::learn::train::learner::Learner::new(sac, GoalKind::Semantic, layout, config.obs_len());
+    let mut learner = crate::learn::train::learner::Learner::new(
+        sac,
+        GoalKind::Semantic,
+        layout,
+        config.obs_len(),
+    );
     let mut rng = Rng::new(3);
     let start = Instant::now();
     let mut steps = 0u64;

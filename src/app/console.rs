@@ -77,7 +77,8 @@ impl Progress for Console {
     }
 
     fn error(&self, error: &super::Error) {
-        self.bar().suspend(|| eprintln!("{}: {error}", self.program));
+        self.bar()
+            .suspend(|| eprintln!("{}: {error}", self.program));
     }
 }
 
@@ -116,7 +117,8 @@ impl crate::learn::train::session::Progress for TrainBar {
         self.epochs = epochs;
         self.bar
             .set_length(u64::from(epochs.saturating_sub(done)) * u64::from(cycles));
-        self.bar.set_message(format!("{}/{} SR -", done + 1, epochs));
+        self.bar
+            .set_message(format!("{}/{} SR -", done + 1, epochs));
     }
 
     fn cycle(&mut self) {

@@ -75,10 +75,12 @@ impl std::str::FromStr for ClassChoice {
         if s == "all" {
             return Ok(ClassChoice::All);
         }
-        s.parse::<SemanticClass>().map(ClassChoice::One).map_err(|_| {
-            let names: Vec<&str> = SemanticClass::ALL.iter().map(|c| c.name()).collect();
-            format!("unknown class '{s}' ({}, or all)", names.join(", "))
-        })
+        s.parse::<SemanticClass>()
+            .map(ClassChoice::One)
+            .map_err(|_| {
+                let names: Vec<&str> = SemanticClass::ALL.iter().map(|c| c.name()).collect();
+                format!("unknown class '{s}' ({}, or all)", names.join(", "))
+            })
     }
 }
 
@@ -128,15 +130,16 @@ pub fn run_demo<W: Write + Seek>(
         "goal": opts.goal,
     })
     .to_string();
-    writer.write_header(&run_header(
-        &opts.world,
-        GoalKind::Semantic,
-        opts.seed,
-        seeds,
-        config_json,
-        &opts.command,
-    ))
-    .map_err(Error::TraceFile)?;
+    writer
+        .write_header(&run_header(
+            &opts.world,
+            GoalKind::Semantic,
+            opts.seed,
+            seeds,
+            config_json,
+            &opts.command,
+        ))
+        .map_err(Error::TraceFile)?;
     let mut jobs: Vec<(String, Vec<f32>)> = Vec::new();
     if let Some(goal) = &opts.goal {
         goals::validate_goal(GoalKind::Semantic, layout, goal)?;

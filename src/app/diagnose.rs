@@ -101,9 +101,8 @@ fn stream_side_by_sides(
         if let RerunSink::File(p) = sink {
             let _ = std::fs::remove_file(p);
         }
-        progress.say(
-            "no side-by-side for rerun: no departing seed has both a failure and a contrast",
-        );
+        progress
+            .say("no side-by-side for rerun: no departing seed has both a failure and a contrast");
         return Ok(());
     }
     let mut wanted: BTreeMap<&str, BTreeSet<u64>> = BTreeMap::new();
@@ -133,7 +132,9 @@ fn stream_side_by_sides(
             ("succeeding", *trace, *ok_id, None),
         ] {
             let missing = |what: &str| Error::Failed(format!("{tr}: episode {id} {what}"));
-            let ep = episodes.get(&(tr, id)).ok_or_else(|| missing("not found"))?;
+            let ep = episodes
+                .get(&(tr, id))
+                .ok_or_else(|| missing("not found"))?;
             let (_, trajectory) = replay_episode_with(&configs[tr], ep, true);
             let trajectory = trajectory.ok_or_else(|| missing("does not replay"))?;
             let root = format!("diagnose/{k:02}/{which}");

@@ -256,7 +256,8 @@ pub fn verify_trace(
     charts.extend(plots::curriculum_charts(&metrics));
     charts.extend(plots::failure_chart(&summary));
     let epochs = epoch_table(&run.outcomes);
-    tables::epochs_frame(&epochs).and_then(|mut df| tables::write_frame(&mut df, &out, "epochs"))?;
+    tables::epochs_frame(&epochs)
+        .and_then(|mut df| tables::write_frame(&mut df, &out, "epochs"))?;
     let figures = plots::write_charts(&out.join("plots"), &charts)?;
     for (file, text) in [
         (
@@ -354,7 +355,10 @@ mod tests {
     #[test]
     fn a_training_runs_report_is_named_after_its_directory() {
         assert_eq!(run_name(Path::new("runs/s-rn-0/trace.mcap")), "s-rn-0");
-        assert_eq!(run_name(Path::new("fixtures/s5-bottom-up.mcap")), "s5-bottom-up");
+        assert_eq!(
+            run_name(Path::new("fixtures/s5-bottom-up.mcap")),
+            "s5-bottom-up"
+        );
         assert_eq!(run_name(Path::new("trace.mcap")), "trace");
     }
 }

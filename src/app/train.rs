@@ -98,7 +98,11 @@ pub fn start(
 
 /// Continues the run in `dir` from its checkpoint, up to `epochs` in all when given. Returns
 /// the trace's path.
-pub fn resume(dir: &Path, epochs: Option<u32>, progress: &mut dyn Progress) -> Result<PathBuf, Error> {
+pub fn resume(
+    dir: &Path,
+    epochs: Option<u32>,
+    progress: &mut dyn Progress,
+) -> Result<PathBuf, Error> {
     session::resume(dir, epochs, progress).map_err(Error::Resume)?;
     Ok(dir.join(TRACE_FILE))
 }

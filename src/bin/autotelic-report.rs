@@ -89,7 +89,8 @@ struct Shared {
 #[derive(Subcommand)]
 enum Command {
     /// Find the seeds whose success curves fall outside the others', and where they part.
-    #[command(long_about = "Find the seeds whose success curves fall outside the others', and where they part.\n\n\
+    #[command(
+        long_about = "Find the seeds whose success curves fall outside the others', and where they part.\n\n\
     Verifies every trace (as autotelic-report does, writing each trace's report), groups the runs by\n\
     agent, and for every agent with at least 3 seeds finds each seed that parts from the others: the\n\
     first evaluation epoch from which its last-step success in some class stays outside the other\n\
@@ -98,7 +99,8 @@ enum Command {
     of another seed to set beside it (one with the same goal when there is one). Writes OUT/diagnosis.json,\n\
     OUT/diagnosis.txt and OUT/diagnosis.rrd (default OUT: reports/diagnosis): for rerun, one tab per\n\
     departing seed with its first failed episode and the other seed's success side by side (3-D world,\n\
-    goal predicates and reward, text log; see --rerun). Exit codes as autotelic-report.")]
+    goal predicates and reward, text log; see --rerun). Exit codes as autotelic-report."
+    )]
     Diagnose(DiagnoseArgs),
 }
 
@@ -145,7 +147,11 @@ fn diagnose(mut args: DiagnoseArgs) -> Result<Completion, Error> {
         jobs: args.shared.jobs,
         rerun,
     };
-    app::diagnose::diagnose(&args.traces, &opts, &Console::new(DIAGNOSE, args.shared.quiet))
+    app::diagnose::diagnose(
+        &args.traces,
+        &opts,
+        &Console::new(DIAGNOSE, args.shared.quiet),
+    )
 }
 
 fn main() -> ExitCode {

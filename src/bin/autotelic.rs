@@ -188,7 +188,11 @@ fn demo(args: DemoArgs) -> Result<Completion, Error> {
     let world = bench::world_for(GoalKind::Semantic, args.n_blocks)?;
     let opts = DemoOptions {
         classes: args.class.classes(args.n_blocks),
-        goal: args.goal.as_deref().map(app::demo::parse_goal).transpose()?,
+        goal: args
+            .goal
+            .as_deref()
+            .map(app::demo::parse_goal)
+            .transpose()?,
         episodes: args.episodes,
         seed: args.seed,
         strategy: args.strategy,
@@ -211,7 +215,14 @@ fn train(args: TrainArgs) -> Result<Completion, Error> {
         None => {
             let config = args.config.as_deref();
             let command = command_line(0);
-            app::train::start(config, &args.overrides, args.seed, &args.out, &command, &mut bar)?
+            app::train::start(
+                config,
+                &args.overrides,
+                args.seed,
+                &args.out,
+                &command,
+                &mut bar,
+            )?
         }
     };
     bar.finish();

@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 
 use crate::analysis::compare::Comparison;
 use crate::output::report::Summary;
-use crate::trace::EpochMetrics;
 use crate::output::viz::{BarChart, Chart, LineChart, Series, VizError};
+use crate::trace::EpochMetrics;
 
 /// A file-name stem from a label ("S2&S3" -> "s2-s3", "no stack" -> "no-stack").
 pub fn stem(label: &str) -> String {

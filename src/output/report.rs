@@ -10,8 +10,8 @@ use std::path::Path;
 use serde::Serialize;
 
 use crate::analysis::eval::{EpisodeOutcome, FailureKind};
-use crate::sim::goals::SemanticClass;
 use crate::analysis::replay::{Divergence, EpisodeVerdict};
+use crate::sim::goals::SemanticClass;
 use crate::trace::{DataLoss, Integrity, RunHeader};
 
 /// Success of one class, replayed and recorded.
@@ -114,7 +114,10 @@ pub fn summarise(
     let mut classes: BTreeMap<(String, String), Vec<&EpisodeOutcome>> = BTreeMap::new();
     for o in outcomes.iter().filter(|o| o.verdict.complete) {
         classes
-            .entry((o.verdict.phase.name().to_string(), o.verdict.goal_class.clone()))
+            .entry((
+                o.verdict.phase.name().to_string(),
+                o.verdict.goal_class.clone(),
+            ))
             .or_default()
             .push(o);
     }

@@ -734,7 +734,6 @@ mod determinism_tests {
         World::new(&config, ResetKind::Semantic, reset_seed).expect("a valid world")
     }
 
-
     /// The first step at which two snapshot sequences differ, for a readable failure.
     fn first_difference(a: &[Vec<u8>], b: &[Vec<u8>]) -> Option<usize> {
         a.iter().zip(b).position(|(x, y)| x != y)

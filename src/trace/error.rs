@@ -88,4 +88,3 @@ pub enum TraceError {
     #[error("{call}: {reason}")]
     OutOfOrder { call: &'static str, reason: String },
 }
-

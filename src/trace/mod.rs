@@ -28,10 +28,10 @@
 
 mod error;
 mod reader;
+pub mod rollout;
 mod scan;
 mod schema;
 mod writer;
-pub mod rollout;
 
 #[cfg(test)]
 mod tests;

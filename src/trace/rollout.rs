@@ -7,8 +7,8 @@
 use std::io::{Seek, Write};
 
 use crate::sim::goals::{self, GoalKind, GoalLayout};
-use crate::trace::{self, pb, TraceError, TraceWriter};
 use crate::sim::world::{ResetKind, World, WorldConfig, WorldError};
+use crate::trace::{self, pb, TraceError, TraceWriter};
 
 /// Control steps per episode (8 s at 0.04 s).
 pub const EPISODE_STEPS: u32 = 200;

@@ -337,4 +337,3 @@ fn autotelic_demo_usage_errors_exit_2_and_write_nothing() {
         assert!(!dir.join("x.mcap").exists(), "{args:?} wrote a trace");
     }
 }
-

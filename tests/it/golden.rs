@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use autotelic::app::demo::{run_demo, DemoOptions};
 use autotelic::sim::demo::Strategy;
 use autotelic::sim::goals::SemanticClass;
-use autotelic::trace::{read_trace, Trace, TraceWriter};
 use autotelic::sim::world::WorldConfig;
+use autotelic::trace::{read_trace, Trace, TraceWriter};
 use prost::Message as _;
 
 use crate::helpers::{autotelic, report, TempDir};

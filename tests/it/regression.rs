@@ -6,8 +6,7 @@ use autotelic::sim::world::{World, WorldConfig, BLOCK_REST_Z_M, CONTROL_DT_SECS}
 use autotelic::trace::TraceError;
 
 use crate::helpers::{
-    assert_one_line_error, autotelic_os, demo_trace, flip_in_last_chunk, report, report_os,
-    TempDir,
+    assert_one_line_error, autotelic_os, demo_trace, flip_in_last_chunk, report, report_os, TempDir,
 };
 
 /// Regression: a flipped byte that makes the zstd data undecodable was reported as a generic

@@ -5,9 +5,9 @@ use std::path::{Path, PathBuf};
 
 use autotelic::analysis::eval::evaluate_episode;
 use autotelic::analysis::replay::{replay_episode_with, world_config};
-use autotelic::trace::{pb, read_trace_file};
 use autotelic::output::viz::rrd::{read_rrd, RrdContents};
 use autotelic::output::viz::scene;
+use autotelic::trace::{pb, read_trace_file};
 
 use crate::helpers::{autotelic, fixture, report, summary_json, write_trace, TempDir};
 

@@ -104,7 +104,10 @@ fn stages_named(code: &str, stages: &[&str]) -> BTreeSet<String> {
             }
         };
         for head in heads {
-            let name: String = head.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
+            let name: String = head
+                .chars()
+                .take_while(|c| c.is_alphanumeric() || *c == '_')
+                .collect();
             if stages.contains(&name.as_str()) {
                 named.insert(name);
             }
@@ -116,12 +119,18 @@ fn stages_named(code: &str, stages: &[&str]) -> BTreeSet<String> {
 #[test]
 fn the_stage_checker_sees_groups_and_skips_test_items() {
     let stages = ["sim", "app"];
-    let code = "use crate::{\n    sim::world,\n    app::x,\n};\n#[cfg(test)]\nmod tests;\nfn f() {}\n";
+    let code =
+        "use crate::{\n    sim::world,\n    app::x,\n};\n#[cfg(test)]\nmod tests;\nfn f() {}\n";
     let named = stages_named(&non_test_code(code), &stages);
     assert_eq!(named.into_iter().collect::<Vec<_>>(), ["app", "sim"]);
-    let tested = "fn f() {}\n#[cfg(test)]\nmod tests {\n    use crate::app::x;\n}\nuse crate::sim::y;\n";
+    let tested =
+        "fn f() {}\n#[cfg(test)]\nmod tests {\n    use crate::app::x;\n}\nuse crate::sim::y;\n";
     let named = stages_named(&non_test_code(tested), &stages);
-    assert_eq!(named.into_iter().collect::<Vec<_>>(), ["sim"], "code after a test module counts");
+    assert_eq!(
+        named.into_iter().collect::<Vec<_>>(),
+        ["sim"],
+        "code after a test module counts"
+    );
 }
 
 #[test]
@@ -161,13 +170,21 @@ fn the_source_tree_is_the_stages_and_one_module_style() {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
     let mut top: Vec<String> = std::fs::read_dir(&src)
         .expect("src")
-        .map(|e| e.expect("an entry").file_name().to_string_lossy().into_owned())
+        .map(|e| {
+            e.expect("an entry")
+                .file_name()
+                .to_string_lossy()
+                .into_owned()
+        })
         .collect();
     top.sort();
     let mut expected: Vec<String> = STAGES.iter().map(|(s, _)| s.to_string()).collect();
     expected.extend(["bin".to_string(), "lib.rs".to_string()]);
     expected.sort();
-    assert_eq!(top, expected, "src/ holds the stage folders, bin/ and lib.rs only");
+    assert_eq!(
+        top, expected,
+        "src/ holds the stage folders, bin/ and lib.rs only"
+    );
     // One module style: a folder module is FOLDER/mod.rs, never FOLDER.rs beside FOLDER/.
     let mut files = Vec::new();
     rust_files(&src, &mut files);

@@ -34,8 +34,8 @@
 //! - the grasped block's **riders** are the blocks standing on it one above another, each
 //!   directly above the previous by [`goals::above`].
 
-use crate::sim::goals::{self, GoalKind, GoalLayout};
 use crate::analysis::replay::{Trajectory, TrajectoryStep};
+use crate::sim::goals::{self, GoalKind, GoalLayout};
 use crate::sim::world::{self, BLOCK_HALF_M, BLOCK_REST_Z_M};
 
 /// How far above its rest height a block's centre must be to count as lifted (m).

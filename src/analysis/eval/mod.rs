@@ -9,10 +9,10 @@ pub mod failure;
 
 pub use failure::{classify, FailureKind};
 
-use crate::sim::goals::GoalLayout;
 use crate::analysis::replay::{replay_episode_with, EpisodeVerdict};
-use crate::trace::Episode;
+use crate::sim::goals::GoalLayout;
 use crate::sim::world::WorldConfig;
+use crate::trace::Episode;
 
 /// One episode's replay verdict and, for a verified failure, its kind.
 #[derive(Clone, Debug, PartialEq)]

@@ -63,8 +63,8 @@ pub use pool::Pooling;
 pub use rn::{RnActor, RnCritic};
 pub use sac::{AnySac, Batch, Sac, SacConfig, UpdateStats};
 
-use crate::sim::goals::GoalKind;
 use crate::learn::nn::Layout;
+use crate::sim::goals::GoalKind;
 
 /// Body features at the start of the observation (grip point, fingers, their velocities).
 pub const DIM_BODY: usize = crate::sim::world::BODY_OBS_LEN;

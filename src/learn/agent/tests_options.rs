@@ -7,8 +7,8 @@ use super::nets::{table_rows, table_settings, Uses};
 use super::tests::check_permutation_symmetry_in;
 use super::tests_in_ds::{actor_head, att, check_backward, lin, mlp2, q_head};
 use super::*;
-use crate::sim::goals::GoalKind;
 use crate::learn::nn::Layout;
+use crate::sim::goals::GoalKind;
 use crate::sim::rng::Rng;
 
 /// `d` with matched capacity.

@@ -18,13 +18,13 @@ use safetensors::tensor::TensorView;
 use safetensors::{Dtype, SafeTensors};
 use serde::{Deserialize, Serialize};
 
-use crate::sim::rng::Rng;
 use crate::learn::train::buffer::{ReplayBuffer, StoredEpisode};
 use crate::learn::train::config::TrainConfig;
 use crate::learn::train::curriculum::Curriculum;
 use crate::learn::train::discovery::DiscoveredGoals;
 use crate::learn::train::normalizer::Normalizer;
 use crate::learn::train::run::Trainer;
+use crate::sim::rng::Rng;
 
 /// Version of the layout above.
 pub const CHECKPOINT_FORMAT: u32 = 1;

@@ -230,7 +230,8 @@ impl TrainConfig {
         }
         // One block is a push task (Fetch's Push): no pairs, so no semantic entries and no
         // edges for the graph networks.
-        if self.n_blocks == 1 && (self.goal_kind != GoalKind::Continuous || self.arch != Arch::Flat) {
+        if self.n_blocks == 1 && (self.goal_kind != GoalKind::Continuous || self.arch != Arch::Flat)
+        {
             return bad(
                 "n_blocks",
                 "1".into(),

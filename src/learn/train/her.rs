@@ -4,9 +4,9 @@
 //! overwritten with what was achieved at a future step t' in [t+1, T]; the reward is then
 //! recomputed on the relabelled goal.
 
+use crate::learn::train::buffer::ReplayBuffer;
 use crate::sim::goals::{self, GoalKind, GoalLayout};
 use crate::sim::rng::Rng;
-use crate::learn::train::buffer::ReplayBuffer;
 
 /// Probability of relabelling one block: 1 - 1 / (1 + k) with k = 4.
 pub const FUTURE_P: f64 = 0.8;

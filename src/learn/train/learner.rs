@@ -6,11 +6,11 @@
 //! normalised by the goal statistics. The networks then take `g - ag` themselves.
 
 use crate::learn::agent::{AnySac, Batch as SacBatch, GoalObs, UpdateStats};
-use crate::sim::goals::{GoalKind, GoalLayout};
-use crate::sim::rng::Rng;
 use crate::learn::train::buffer::ReplayBuffer;
 use crate::learn::train::her::{sample_batch_weighted, Batch};
 use crate::learn::train::normalizer::Normalizer;
+use crate::sim::goals::{GoalKind, GoalLayout};
+use crate::sim::rng::Rng;
 use crate::sim::world::ACTION_LEN;
 
 pub struct Learner {

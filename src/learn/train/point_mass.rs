@@ -4,10 +4,10 @@
 //! failure here points at the learner, not at the manipulation world.
 
 use crate::learn::agent::{AnySac, Arch, Dims, SacConfig, DIM_BODY, DIM_OBJ};
-use crate::sim::goals::{self, GoalKind, GoalLayout};
-use crate::sim::rng::Rng;
 use crate::learn::train::buffer::{EpisodeShape, ReplayBuffer, StoredEpisode};
 use crate::learn::train::learner::Learner;
+use crate::sim::goals::{self, GoalKind, GoalLayout};
+use crate::sim::rng::Rng;
 
 /// Points live in [-HALF, HALF]^2.
 const HALF: f32 = 0.3;

@@ -25,11 +25,7 @@ use std::io::{Seek, Write};
 use std::time::Instant;
 
 use crate::learn::agent::{AnySac, Dims, UpdateStats};
-use crate::sim::goals::{self, GoalKind, GoalLayout};
 use crate::learn::nn::matmul_kernel;
-use crate::sim::rng::Rng;
-use crate::trace::rollout::{achieved_goal, run_episode, run_header, EpisodeSpec, RecordSink, Recorded};
-use crate::trace::{pb, TraceError, TraceWriter};
 use crate::learn::train::buffer::{EpisodeShape, ReplayBuffer, StoredEpisode};
 use crate::learn::train::collective::{Collective, SingleProcess};
 use crate::learn::train::config::TrainConfig;
@@ -37,7 +33,13 @@ use crate::learn::train::curriculum::Curriculum;
 use crate::learn::train::discovery::{touches_held_out, DiscoveredGoals};
 use crate::learn::train::learner::Learner;
 use crate::learn::train::normalizer::Normalizer;
+use crate::sim::goals::{self, GoalKind, GoalLayout};
+use crate::sim::rng::Rng;
 use crate::sim::world::{ResetKind, World, WorldConfig, ACTION_LEN};
+use crate::trace::rollout::{
+    achieved_goal, run_episode, run_header, EpisodeSpec, RecordSink, Recorded,
+};
+use crate::trace::{pb, TraceError, TraceWriter};
 
 /// What one epoch measured.
 #[derive(Clone, Debug, PartialEq)]
@@ -862,8 +864,8 @@ fn to_stored(rec: &Recorded, goal: &[f32], class: usize) -> StoredEpisode {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::goals::GoalKind;
     use crate::analysis::replay::{replay_episode, world_config};
+    use crate::sim::goals::GoalKind;
     use crate::trace::read_trace;
 
     fn tiny(arch: &str) -> TrainConfig {

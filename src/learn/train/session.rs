@@ -13,10 +13,10 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use crate::trace::{pb, TraceError, TraceReader, TraceRecord, TraceWriter};
 use crate::learn::train::checkpoint::{self, CheckpointError};
 use crate::learn::train::config::TrainConfig;
 use crate::learn::train::run::{EpochReport, TrainError, Trainer};
+use crate::trace::{pb, TraceError, TraceReader, TraceRecord, TraceWriter};
 
 pub const TRACE_FILE: &str = "trace.mcap";
 pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";

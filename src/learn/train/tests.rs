@@ -28,7 +28,8 @@ fn episode(kind: GoalKind, seed: u64) -> (StoredEpisode, Vec<Vec<[f32; 3]>>) {
             goals::sample_continuous_goal(layout, 1, [1.34, 0.75], &mut Rng::new(seed))
         }
     };
-    let achieved_of = |w: &World| crate::trace::rollout::achieved_goal(kind, layout, &w.block_positions());
+    let achieved_of =
+        |w: &World| crate::trace::rollout::achieved_goal(kind, layout, &w.block_positions());
     let mut e = StoredEpisode {
         obs: world.observation(),
         achieved: achieved_of(&world),

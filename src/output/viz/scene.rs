@@ -5,13 +5,13 @@
 //! Steps are numbered on the `step` timeline: 0 is the state the episode starts from, `t + 1`
 //! the state after the action recorded at control step `t`.
 
-use crate::sim::demo;
 use crate::analysis::eval::failure::{self, FailureKind};
-use crate::sim::goals::{self, GoalKind, GoalLayout};
 use crate::analysis::replay::{Trajectory, TrajectoryStep};
+use crate::sim::demo;
+use crate::sim::goals::{self, GoalKind, GoalLayout};
 use crate::sim::rng::Rng;
-use crate::trace::Episode;
 use crate::sim::world;
+use crate::trace::Episode;
 
 /// How much a note of the text log matters (rerun's log levels).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
