@@ -182,11 +182,6 @@ fn first_float_difference(
         })
 }
 
-/// The trace's phase value as the reports name it: `train`, `eval`, `demo`, `self-eval`.
-pub fn phase_name(phase: i32) -> &'static str {
-    pb::Phase::of(phase).name()
-}
-
 /// Replays one episode. Stops at the first divergence: after it, nothing downstream would be
 /// meaningful.
 pub fn replay_episode(config: &WorldConfig, episode: &Episode) -> EpisodeVerdict {

@@ -5,32 +5,14 @@
 use std::path::Path;
 use std::time::Instant;
 
-use super::{Error, Progress};
+use super::{world_for, Error, Progress};
 use crate::analysis::replay::{replay_episode, world_config};
-use crate::learn::agent::{self, Arch, Dims, EdgeFeatures, Pooling};
+use crate::learn::agent::{self, AnySac, Arch, Dims, EdgeFeatures, Pooling, SacConfig};
 use crate::sim::goals::{self, GoalKind, GoalLayout};
 use crate::sim::rng::Rng;
 use crate::sim::world::{ResetKind, World, WorldConfig};
 use crate::trace::rollout::{run_episode, EpisodeSpec, EPISODE_STEPS};
 use crate::trace::{self, pb};
-
-/// The default world with `n_blocks` blocks for `kind` goals, or the usage error: semantic
-/// goals need 2..=6 blocks (they relate pairs), continuous goals 1..=6 (a target per block).
-pub fn world_for(kind: GoalKind, n_blocks: usize) -> Result<WorldConfig, Error> {
-    if kind == GoalKind::Semantic && !(2..=6).contains(&n_blocks) {
-        return Err(Error::Usage(format!(
-            "number of blocks {n_blocks} is outside 2..=6 (semantic goals relate pairs of blocks)"
-        )));
-    }
-    let config = WorldConfig {
-        n_blocks,
-        ..WorldConfig::default()
-    };
-    config
-        .validate()
-        .map(|_| config)
-        .map_err(|e| Error::Usage(e.to_string()))
-}
 
 /// `bench world`: the median over `repeat` runs of [`world_steps_per_sec`].
 pub fn world(
@@ -184,8 +166,7 @@ pub fn world_steps_per_sec(config: &WorldConfig, steps: u64, seed: u64) -> Resul
 /// Rollout throughput: control steps per second of `episodes` 200-step episodes with an
 /// untrained `arch` policy (deterministic), 5 blocks, semantic goals: the world, the
 /// observation, the achieved goal and a batch-1 actor forward every step, as in training.
-pub fn rollout_steps_per_sec(arch: crate::learn::agent::Arch, episodes: u32) -> Result<f64, Error> {
-    use crate::learn::agent::{AnySac, Dims, SacConfig};
+pub fn rollout_steps_per_sec(arch: Arch, episodes: u32) -> Result<f64, Error> {
     let config = WorldConfig::default();
     let layout = GoalLayout::new(config.n_blocks)?;
     let sac = AnySac::new(

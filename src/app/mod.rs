@@ -24,6 +24,9 @@ pub mod train;
 
 pub use error::{exit_code, Completion, Error};
 
+use crate::sim::goals::GoalKind;
+use crate::sim::world::WorldConfig;
+
 /// What a long command shows while it works, and the lines it prints. Methods take `&self`
 /// because replay threads advance the count; an implementation shares its state safely.
 pub trait Progress: Sync {
@@ -47,21 +50,22 @@ pub trait Progress: Sync {
 pub struct Silent;
 impl Progress for Silent {}
 
-/// Collects the printed lines (tests).
-#[derive(Default)]
-pub struct Lines(pub std::sync::Mutex<Vec<String>>);
-
-impl Progress for Lines {
-    fn say(&self, line: &str) {
-        self.0.lock().expect("lines").push(line.to_string());
+/// The default world with `n_blocks` blocks for `kind` goals, or the usage error: semantic
+/// goals need 2..=6 blocks (they relate pairs), continuous goals 1..=6 (a target per block).
+pub fn world_for(kind: GoalKind, n_blocks: usize) -> Result<WorldConfig, Error> {
+    if kind == GoalKind::Semantic && !(2..=6).contains(&n_blocks) {
+        return Err(Error::Usage(format!(
+            "number of blocks {n_blocks} is outside 2..=6 (semantic goals relate pairs of blocks)"
+        )));
     }
-}
-
-impl Lines {
-    /// Everything said so far, one line each.
-    pub fn text(&self) -> String {
-        self.0.lock().expect("lines").join("\n")
-    }
+    let config = WorldConfig {
+        n_blocks,
+        ..WorldConfig::default()
+    };
+    config
+        .validate()
+        .map(|_| config)
+        .map_err(|e| Error::Usage(e.to_string()))
 }
 
 /// The replay threads: `jobs`, or all cores.

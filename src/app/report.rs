@@ -51,8 +51,6 @@ impl Default for ReportOptions {
 pub struct VerifiedTrace {
     /// Its episodes' outcomes, for comparisons.
     pub run: RunOutcomes,
-    /// The report directory written.
-    pub out: PathBuf,
     /// Loss (a divergence, a cut, a CRC) and the errors that did not stop the report (rerun).
     pub completion: Completion,
 }
@@ -273,11 +271,7 @@ pub fn verify_trace(
         std::fs::write(&target, text).map_err(|e| Error::write(&target, e))?;
     }
     progress.say(&format!("wrote {}", out.join("index.html").display()));
-    Ok(VerifiedTrace {
-        run,
-        out,
-        completion,
-    })
+    Ok(VerifiedTrace { run, completion })
 }
 
 /// Streams the selected failure cases to rerun as `opts.rerun` says (default `default_file`);

@@ -185,7 +185,7 @@ fn command_line(skip: usize) -> String {
 }
 
 fn demo(args: DemoArgs) -> Result<Completion, Error> {
-    let world = bench::world_for(GoalKind::Semantic, args.n_blocks)?;
+    let world = app::world_for(GoalKind::Semantic, args.n_blocks)?;
     let opts = DemoOptions {
         classes: args.class.classes(args.n_blocks),
         goal: args

@@ -173,7 +173,7 @@ pub fn build(
     };
     let title = format!(
         "{trace} episode {episode_id} ({}, epoch {}, {}): {outcome}",
-        crate::analysis::replay::phase_name(start.phase),
+        crate::trace::Phase::of(start.phase).name(),
         start.epoch,
         start.goal_class
     );
