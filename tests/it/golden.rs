@@ -323,3 +323,31 @@ fn demo_is_byte_identical_across_processes() {
         files[1].len()
     );
 }
+
+/// Traces written by an earlier build of the world (snapshot layout 1: the hand command
+/// accumulated, before the setting existed) are never regenerated: they must verify with every
+/// later build. See `fixtures/legacy/README.md`.
+fn legacy_trace_verifies(name: &str) {
+    let path = repo_path(&format!("fixtures/legacy/{name}.mcap"));
+    let dir = TempDir::new(&format!("legacy-{name}"));
+    let run = report(
+        dir.path(),
+        &[path.to_str().unwrap(), "--out", "r", "--quiet"],
+    );
+    assert_eq!(
+        run.code, 0,
+        "fixtures/legacy/{name}.mcap, written by an earlier build, no longer verifies: a change \
+         broke reading old traces (never re-mint these files):\n{}{}",
+        run.stdout, run.stderr
+    );
+}
+
+#[test]
+fn legacy_world_v1_demo_trace_verifies() {
+    legacy_trace_verifies("world-v1-demo-s3");
+}
+
+#[test]
+fn legacy_world_v1_training_trace_verifies() {
+    legacy_trace_verifies("world-v1-train-s-rn");
+}
