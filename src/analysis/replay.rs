@@ -136,10 +136,11 @@ pub enum ReplayError {
 
 /// The world configuration a trace was recorded with.
 pub fn world_config(header: &RunHeader) -> Result<WorldConfig, ReplayError> {
-    let config: WorldConfig =
-        serde_json::from_str(&header.world_config_json).map_err(|e| ReplayError::WorldConfig {
+    let config = WorldConfig::from_recorded_json(&header.world_config_json).map_err(|e| {
+        ReplayError::WorldConfig {
             reason: e.to_string(),
-        })?;
+        }
+    })?;
     config.validate().map_err(|e| ReplayError::WorldConfig {
         reason: e.to_string(),
     })?;

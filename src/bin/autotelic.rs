@@ -11,6 +11,7 @@ use autotelic::app::{self, bench, Completion, Error};
 use autotelic::learn::agent::Arch;
 use autotelic::sim::demo::{Strategy, CARRY_MAX_ACTION, CARRY_RAMP_PER_STEP};
 use autotelic::sim::goals::GoalKind;
+use autotelic::sim::world::{HandCommand, WorldConfig};
 use clap::{Args, Parser, Subcommand};
 
 #[derive(Parser)]
@@ -95,6 +96,10 @@ struct DemoArgs {
     /// Carrying a stack: the largest change of the action per step (the acceleration).
     #[arg(long, default_value_t = CARRY_RAMP_PER_STEP)]
     carry_ramp: f32,
+    /// How an action moves the hand: `relative` (to where the hand is, as Fetch) or
+    /// `accumulated` (to the previous target, the world before the setting existed).
+    #[arg(long, default_value = "relative")]
+    hand_command: HandCommand,
     /// Output trace.
     #[arg(long, default_value = "demo.mcap")]
     out: PathBuf,
@@ -185,7 +190,10 @@ fn command_line(skip: usize) -> String {
 }
 
 fn demo(args: DemoArgs) -> Result<Completion, Error> {
-    let world = app::world_for(GoalKind::Semantic, args.n_blocks)?;
+    let world = WorldConfig {
+        hand_command: args.hand_command,
+        ..app::world_for(GoalKind::Semantic, args.n_blocks)?
+    };
     let opts = DemoOptions {
         classes: args.class.classes(args.n_blocks),
         goal: args

@@ -607,14 +607,16 @@ impl Builder {
         let b = blocks[mv.block];
         let highest = blocks.iter().map(|p| p[2]).fold(BLOCK_REST_Z_M, f32::max);
         self.phase_steps += 1;
-        // Actions move the hand's target, which the hand follows with a lag: steer the target,
-        // not the hand, or the accumulated commands overshoot.
+        // Actions move the hand's target, which the hand follows with a lag: steer the point
+        // the command is added to (the hand itself under the relative command, the last
+        // target under the accumulated one, where steering the hand would overshoot).
         let hand_target = world.hand_target();
+        let origin = world.command_origin();
         let scale = world.config().action_scale_m;
         let toward = |to: [f32; 3], gain: f32| -> [f32; 3] {
             let mut a = [0.0; 3];
             for i in 0..3 {
-                a[i] = ((to[i] - hand_target[i]) / scale * gain).clamp(-1.0, 1.0);
+                a[i] = ((to[i] - origin[i]) / scale * gain).clamp(-1.0, 1.0);
             }
             a
         };

@@ -35,8 +35,32 @@ pub const BLOCK_OBS_LEN: usize = 15;
 pub const BODY_OBS_LEN: usize = 10;
 /// Action length: dx, dy, dz, fingers.
 pub const ACTION_LEN: usize = 4;
-/// Version of the snapshot layout; a snapshot of another version is refused.
-pub const SNAPSHOT_VERSION: u32 = 1;
+/// Version of the newest snapshot layout. Layout 2 records the hand command; layout 1 (no
+/// such field: the accumulated command implied) is still read, and still written for a world
+/// with the accumulated command, so that such a world's snapshots and state hashes are the
+/// bytes they were before the setting existed (old traces verify, old golden hashes hold).
+/// A snapshot of any other version is refused.
+pub const SNAPSHOT_VERSION: u32 = 2;
+/// The first snapshot layout: the configuration without `hand_command`.
+pub const SNAPSHOT_VERSION_ACCUMULATED: u32 = 1;
+
+/// How an action's displacement becomes the hand's target (docs/world.md#the-hand-command).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum HandCommand {
+    /// Fetch's: every control step the target is the hand's current position plus the
+    /// displacement, so the command never runs ahead of the hand and no hand state is hidden
+    /// from the observation.
+    RelativeToHand,
+    /// The target keeps its own state: the previous target plus the displacement. Under the
+    /// servo's lag the hand trails it by centimetres, a state the observation does not hold.
+    /// The only command before the setting existed.
+    Accumulated,
+}
+
+crate::named_enum!(HandCommand, "hand command", {
+    RelativeToHand => "relative",
+    Accumulated => "accumulated",
+});
 
 /// Everything that defines the world's physics. Serialised into every trace's run header, so a
 /// replay builds the same world.
@@ -84,6 +108,10 @@ pub struct WorldConfig {
     /// Box the hand target is clamped to (m): keeps the fingers out of the table.
     pub workspace_min_m: [f32; 3],
     pub workspace_max_m: [f32; 3],
+    /// How an action moves the hand's target: "relative" (to the hand, as Fetch) or
+    /// "accumulated" (to the previous target). Recorded traces that predate the setting are
+    /// read as "accumulated" ([`WorldConfig::from_recorded_json`]).
+    pub hand_command: HandCommand,
 }
 
 impl Default for WorldConfig {
@@ -108,6 +136,87 @@ impl Default for WorldConfig {
             gripper_start_m: [1.34, 0.75, 0.53],
             workspace_min_m: [1.05, 0.40, 0.422],
             workspace_max_m: [1.55, 1.10, 0.75],
+            hand_command: HandCommand::RelativeToHand,
+        }
+    }
+}
+
+/// Settings added after the first recorded traces, with the value that reproduces a trace
+/// recorded before each existed. A recorded configuration that lacks one gets this value.
+const WORLD_SETTINGS_ADDED: &[(&str, &str)] = &[("hand_command", "accumulated")];
+
+/// Layout 1's configuration: [`WorldConfig`] as it was before `hand_command`. Frozen: it is the
+/// byte layout of old snapshots, never to be changed.
+#[derive(Serialize, Deserialize)]
+struct WorldConfigLayout1 {
+    n_blocks: usize,
+    substeps: u32,
+    solver_iterations: usize,
+    coulomb_friction: bool,
+    length_unit_m: f32,
+    block_mass_kg: f32,
+    block_friction: f32,
+    pad_friction: f32,
+    finger_mass_kg: f32,
+    finger_stiffness: f32,
+    finger_damping: f32,
+    finger_max_force_n: f32,
+    action_scale_m: f32,
+    hand_max_speed_mps: f32,
+    hand_max_accel_mps2: f32,
+    hand_response_secs: f32,
+    gripper_start_m: [f32; 3],
+    workspace_min_m: [f32; 3],
+    workspace_max_m: [f32; 3],
+}
+
+impl WorldConfigLayout1 {
+    fn of(c: &WorldConfig) -> WorldConfigLayout1 {
+        WorldConfigLayout1 {
+            n_blocks: c.n_blocks,
+            substeps: c.substeps,
+            solver_iterations: c.solver_iterations,
+            coulomb_friction: c.coulomb_friction,
+            length_unit_m: c.length_unit_m,
+            block_mass_kg: c.block_mass_kg,
+            block_friction: c.block_friction,
+            pad_friction: c.pad_friction,
+            finger_mass_kg: c.finger_mass_kg,
+            finger_stiffness: c.finger_stiffness,
+            finger_damping: c.finger_damping,
+            finger_max_force_n: c.finger_max_force_n,
+            action_scale_m: c.action_scale_m,
+            hand_max_speed_mps: c.hand_max_speed_mps,
+            hand_max_accel_mps2: c.hand_max_accel_mps2,
+            hand_response_secs: c.hand_response_secs,
+            gripper_start_m: c.gripper_start_m,
+            workspace_min_m: c.workspace_min_m,
+            workspace_max_m: c.workspace_max_m,
+        }
+    }
+
+    fn into_config(self) -> WorldConfig {
+        WorldConfig {
+            n_blocks: self.n_blocks,
+            substeps: self.substeps,
+            solver_iterations: self.solver_iterations,
+            coulomb_friction: self.coulomb_friction,
+            length_unit_m: self.length_unit_m,
+            block_mass_kg: self.block_mass_kg,
+            block_friction: self.block_friction,
+            pad_friction: self.pad_friction,
+            finger_mass_kg: self.finger_mass_kg,
+            finger_stiffness: self.finger_stiffness,
+            finger_damping: self.finger_damping,
+            finger_max_force_n: self.finger_max_force_n,
+            action_scale_m: self.action_scale_m,
+            hand_max_speed_mps: self.hand_max_speed_mps,
+            hand_max_accel_mps2: self.hand_max_accel_mps2,
+            hand_response_secs: self.hand_response_secs,
+            gripper_start_m: self.gripper_start_m,
+            workspace_min_m: self.workspace_min_m,
+            workspace_max_m: self.workspace_max_m,
+            hand_command: HandCommand::Accumulated,
         }
     }
 }
@@ -139,6 +248,21 @@ pub enum WorldError {
 }
 
 impl WorldConfig {
+    /// A configuration as a trace recorded it (JSON): a setting the recording build did not
+    /// have takes the value that build behaved as (`hand_command`: "accumulated"), never
+    /// today's default.
+    pub fn from_recorded_json(text: &str) -> Result<WorldConfig, serde_json::Error> {
+        let mut value: serde_json::Value = serde_json::from_str(text)?;
+        if let Some(fields) = value.as_object_mut() {
+            for (key, recorded_default) in WORLD_SETTINGS_ADDED {
+                if !fields.contains_key(*key) {
+                    fields.insert((*key).into(), (*recorded_default).into());
+                }
+            }
+        }
+        serde_json::from_value(value)
+    }
+
     pub fn validate(&self) -> Result<(), WorldError> {
         if !(1..=6).contains(&self.n_blocks) {
             return Err(WorldError::BlockCount {
@@ -228,8 +352,25 @@ struct SnapshotRef<'a> {
 
 #[derive(Deserialize)]
 struct SnapshotOwned {
+    #[allow(dead_code)] // the layout tag, read by the version peek before decoding
     version: u32,
     config: WorldConfig,
+    state: WorldState,
+}
+
+/// Layout 1 (see [`SNAPSHOT_VERSION`]).
+#[derive(Serialize)]
+struct SnapshotRefLayout1<'a> {
+    version: u32,
+    config: WorldConfigLayout1,
+    state: &'a WorldState,
+}
+
+#[derive(Deserialize)]
+struct SnapshotOwnedLayout1 {
+    #[allow(dead_code)] // the layout tag, read by the version peek before decoding
+    version: u32,
+    config: WorldConfigLayout1,
     state: WorldState,
 }
 
@@ -446,9 +587,10 @@ impl World {
     }
 
     /// One 0.04 s control step. `action` is clipped to [-1, 1]: a[0..3] * `action_scale_m` is
-    /// added to the hand target (then clamped to the workspace); a[3] is added to the current
-    /// finger opening to give the fingers' position target (clipped to [0, 0.05]). A non-finite
-    /// entry counts as 0.
+    /// added to the hand's position (the relative command, Fetch's) or to the previous hand
+    /// target (the accumulated one), then clamped to the workspace, giving the new target;
+    /// a[3] is added to the current finger opening to give the fingers' position target
+    /// (clipped to [0, 0.05]). A non-finite entry counts as 0.
     pub fn step(&mut self, action: [f32; 4]) {
         let a = action.map(|v| {
             if v.is_finite() {
@@ -460,12 +602,17 @@ impl World {
         let cfg = &self.config;
         let st = &mut self.state;
         let start = st.physics.bodies[st.hand].translation();
+        // The point the displacement is added to, and where this step's reference line starts.
+        let origin = match cfg.hand_command {
+            HandCommand::RelativeToHand => v3(start),
+            HandCommand::Accumulated => st.hand_target,
+        };
         let mut target = [0.0f32; 3];
         for i in 0..3 {
-            target[i] = (st.hand_target[i] + a[i] * cfg.action_scale_m)
+            target[i] = (origin[i] + a[i] * cfg.action_scale_m)
                 .clamp(cfg.workspace_min_m[i], cfg.workspace_max_m[i]);
         }
-        let previous_target = Vector::new(st.hand_target[0], st.hand_target[1], st.hand_target[2]);
+        let previous_target = Vector::new(origin[0], origin[1], origin[2]);
         st.hand_target = target;
         let opening = finger_openings(st);
         let current = 0.5 * (opening[0] + opening[1]);
@@ -488,8 +635,8 @@ impl World {
             st.hand_velocity[1],
             st.hand_velocity[2],
         );
-        // The reference moves along a straight line from the previous target to the new one
-        // over the control step; the hand servoes onto it (a first-order lag of
+        // The reference moves along a straight line from the origin (the hand, or the previous
+        // target) to the new target over the control step; the hand servoes onto it (a first-order lag of
         // `hand_response_secs`: no overshoot), within the speed and acceleration limits. A
         // steady stream of actions gives a steady hand, never a burst-and-brake within each
         // control step (which would throw a block off a carried stack).
@@ -525,6 +672,16 @@ impl World {
     /// The hand target after the last action's clamping (m).
     pub fn hand_target(&self) -> [f32; 3] {
         self.state.hand_target
+    }
+
+    /// The point the next action's displacement is added to: the grip point under the
+    /// relative command, the last hand target under the accumulated one. A controller that
+    /// steers this point steers the hand under either command.
+    pub fn command_origin(&self) -> [f32; 3] {
+        match self.config.hand_command {
+            HandCommand::RelativeToHand => self.grip_position(),
+            HandCommand::Accumulated => self.state.hand_target,
+        }
     }
 
     /// Opening of each finger (m), 0 closed, 0.05 fully open.
@@ -597,58 +754,91 @@ impl World {
     /// The whole evolving state as bytes: restoring them with [`World::restore`] gives a world
     /// that steps on byte-identically.
     pub fn snapshot(&self) -> Vec<u8> {
-        let s = SnapshotRef {
-            version: SNAPSHOT_VERSION,
-            config: &self.config,
-            state: &self.state,
-        };
-        bincode::serialize(&s).expect("serialising the world to memory cannot fail")
+        let mut bytes = Vec::new();
+        self.encode_snapshot(&mut bytes);
+        bytes
     }
 
     /// A 32-byte blake3 hash of [`World::snapshot`].
     pub fn state_hash(&self) -> [u8; 32] {
         let mut hasher = HashWriter(blake3::Hasher::new());
-        let s = SnapshotRef {
-            version: SNAPSHOT_VERSION,
-            config: &self.config,
-            state: &self.state,
-        };
-        bincode::serialize_into(&mut hasher, &s).expect("hashing cannot fail");
+        self.encode_snapshot(&mut hasher);
         *hasher.0.finalize().as_bytes()
+    }
+
+    /// The snapshot layout this world is written in: 1 for the accumulated hand command (its
+    /// bytes as before the setting existed), else the newest.
+    pub fn snapshot_version(&self) -> u32 {
+        match self.config.hand_command {
+            HandCommand::Accumulated => SNAPSHOT_VERSION_ACCUMULATED,
+            HandCommand::RelativeToHand => SNAPSHOT_VERSION,
+        }
+    }
+
+    fn encode_snapshot(&self, out: &mut impl std::io::Write) {
+        let written = match self.snapshot_version() {
+            SNAPSHOT_VERSION_ACCUMULATED => bincode::serialize_into(
+                out,
+                &SnapshotRefLayout1 {
+                    version: SNAPSHOT_VERSION_ACCUMULATED,
+                    config: WorldConfigLayout1::of(&self.config),
+                    state: &self.state,
+                },
+            ),
+            version => bincode::serialize_into(
+                out,
+                &SnapshotRef {
+                    version,
+                    config: &self.config,
+                    state: &self.state,
+                },
+            ),
+        };
+        written.expect("serialising the world to memory cannot fail");
     }
 
     /// The world a snapshot describes.
     pub fn restore(bytes: &[u8]) -> Result<World, WorldError> {
-        // Peek at the version first so an old layout gets a precise error.
-        let version: u32 = bincode::deserialize(bytes).map_err(|e| WorldError::BadSnapshot {
+        let bad = |e: bincode::Error| WorldError::BadSnapshot {
             reason: e.to_string(),
-        })?;
-        if version != SNAPSHOT_VERSION {
-            return Err(WorldError::SnapshotVersion {
-                found: version,
-                supported: SNAPSHOT_VERSION,
-            });
-        }
-        let s: SnapshotOwned =
-            bincode::deserialize(bytes).map_err(|e| WorldError::BadSnapshot {
-                reason: e.to_string(),
-            })?;
-        s.config.validate()?;
-        if s.state.blocks.len() != s.config.n_blocks
-            || s.state
+        };
+        // Peek at the version first so an unknown layout gets a precise error.
+        let version: u32 = bincode::deserialize(bytes).map_err(bad)?;
+        let (config, state) = match version {
+            SNAPSHOT_VERSION => {
+                let s: SnapshotOwned = bincode::deserialize(bytes).map_err(bad)?;
+                if s.config.hand_command == HandCommand::Accumulated {
+                    // Written only as layout 1: a layout-2 snapshot that says so was not made
+                    // by this world, and re-snapshotting it would not give its bytes.
+                    return Err(WorldError::BadSnapshot {
+                        reason: "layout 2 with the accumulated hand command".into(),
+                    });
+                }
+                (s.config, s.state)
+            }
+            SNAPSHOT_VERSION_ACCUMULATED => {
+                let s: SnapshotOwnedLayout1 = bincode::deserialize(bytes).map_err(bad)?;
+                (s.config.into_config(), s.state)
+            }
+            found => {
+                return Err(WorldError::SnapshotVersion {
+                    found,
+                    supported: SNAPSHOT_VERSION,
+                })
+            }
+        };
+        config.validate()?;
+        if state.blocks.len() != config.n_blocks
+            || state
                 .blocks
                 .iter()
-                .any(|&b| s.state.physics.bodies.get(b).is_none())
+                .any(|&b| state.physics.bodies.get(b).is_none())
         {
             return Err(WorldError::BadSnapshot {
                 reason: "block bodies do not match the configuration".into(),
             });
         }
-        let _ = s.version;
-        Ok(World {
-            config: s.config,
-            state: s.state,
-        })
+        Ok(World { config, state })
     }
 }
 
@@ -704,11 +894,21 @@ mod determinism_tests {
 
     use super::*;
 
-    /// blake3 of the snapshot after [`golden_run`]. Any change to the world's physics, its
-    /// configuration defaults, the reset or the snapshot layout changes it; when that is
-    /// intended, set it to the hash printed by `golden_world_hash_is_unchanged`.
-    const GOLDEN_WORLD_HASH: &str =
-        "2138855fd20874cee93fb3da9528ce24d2cf7a3fcea9f6286a75c97889f4863f";
+    /// blake3 of the snapshot after [`golden_run`], for each hand command. Any change to the
+    /// world's physics, its configuration defaults, the reset or the snapshot layout changes
+    /// them; when that is intended, set them to the hashes printed by
+    /// `golden_world_hash_is_unchanged`. The accumulated command's hash is the one minted
+    /// before the relative command existed: layout 1 must keep writing those bytes.
+    const GOLDEN_WORLD_HASHES: &[(HandCommand, &str)] = &[
+        (
+            HandCommand::Accumulated,
+            "2138855fd20874cee93fb3da9528ce24d2cf7a3fcea9f6286a75c97889f4863f",
+        ),
+        (
+            HandCommand::RelativeToHand,
+            "514add9d94c5507a1302728a12ac9502aa4fad6a257ab7dd229183eb1851ce0d",
+        ),
+    ];
 
     const STEPS: usize = 200;
 
@@ -900,9 +1100,13 @@ mod determinism_tests {
         }
     }
 
-    /// 100 random steps of the default 5-block world from a fixed reset.
-    fn golden_run() -> World {
-        let mut w = world(5, 2024);
+    /// 100 random steps of the default 5-block world from a fixed reset, under `command`.
+    fn golden_run(command: HandCommand) -> World {
+        let config = WorldConfig {
+            hand_command: command,
+            ..WorldConfig::default()
+        };
+        let mut w = World::new(&config, ResetKind::Semantic, 2024).expect("a valid world");
         for a in actions(99, 100) {
             w.step(a);
         }
@@ -911,11 +1115,109 @@ mod determinism_tests {
 
     #[test]
     fn golden_world_hash_is_unchanged() {
-        let got = crate::hex(blake3::hash(&golden_run().snapshot()).as_bytes(), "");
-        assert!(
-            got == GOLDEN_WORLD_HASH,
-            "the world's bits changed: if intended, set GOLDEN_WORLD_HASH in src/world.rs to {got}"
+        for &(command, golden) in GOLDEN_WORLD_HASHES {
+            let got = crate::hex(blake3::hash(&golden_run(command).snapshot()).as_bytes(), "");
+            assert!(
+                got == golden,
+                "the world's bits changed under the {command} hand command: if intended, set \
+                 its entry of GOLDEN_WORLD_HASHES in src/sim/world.rs to {got}"
+            );
+        }
+    }
+
+    #[test]
+    fn each_hand_command_writes_its_layout_and_restores_to_itself() {
+        for (command, version) in [
+            (HandCommand::Accumulated, SNAPSHOT_VERSION_ACCUMULATED),
+            (HandCommand::RelativeToHand, SNAPSHOT_VERSION),
+        ] {
+            let w = golden_run(command);
+            let bytes = w.snapshot();
+            assert_eq!(w.snapshot_version(), version);
+            assert_eq!(bytes[..4], version.to_le_bytes(), "{command}: layout tag");
+            let restored = World::restore(&bytes).expect("restores");
+            assert_eq!(restored.config().hand_command, command);
+            assert!(
+                restored.snapshot() == bytes,
+                "{command}: restore then snapshot"
+            );
+        }
+    }
+
+    #[test]
+    fn layout_2_snapshot_claiming_the_accumulated_command_is_refused() {
+        let w = golden_run(HandCommand::Accumulated);
+        let forged = bincode::serialize(&SnapshotRef {
+            version: SNAPSHOT_VERSION,
+            config: w.config(),
+            state: &w.state,
+        })
+        .unwrap();
+        assert!(matches!(
+            World::restore(&forged),
+            Err(WorldError::BadSnapshot { .. })
+        ));
+    }
+
+    #[test]
+    fn relative_command_starts_from_the_hand_and_hides_no_target() {
+        let mut w = world(3, 4);
+        assert_eq!(w.config().hand_command, HandCommand::RelativeToHand);
+        // Full speed along +x for a few steps (the workspace ends 0.21 m ahead): the hand lags
+        // its target.
+        for _ in 0..3 {
+            w.step([1.0, 0.0, 0.0, 0.0]);
+        }
+        let grip = w.grip_position();
+        assert_eq!(w.command_origin(), grip);
+        // The next target is the hand plus the displacement, whatever the previous target was.
+        w.step([0.0, 0.5, 0.0, 0.0]);
+        let t = w.hand_target();
+        assert_eq!(
+            t,
+            [grip[0], grip[1] + 0.5 * w.config().action_scale_m, grip[2]]
         );
+        // Under the accumulated command the same actions leave a target ahead of the hand.
+        let mut a = World::new(
+            &WorldConfig {
+                n_blocks: 3,
+                hand_command: HandCommand::Accumulated,
+                ..WorldConfig::default()
+            },
+            ResetKind::Semantic,
+            4,
+        )
+        .unwrap();
+        for _ in 0..3 {
+            a.step([1.0, 0.0, 0.0, 0.0]);
+        }
+        let lead = a.hand_target()[0] - a.grip_position()[0];
+        assert!(lead > 0.01, "accumulated target leads the hand by {lead} m");
+        assert_eq!(a.command_origin(), a.hand_target());
+    }
+
+    #[test]
+    fn relative_command_at_full_action_moves_the_hand_about_3_cm_per_step() {
+        // docs/departures.md#hand-command quotes this: the hand starts each step from where it
+        // is and lags the reference, so it covers less than the 5 cm commanded.
+        let mut w = world(2, 4);
+        w.step([0.0, 1.0, 0.0, 0.0]);
+        w.step([0.0, 1.0, 0.0, 0.0]);
+        let before = w.grip_position()[1];
+        w.step([0.0, 1.0, 0.0, 0.0]);
+        let moved = w.grip_position()[1] - before;
+        assert!((0.029..0.033).contains(&moved), "moved {moved} m in a step");
+    }
+
+    #[test]
+    fn recorded_config_without_the_hand_command_reads_as_accumulated() {
+        let mut json: serde_json::Value = serde_json::to_value(WorldConfig::default()).unwrap();
+        json.as_object_mut().unwrap().remove("hand_command");
+        let old = WorldConfig::from_recorded_json(&json.to_string()).unwrap();
+        assert_eq!(old.hand_command, HandCommand::Accumulated);
+        let new_json = serde_json::to_string(&WorldConfig::default()).unwrap();
+        let new = WorldConfig::from_recorded_json(&new_json).unwrap();
+        assert_eq!(new, WorldConfig::default());
     }
 }
 

@@ -17,15 +17,15 @@ use crate::helpers::{autotelic, report, TempDir};
 const GOLDEN: &[(&str, &str)] = &[
     (
         "s2-bottom-up",
-        "46d3fb8ed930a3756fbd1331abae2f2e6f157809706cae15f54d4e0aab607310",
+        "f7310d4eb3084d95f466a98e8a86b179a558cfe36e3c87908d028df18ec89626",
     ),
     (
         "s5-bottom-up",
-        "f057bdaa6762443d2bccb1f1bafa74c040175bef935ffe82fc844699be6da1c4",
+        "5a15d562a659d05c5beab38951ee03a8277d9ffa85be24b308f3943aca6f7bf7",
     ),
     (
         "s4-top-first",
-        "0f521ce607f8fcd3acb1e2fbf351ae899df2a1507c8174f0a587d4a7c9eda56a",
+        "de876307dec2ccddd7fb08d5c94b57980d596dcaa87b381489c2301655260279",
     ),
 ];
 
@@ -79,7 +79,7 @@ const S4_TOP_FIRST: Fixture = Fixture {
     name: "s4-top-first",
     class: "S4",
     strategy: Strategy::TopFirst,
-    seed: 5,
+    seed: 1,
     args: &[
         "demo",
         "--class",
@@ -87,7 +87,7 @@ const S4_TOP_FIRST: Fixture = Fixture {
         "--episodes",
         "2",
         "--seed",
-        "5",
+        "1",
         "--strategy",
         "top-first",
         "--out",

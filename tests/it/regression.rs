@@ -2,7 +2,7 @@
 //! piece keep their test beside it: `analysis::eval::failure`'s
 //! `a_push_goal_failed_without_a_grasp_is_not_never_grasped` is one.)
 
-use autotelic::sim::world::{World, WorldConfig, BLOCK_REST_Z_M, CONTROL_DT_SECS};
+use autotelic::sim::world::{HandCommand, World, WorldConfig, BLOCK_REST_Z_M, CONTROL_DT_SECS};
 use autotelic::trace::TraceError;
 
 use crate::helpers::{
@@ -62,8 +62,9 @@ fn demo_with_non_utf8_out_path_does_not_panic() {
 }
 
 /// A closed gripper lowered well behind block 0 pushes it along +x at `speed` (action
-/// units) over 0.20 m of hand travel, then stops: block 0's displacement and the largest
-/// block speed seen (m/s), with the hand's own speed.
+/// units) over 0.20 m of hand travel, then stops: block 0's displacement, the largest block
+/// speed seen and the hand's largest speed (m/s), and block 0's final height. The hand's own
+/// speed is measured: under the relative command it covers less than `speed` x 0.05 m a step.
 fn push(config: &WorldConfig, speed: f32) -> (f32, f32, f32, f32) {
     let z = BLOCK_REST_Z_M;
     let mut w = World::with_blocks(config, &[[1.30, 0.75, z], [1.30, 1.00, z]]);
@@ -73,44 +74,62 @@ fn push(config: &WorldConfig, speed: f32) -> (f32, f32, f32, f32) {
         w.step([a[0], a[1], a[2], -1.0]);
     }
     let before = w.block_positions()[0];
-    let hand = speed * config.action_scale_m / CONTROL_DT_SECS;
-    let steps = (0.20 / (speed * config.action_scale_m)).round() as usize;
-    let mut top = 0.0f32;
-    let mut prev = before;
-    for k in 0..steps + 40 {
-        let a = if k < steps { speed } else { 0.0 };
-        w.step([a, 0.0, 0.0, -1.0]);
+    let hand_start = w.grip_position()[0];
+    let (mut top, mut hand_top) = (0.0f32, 0.0f32);
+    let (mut prev, mut prev_hand) = (before, hand_start);
+    let mut stopped_at = None;
+    for k in 0..400 {
+        let pushing = w.grip_position()[0] < hand_start + 0.20 && stopped_at.is_none();
+        if !pushing && stopped_at.is_none() {
+            stopped_at = Some(k);
+        }
+        if stopped_at.is_some_and(|s| k >= s + 40) {
+            break;
+        }
+        w.step([if pushing { speed } else { 0.0 }, 0.0, 0.0, -1.0]);
         let p = w.block_positions()[0];
+        let h = w.grip_position()[0];
         top = top.max((p[0] - prev[0]) / CONTROL_DT_SECS);
-        prev = p;
+        // The hand's speed over the step, and at its end (the observation's grip velocity x
+        // dt): under the relative command it slows at each step's start and peaks at its end.
+        let end_speed = w.observation()[5] / CONTROL_DT_SECS;
+        hand_top = hand_top
+            .max((h - prev_hand) / CONTROL_DT_SECS)
+            .max(end_speed);
+        (prev, prev_hand) = (p, h);
     }
     let after = w.block_positions()[0];
-    (after[0] - before[0], top, hand, after[2])
+    (after[0] - before[0], top, hand_top, after[2])
 }
 
 /// Regression: with 0.2 kg pads a full-speed push (hand 1.25 m/s) launched the 2 kg block at
 /// 2.3 m/s and 0.9 m, off the table, so a policy's first contacts scattered the blocks
-/// (slower pushes were physical). 1 kg pads push it at the hand's speed.
+/// (slower pushes were physical). 1 kg pads push it at the hand's speed, under either hand
+/// command.
 #[test]
 fn a_full_speed_push_moves_the_block_with_the_hand_not_off_the_table() {
-    let config = WorldConfig {
-        n_blocks: 2,
-        ..WorldConfig::default()
-    };
-    for action in [0.2f32, 0.5, 1.0] {
-        let (moved, top, hand, z) = push(&config, action);
-        assert!(
-            top <= 1.15 * hand,
-            "action {action}: block at {top:.2} m/s behind a hand at {hand:.2} m/s"
-        );
-        // 0.095 m of contact travel, then a short slide (mu = 1).
-        assert!(
-            (0.07..0.20).contains(&moved),
-            "action {action}: moved {moved:.3} m"
-        );
-        assert!(
-            (z - BLOCK_REST_Z_M).abs() < 0.01,
-            "action {action}: ends at z {z:.3}"
-        );
+    for hand_command in [HandCommand::RelativeToHand, HandCommand::Accumulated] {
+        let config = WorldConfig {
+            n_blocks: 2,
+            hand_command,
+            ..WorldConfig::default()
+        };
+        for action in [0.2f32, 0.5, 1.0] {
+            let (moved, top, hand, z) = push(&config, action);
+            assert!(
+                top <= 1.15 * hand,
+                "{hand_command}, action {action}: block at {top:.2} m/s behind a hand at {hand:.2} m/s"
+            );
+            // 0.095 m of contact travel (a little more under the relative command, whose hand
+            // coasts on after its last push), then a short slide (mu = 1).
+            assert!(
+                (0.07..0.25).contains(&moved),
+                "{hand_command}, action {action}: moved {moved:.3} m"
+            );
+            assert!(
+                (z - BLOCK_REST_Z_M).abs() < 0.01,
+                "{hand_command}, action {action}: ends at z {z:.3}"
+            );
+        }
     }
 }
