@@ -6,7 +6,7 @@
 
 use crate::sim::goals::{self, GoalKind, GoalLayout};
 use crate::sim::world::{ResetKind, World, WorldConfig};
-use crate::trace::rollout::achieved_goal;
+use crate::trace::rollout::{achieved_goal, CONTINUED};
 use crate::trace::{pb, Episode, RunHeader};
 
 /// Where a replay first parted from the recording.
@@ -282,7 +282,8 @@ fn diverge(
 }
 
 /// Stage 1: the world the start record describes. Its snapshot must be the reset its seed
-/// gives, it must restore, and the goal and the first observation must match.
+/// gives (unless the episode continues from another one's end), it must restore to a world of
+/// the trace's configuration, and the goal and the first observation must match.
 fn rebuild_start(
     config: &WorldConfig,
     start: &pb::EpisodeStart,
@@ -293,26 +294,45 @@ fn rebuild_start(
     };
     let layout = GoalLayout::new(config.n_blocks)
         .map_err(|e| at_start("world", e.to_string(), String::new()))?;
-    let reset_kind = ResetKind::parse(&start.reset_kind).ok_or_else(|| {
-        at_start(
-            "reset kind",
-            start.reset_kind.clone(),
-            "a known reset kind".into(),
-        )
-    })?;
-    let fresh = World::new(config, reset_kind, start.reset_seed)
-        .map_err(|e| at_start("reset", start.reset_kind.clone(), e.to_string()))?;
-    let fresh_snapshot = fresh.snapshot();
-    if fresh_snapshot != start.initial_snapshot {
-        let h = |b: &[u8]| crate::hex(&blake3::hash(b).as_bytes()[..8], "");
-        return Err(at_start(
-            "initial snapshot (hash)",
-            h(&start.initial_snapshot),
-            h(&fresh_snapshot),
-        ));
+    if start.reset_kind == CONTINUED {
+        // No reset to rebuild: the episode starts where an earlier one ended. Its snapshot
+        // must restore to a world of the trace's own configuration; the steps then check it.
+        if start.continues_episode.is_none() {
+            return Err(at_start(
+                "continued episode",
+                "no continues_episode".into(),
+                "the episode it continues".into(),
+            ));
+        }
+    } else {
+        let reset_kind = ResetKind::parse(&start.reset_kind).ok_or_else(|| {
+            at_start(
+                "reset kind",
+                start.reset_kind.clone(),
+                "a known reset kind".into(),
+            )
+        })?;
+        let fresh = World::new(config, reset_kind, start.reset_seed)
+            .map_err(|e| at_start("reset", start.reset_kind.clone(), e.to_string()))?;
+        let fresh_snapshot = fresh.snapshot();
+        if fresh_snapshot != start.initial_snapshot {
+            let h = |b: &[u8]| crate::hex(&blake3::hash(b).as_bytes()[..8], "");
+            return Err(at_start(
+                "initial snapshot (hash)",
+                h(&start.initial_snapshot),
+                h(&fresh_snapshot),
+            ));
+        }
     }
     let world = World::restore(&start.initial_snapshot)
         .map_err(|e| at_start("initial snapshot", "a world".into(), e.to_string()))?;
+    if world.config() != config {
+        return Err(at_start(
+            "initial snapshot's world configuration",
+            format!("{:?}", world.config()),
+            format!("{config:?}"),
+        ));
+    }
     let goal_len = layout.goal_len(kind);
     if start.desired_goal.len() != goal_len {
         return Err(at_start(

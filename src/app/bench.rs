@@ -269,6 +269,7 @@ pub fn random_policy_success(
                 desired_goal: goal,
                 reset_kind: ResetKind::Semantic,
                 reset_seed: Rng::derive_seed(seed, "reset", episode_id),
+                continues: None,
                 policy: "random".into(),
                 epoch: 0,
                 steps: EPISODE_STEPS,

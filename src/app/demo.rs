@@ -169,6 +169,7 @@ pub fn run_demo<W: Write + Seek>(
             desired_goal: goal.clone(),
             reset_kind: ResetKind::Semantic,
             reset_seed: Rng::derive_seed(opts.seed, "reset", episode_id),
+            continues: None,
             policy: format!("scripted:{}", opts.strategy.name()),
             epoch: 0,
             steps: EPISODE_STEPS,

@@ -24,6 +24,10 @@ pub struct EpisodeSpec {
     pub desired_goal: Vec<f32>,
     pub reset_kind: ResetKind,
     pub reset_seed: u64,
+    /// The episode this one continues from, when it starts where that one ended rather than
+    /// from the reset above ([`run_episode_in`]; its start record's reset kind is
+    /// [`CONTINUED`]).
+    pub continues: Option<u64>,
     /// Who acts, for example "scripted:bottom-up".
     pub policy: String,
     pub epoch: u32,
@@ -87,6 +91,11 @@ pub struct Outcome {
     pub final_positions: Vec<[f32; 3]>,
 }
 
+/// The start record's reset kind of an episode that continues from where another ended: its
+/// initial snapshot is that episode's final state, not a reset (`EpisodeStart.continues_episode`
+/// names the episode).
+pub const CONTINUED: &str = "continued";
+
 /// Runs `spec` from its reset with `policy` choosing each action, sending every record to `sink`.
 pub fn run_episode(
     config: &WorldConfig,
@@ -94,10 +103,20 @@ pub fn run_episode(
     policy: &mut dyn FnMut(&World) -> [f32; 4],
     sink: &mut dyn RecordSink,
 ) -> Result<Outcome, WorldError> {
-    let layout = GoalLayout::new(config.n_blocks).map_err(|_| WorldError::BlockCount {
-        n_blocks: config.n_blocks,
-    })?;
     let mut world = World::new(config, spec.reset_kind, spec.reset_seed)?;
+    run_episode_in(&mut world, spec, policy, sink)
+}
+
+/// Runs `spec` in `world` as it is (just reset, or where an earlier episode left it when
+/// `spec.continues` is set), leaving it where the episode ends.
+pub fn run_episode_in(
+    world: &mut World,
+    spec: &EpisodeSpec,
+    policy: &mut dyn FnMut(&World) -> [f32; 4],
+    sink: &mut dyn RecordSink,
+) -> Result<Outcome, WorldError> {
+    let n_blocks = world.n_blocks();
+    let layout = GoalLayout::new(n_blocks).map_err(|_| WorldError::BlockCount { n_blocks })?;
     let kind = spec.goal_kind;
     let initial_achieved = achieved_goal(kind, layout, &world.block_positions());
     sink.start(&pb::EpisodeStart {
@@ -107,7 +126,11 @@ pub fn run_episode(
         goal_class: spec.goal_class.clone(),
         desired_goal: spec.desired_goal.clone(),
         reset_seed: spec.reset_seed,
-        reset_kind: spec.reset_kind.label(),
+        reset_kind: match spec.continues {
+            Some(_) => CONTINUED.to_string(),
+            None => spec.reset_kind.label(),
+        },
+        continues_episode: spec.continues,
         initial_snapshot: world.snapshot(),
         initial_observation: world.observation(),
         initial_achieved_goal: initial_achieved,
@@ -120,7 +143,7 @@ pub fn run_episode(
     let hash_states = sink.needs_world_hash();
     let mut achieved = Vec::new();
     for t in 0..spec.steps {
-        let action = policy(&world);
+        let action = policy(world);
         world.step(action);
         achieved = achieved_goal(kind, layout, &world.block_positions());
         let reward = goals::reward(kind, layout, &achieved, &spec.desired_goal);

@@ -279,7 +279,7 @@ fn meta_of(bytes: &[u8], path: &Path) -> Result<Meta, CheckpointError> {
 }
 
 fn config_of(meta: &Meta, path: &Path) -> Result<TrainConfig, CheckpointError> {
-    TrainConfig::from_toml(&meta.config_toml, &path.display().to_string())
+    TrainConfig::from_recorded_toml(&meta.config_toml, &path.display().to_string())
         .map_err(|e| format_err(path, e.to_string()))
 }
 

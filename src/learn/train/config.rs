@@ -7,6 +7,24 @@ use serde::{Deserialize, Serialize};
 use crate::learn::agent::{Arch, EdgeFeatures, Pooling, SacConfig};
 use crate::learn::nn::AdamConfig;
 use crate::sim::goals::{GoalKind, TransferScenario};
+use crate::sim::world::HandCommand;
+
+/// How the episodes of one training cycle start (docs/learning.md#training-cycle).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CycleReset {
+    /// The paper's: a worker resets once per cycle and draws one goal; each further episode
+    /// continues from where the previous one ended, with the same goal, unless a block fell
+    /// below the table top (or, for continuous goals, the previous episode succeeded): then
+    /// it starts from a fresh reset of the same kind.
+    Continue,
+    /// Every training episode gets its own goal and a fresh reset.
+    Fresh,
+}
+
+crate::named_enum!(CycleReset, "cycle reset", {
+    Continue => "continue",
+    Fresh => "fresh",
+});
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -91,7 +109,21 @@ pub struct TrainConfig {
     /// Fetch's Push task blocks its gripper: a diagnostic setting for pushing-only problems;
     /// off in the paper.
     pub fingers_closed: bool,
+    /// World setting: how an action moves the hand, "relative" (to where the hand is, as
+    /// Fetch: the paper's) or "accumulated" (to the previous target).
+    pub hand_command: HandCommand,
+    /// How a cycle's training episodes start: "continue" (the paper's: one reset and one goal
+    /// per worker and cycle, later episodes continue from the previous one's end) or "fresh"
+    /// (every episode its own goal and reset). Evaluation and self-evaluation episodes always
+    /// start from a fresh unbiased reset.
+    pub cycle_reset: CycleReset,
 }
+
+/// Settings added after the first recorded runs, with the value that reproduces a run made
+/// before each existed: a checkpoint's configuration that lacks one gets this value, never
+/// today's default.
+const SETTINGS_ADDED: &[(&str, &str)] =
+    &[("hand_command", "accumulated"), ("cycle_reset", "fresh")];
 
 impl Default for TrainConfig {
     /// The paper's schedule for one worker; the learner's settings are SAC's own defaults
@@ -131,6 +163,8 @@ impl Default for TrainConfig {
             checkpoint_every_epochs: 1,
             random_action_p: 0.0,
             fingers_closed: false,
+            hand_command: HandCommand::RelativeToHand,
+            cycle_reset: CycleReset::Continue,
         }
     }
 }
@@ -182,6 +216,24 @@ impl TrainConfig {
         })?;
         config.validate(path)?;
         Ok(config)
+    }
+
+    /// A configuration as a checkpoint recorded it: a setting the recording build did not have
+    /// takes the value that build behaved as ([`SETTINGS_ADDED`]), never today's default.
+    pub fn from_recorded_toml(text: &str, path: &str) -> Result<TrainConfig, ConfigError> {
+        let mut table: toml::Table = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.into(),
+            reason: e.message().to_string(),
+        })?;
+        for (key, recorded_default) in SETTINGS_ADDED {
+            if !table.contains_key(*key) {
+                table.insert(
+                    (*key).into(),
+                    toml::Value::String((*recorded_default).into()),
+                );
+            }
+        }
+        TrainConfig::from_toml(&table.to_string(), path)
     }
 
     pub fn to_toml(&self) -> String {
@@ -293,5 +345,23 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("arch"), "{err}");
+    }
+
+    #[test]
+    fn a_recorded_config_without_a_later_setting_gets_the_value_it_ran_with() {
+        let mut c = TrainConfig::default();
+        let mut table: toml::Table = toml::from_str(&c.to_toml()).unwrap();
+        table.remove("hand_command");
+        table.remove("cycle_reset");
+        let old = TrainConfig::from_recorded_toml(&table.to_string(), "ckpt").unwrap();
+        c.hand_command = HandCommand::Accumulated;
+        c.cycle_reset = CycleReset::Fresh;
+        assert_eq!(old, c);
+        // A config that has them keeps them.
+        let now = TrainConfig::default();
+        assert_eq!(
+            TrainConfig::from_recorded_toml(&now.to_toml(), "ckpt").unwrap(),
+            now
+        );
     }
 }

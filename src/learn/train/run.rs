@@ -1,10 +1,13 @@
 //! The training loop, read top to bottom:
 //!
 //! for each epoch, for each cycle:
-//!   1. every worker runs `episodes_per_cycle` episodes in its own thread, each pursuing its
-//!      own goal with the stochastic policy: semantic goals drawn uniformly from the
-//!      discovered ones; continuous goals of a class drawn by learning progress, from the
-//!      biased reset with probability `biased_reset_p`. With probability `self_eval_p`
+//!   1. every worker runs `episodes_per_cycle` episodes in its own thread with the
+//!      stochastic policy: semantic goals drawn uniformly from the discovered ones; continuous
+//!      goals of a class drawn by learning progress, from the biased reset with probability
+//!      `biased_reset_p`. With `cycle_reset = "continue"` (the paper's) a worker draws one
+//!      goal and one reset per cycle and each later episode continues from where the previous
+//!      one ended (unless a block fell, or a continuous goal was reached); with "fresh" every
+//!      episode has its own goal and reset. With probability `self_eval_p`
 //!      (continuous goals) the cycle is a self-evaluation instead: uniform classes,
 //!      deterministic policy, unbiased reset, outcomes to the curriculum, nothing stored;
 //!   2. in worker order, an episode that touches a held-out goal is dropped whole; otherwise it
@@ -28,6 +31,7 @@ use crate::learn::agent::{AnySac, Dims, UpdateStats};
 use crate::learn::nn::matmul_kernel;
 use crate::learn::train::buffer::{EpisodeShape, ReplayBuffer, StoredEpisode};
 use crate::learn::train::collective::{Collective, SingleProcess};
+use crate::learn::train::config::CycleReset;
 use crate::learn::train::config::TrainConfig;
 use crate::learn::train::curriculum::Curriculum;
 use crate::learn::train::discovery::{touches_held_out, DiscoveredGoals};
@@ -35,9 +39,9 @@ use crate::learn::train::learner::Learner;
 use crate::learn::train::normalizer::Normalizer;
 use crate::sim::goals::{self, GoalKind, GoalLayout};
 use crate::sim::rng::Rng;
-use crate::sim::world::{ResetKind, World, WorldConfig, ACTION_LEN};
+use crate::sim::world::{is_fallen, ResetKind, World, WorldConfig, ACTION_LEN};
 use crate::trace::rollout::{
-    achieved_goal, run_episode, run_header, EpisodeSpec, RecordSink, Recorded,
+    achieved_goal, run_episode_in, run_header, EpisodeSpec, RecordSink, Recorded,
 };
 use crate::trace::{pb, TraceError, TraceWriter};
 
@@ -85,6 +89,26 @@ pub struct Worker {
     pub noise_rng: Rng,
     pub batch_rng: Rng,
     pub buffer_rng: Rng,
+    /// Within a cycle of continued episodes: where the last one ended. Always `None` between
+    /// cycles (so never in a checkpoint).
+    carried: Option<CarriedWorld>,
+}
+
+/// The world a training episode ended in, for the next episode of its cycle to continue from.
+struct CarriedWorld {
+    world: World,
+    /// Whether that episode succeeded at its last step.
+    success: bool,
+    /// The seed of the reset that began the chain of episodes.
+    chain_reset_seed: u64,
+}
+
+/// Whether an episode may continue from where the previous one of its cycle ended (the
+/// paper's cycle): not if a block fell below the table top, nor, for continuous goals, after a
+/// success.
+fn may_continue(kind: GoalKind, carried: &CarriedWorld) -> bool {
+    let fallen = carried.world.block_positions().into_iter().any(is_fallen);
+    !fallen && !(kind == GoalKind::Continuous && carried.success)
 }
 
 /// The random streams of worker `w`: named, derived from the run seed. Worker 0's are the
@@ -105,6 +129,8 @@ struct Job {
     traced: bool,
     /// The curriculum class (continuous goals), else 0.
     class: usize,
+    /// Keep the world this episode ends in for the next one of the cycle to continue from.
+    keep_world: bool,
 }
 
 /// Keeps an episode's records in memory; the world hash only when it will be traced.
@@ -167,7 +193,29 @@ impl Worker {
             }
             a
         };
-        run_episode(world, &job.spec, &mut policy, &mut sink)?;
+        // A continued episode starts where the previous one of its cycle ended, if it may;
+        // otherwise (or when there is none) from its own fresh reset.
+        let mut spec = job.spec.clone();
+        let carried = self.carried.take();
+        let (mut state, chain_reset_seed) = match carried {
+            Some(c) if spec.continues.is_some() && may_continue(kind, &c) => {
+                spec.reset_seed = c.chain_reset_seed;
+                (c.world, c.chain_reset_seed)
+            }
+            _ => {
+                spec.continues = None;
+                let fresh = World::new(world, spec.reset_kind, spec.reset_seed)?;
+                (fresh, spec.reset_seed)
+            }
+        };
+        let outcome = run_episode_in(&mut state, &spec, &mut policy, &mut sink)?;
+        if job.keep_world {
+            self.carried = Some(CarriedWorld {
+                world: state,
+                success: outcome.success_last_step,
+                chain_reset_seed,
+            });
+        }
         Ok(sink.kept)
     }
 }
@@ -207,6 +255,7 @@ impl Trainer {
         config.validate("config")?;
         let world = WorldConfig {
             n_blocks: config.n_blocks,
+            hand_command: config.hand_command,
             ..WorldConfig::default()
         };
         world.validate()?;
@@ -243,6 +292,7 @@ impl Trainer {
                     noise_rng: Rng::derive(seed, WORKER_STREAMS[1], stream),
                     batch_rng: Rng::derive(seed, WORKER_STREAMS[2], stream),
                     buffer_rng: Rng::derive(seed, WORKER_STREAMS[3], stream),
+                    carried: None,
                 }
             })
             .collect();
@@ -339,6 +389,7 @@ impl Trainer {
             desired_goal: goal,
             reset_kind,
             reset_seed: Rng::derive_seed(self.seed, "reset", episode_id),
+            continues: None,
             policy: format!(
                 "sac:{}:{}",
                 self.config.arch,
@@ -534,8 +585,42 @@ impl Trainer {
             pb::Phase::Train
         };
         let every = u64::from(self.config.trace_train_every);
+        let random_action_p = if self_eval {
+            0.0
+        } else {
+            self.config.random_action_p
+        };
+        let continued = self.config.cycle_reset == CycleReset::Continue && !self_eval;
         let mut jobs = Vec::new();
         for w in 0..self.workers.len() {
+            if continued {
+                // The paper's cycle: one goal and one reset per worker, each later episode
+                // continuing from the previous one's end (the worker decides at run time
+                // whether it may). A traced cycle is traced whole, so its continued episodes
+                // replay from the trace.
+                let (class, name, goal, reset) = self.training_goal(w, false);
+                let mut previous = None;
+                let mut traced = false;
+                for e in 0..self.config.episodes_per_cycle {
+                    let mut spec = self.next_spec(phase, name.clone(), goal.clone(), epoch, reset);
+                    if e == 0 {
+                        traced = every > 0 && spec.episode_id % every == 0;
+                    }
+                    spec.continues = previous;
+                    previous = Some(spec.episode_id);
+                    jobs.push(Job {
+                        worker: w,
+                        spec,
+                        deterministic: false,
+                        random_action_p,
+                        fingers_closed: self.config.fingers_closed,
+                        traced,
+                        class,
+                        keep_world: e + 1 < self.config.episodes_per_cycle,
+                    });
+                }
+                continue;
+            }
             for _ in 0..self.config.episodes_per_cycle {
                 let (class, name, goal, reset) = self.training_goal(w, self_eval);
                 let spec = self.next_spec(phase, name, goal, epoch, reset);
@@ -544,14 +629,11 @@ impl Trainer {
                     worker: w,
                     spec,
                     deterministic: self_eval,
-                    random_action_p: if self_eval {
-                        0.0
-                    } else {
-                        self.config.random_action_p
-                    },
+                    random_action_p,
                     fingers_closed: self.config.fingers_closed,
                     traced,
                     class,
+                    keep_world: false,
                 });
             }
         }
@@ -681,6 +763,7 @@ impl Trainer {
                     fingers_closed: self.config.fingers_closed,
                     traced: true,
                     class: *k,
+                    keep_world: false,
                 });
             }
         }
@@ -867,6 +950,7 @@ mod tests {
     use crate::analysis::replay::{replay_episode, world_config};
     use crate::sim::goals::GoalKind;
     use crate::trace::read_trace;
+    use crate::trace::rollout::CONTINUED;
 
     fn tiny(arch: &str) -> TrainConfig {
         TrainConfig {
@@ -888,10 +972,14 @@ mod tests {
         let mut writer = TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
         writer.write_header(&trainer.header("test")).unwrap();
         let report = trainer.epoch(0, &mut writer, |_| {}).unwrap();
+        let classes = match trainer.kind {
+            GoalKind::Semantic => 6,
+            GoalKind::Continuous => 3,
+        };
         assert_eq!(
             report.class_rates.len(),
-            6,
-            "3 blocks: six evaluation classes"
+            classes,
+            "3 blocks: six semantic evaluation classes, three continuous"
         );
         writer.finish().unwrap().into_inner()
     }
@@ -915,6 +1003,129 @@ mod tests {
                 assert!(v.verified(), "{arch}: {:?}", v.divergence);
             }
         }
+    }
+
+    /// The training episodes of a trace, in order.
+    fn training(trace: &crate::trace::Trace) -> Vec<&crate::trace::Episode> {
+        trace
+            .episodes
+            .iter()
+            .filter(|e| e.start.phase == pb::Phase::Train as i32)
+            .collect()
+    }
+
+    #[test]
+    fn a_continued_cycle_starts_where_the_previous_episode_ended_and_replays() {
+        for kind in [GoalKind::Semantic, GoalKind::Continuous] {
+            let config = TrainConfig {
+                goal_kind: kind,
+                trace_train_every: 1,
+                self_eval_p: 0.0,
+                biased_reset_p: 0.0,
+                ..tiny("flat")
+            };
+            assert_eq!(config.cycle_reset, CycleReset::Continue, "the default");
+            let bytes = run(config, 4);
+            let trace = read_trace(&bytes).unwrap();
+            let world = world_config(&trace.header).unwrap();
+            let train = training(&trace);
+            assert_eq!(train.len(), 4, "{kind}: 2 cycles x 2 episodes, all traced");
+            for pair in train.chunks_exact(2) {
+                let (first, second) = (pair[0], pair[1]);
+                assert_ne!(first.start.reset_kind, CONTINUED);
+                let last = first.steps.last().unwrap();
+                let ended = first.end.as_ref().unwrap();
+                let fallen = replay_episode_with_positions(&world, first)
+                    .into_iter()
+                    .any(is_fallen);
+                let may = !fallen && !(kind == GoalKind::Continuous && ended.success_last_step);
+                // Same goal either way; the start is the first episode's end if it may.
+                assert_eq!(second.start.desired_goal, first.start.desired_goal);
+                if may {
+                    assert_eq!(second.start.reset_kind, CONTINUED, "{kind}");
+                    assert_eq!(second.start.continues_episode, Some(first.start.episode_id));
+                    assert_eq!(second.start.reset_seed, first.start.reset_seed);
+                    // The true first observation, not the reset's: the last one recorded.
+                    assert_eq!(second.start.initial_observation, last.observation);
+                    assert_eq!(
+                        blake3::hash(&second.start.initial_snapshot)
+                            .as_bytes()
+                            .to_vec(),
+                        last.world_hash,
+                        "{kind}: the second episode's snapshot is the first one's end state"
+                    );
+                } else {
+                    assert_ne!(second.start.reset_kind, CONTINUED);
+                }
+            }
+            assert!(
+                train.iter().any(|e| e.start.reset_kind == CONTINUED),
+                "{kind}: some cycle continued"
+            );
+            for ep in &trace.episodes {
+                let v = replay_episode(&world, ep);
+                assert!(v.verified(), "{kind}: {:?}", v.divergence);
+            }
+        }
+    }
+
+    /// The block positions at the end of a replayed episode.
+    fn replay_episode_with_positions(
+        world: &WorldConfig,
+        ep: &crate::trace::Episode,
+    ) -> Vec<[f32; 3]> {
+        replay_episode(world, ep).final_positions
+    }
+
+    #[test]
+    fn fresh_cycles_give_every_episode_its_own_goal_and_reset() {
+        let config = TrainConfig {
+            cycle_reset: CycleReset::Fresh,
+            trace_train_every: 1,
+            ..tiny("flat")
+        };
+        let trace = read_trace(&run(config, 4)).unwrap();
+        let train = training(&trace);
+        assert_eq!(train.len(), 4);
+        assert!(train
+            .iter()
+            .all(|e| e.start.reset_kind != CONTINUED && e.start.continues_episode.is_none()));
+        let seeds: std::collections::BTreeSet<u64> =
+            train.iter().map(|e| e.start.reset_seed).collect();
+        assert_eq!(seeds.len(), 4, "a reset of its own for every episode");
+    }
+
+    #[test]
+    fn a_continued_snapshot_of_another_world_does_not_replay() {
+        let config = TrainConfig {
+            trace_train_every: 1,
+            ..tiny("flat")
+        };
+        let trace = read_trace(&run(config, 4)).unwrap();
+        let world = world_config(&trace.header).unwrap();
+        let mut ep = training(&trace)
+            .into_iter()
+            .find(|e| e.start.reset_kind == CONTINUED)
+            .expect("a continued episode")
+            .clone();
+        // The snapshot of a world with another hand command: refused at the start.
+        let other = WorldConfig {
+            hand_command: crate::sim::world::HandCommand::Accumulated,
+            ..world.clone()
+        };
+        ep.start.initial_snapshot = World::new(&other, ResetKind::Semantic, 1)
+            .unwrap()
+            .snapshot();
+        let v = replay_episode(&world, &ep);
+        let d = v.divergence.expect("diverges");
+        assert_eq!(
+            (d.step, d.quantity.as_str()),
+            (None, "initial snapshot's world configuration")
+        );
+        // Without the episode it continues: refused too.
+        let mut ep2 = ep.clone();
+        ep2.start.continues_episode = None;
+        assert!(replay_episode(&world, &ep2).divergence.is_some());
     }
 
     #[test]
@@ -1071,7 +1282,11 @@ mod tests {
         let world = world_config(&trace.header).unwrap();
         assert_eq!(world.n_blocks, 1);
         for ep in &trace.episodes {
-            assert_eq!(ep.start.reset_kind, "semantic", "no stack of one block");
+            assert!(
+                ["semantic", CONTINUED].contains(&ep.start.reset_kind.as_str()),
+                "no stack of one block: {}",
+                ep.start.reset_kind
+            );
             let v = replay_episode(&world, ep);
             assert!(v.verified(), "{:?}", v.divergence);
         }
