@@ -117,13 +117,40 @@ pub struct TrainConfig {
     /// (every episode its own goal and reset). Evaluation and self-evaluation episodes always
     /// start from a fresh unbiased reset.
     pub cycle_reset: CycleReset,
+    /// Continuous goals: store self-evaluation episodes in the replay buffer, feed them to the
+    /// normalisers and train on them, as the original (held-out goals are still filtered).
+    pub self_eval_trained: bool,
+    /// Continuous goals: the goal normaliser is fed the desired goals of each stored episode's
+    /// transitions relabelled as MC-HER would (the original), instead of its achieved goals.
+    pub goal_norm_relabelled: bool,
+    /// Continuous goals: recompute the learning progress and the class probabilities once per
+    /// epoch (the original), instead of at every draw.
+    pub lp_per_epoch: bool,
+    /// Continuous goals: a replay batch draws its class from the full replay probabilities
+    /// and, when the buffer holds no episode of it, an episode uniformly (the original);
+    /// false draws among the classes held, renormalised.
+    pub replay_absent_class_uniform: bool,
+    /// Continuous goals: self-evaluation outcomes a class needs before its learning progress
+    /// counts; 0: the paper's 42 scaled with the number of workers, at least 10
+    /// (`curriculum::min_outcomes_for_workers`; 10 for one or two workers).
+    pub curriculum_min_outcomes: usize,
 }
 
 /// Settings added after the first recorded runs, with the value that reproduces a run made
 /// before each existed: a checkpoint's configuration that lacks one gets this value, never
 /// today's default.
-const SETTINGS_ADDED: &[(&str, &str)] =
-    &[("hand_command", "accumulated"), ("cycle_reset", "fresh")];
+fn settings_added() -> Vec<(&'static str, toml::Value)> {
+    use toml::Value::{Boolean, Integer, String as Text};
+    vec![
+        ("hand_command", Text("accumulated".into())),
+        ("cycle_reset", Text("fresh".into())),
+        ("self_eval_trained", Boolean(false)),
+        ("goal_norm_relabelled", Boolean(false)),
+        ("lp_per_epoch", Boolean(false)),
+        ("replay_absent_class_uniform", Boolean(false)),
+        ("curriculum_min_outcomes", Integer(42)),
+    ]
+}
 
 impl Default for TrainConfig {
     /// The paper's schedule for one worker; the learner's settings are SAC's own defaults
@@ -165,6 +192,11 @@ impl Default for TrainConfig {
             fingers_closed: false,
             hand_command: HandCommand::RelativeToHand,
             cycle_reset: CycleReset::Continue,
+            self_eval_trained: true,
+            goal_norm_relabelled: true,
+            lp_per_epoch: true,
+            replay_absent_class_uniform: true,
+            curriculum_min_outcomes: 0,
         }
     }
 }
@@ -219,18 +251,15 @@ impl TrainConfig {
     }
 
     /// A configuration as a checkpoint recorded it: a setting the recording build did not have
-    /// takes the value that build behaved as ([`SETTINGS_ADDED`]), never today's default.
+    /// takes the value that build behaved as (`settings_added`), never today's default.
     pub fn from_recorded_toml(text: &str, path: &str) -> Result<TrainConfig, ConfigError> {
         let mut table: toml::Table = toml::from_str(text).map_err(|e| ConfigError::Parse {
             path: path.into(),
             reason: e.message().to_string(),
         })?;
-        for (key, recorded_default) in SETTINGS_ADDED {
-            if !table.contains_key(*key) {
-                table.insert(
-                    (*key).into(),
-                    toml::Value::String((*recorded_default).into()),
-                );
+        for (key, recorded_default) in settings_added() {
+            if !table.contains_key(key) {
+                table.insert(key.into(), recorded_default);
             }
         }
         TrainConfig::from_toml(&table.to_string(), path)
@@ -351,11 +380,17 @@ mod tests {
     fn a_recorded_config_without_a_later_setting_gets_the_value_it_ran_with() {
         let mut c = TrainConfig::default();
         let mut table: toml::Table = toml::from_str(&c.to_toml()).unwrap();
-        table.remove("hand_command");
-        table.remove("cycle_reset");
+        for (key, _) in settings_added() {
+            table.remove(key);
+        }
         let old = TrainConfig::from_recorded_toml(&table.to_string(), "ckpt").unwrap();
         c.hand_command = HandCommand::Accumulated;
         c.cycle_reset = CycleReset::Fresh;
+        c.self_eval_trained = false;
+        c.goal_norm_relabelled = false;
+        c.lp_per_epoch = false;
+        c.replay_absent_class_uniform = false;
+        c.curriculum_min_outcomes = 42;
         assert_eq!(old, c);
         // A config that has them keeps them.
         let now = TrainConfig::default();

@@ -13,8 +13,24 @@ use crate::sim::rng::Rng;
 
 /// Outcomes kept per class (the original code declared this window but never enforced it).
 pub const WINDOW: usize = 1000;
-/// Outcomes a class needs before its competence and progress count.
+/// Outcomes a class needs before its competence and progress count, in the paper's runs of
+/// [`PAPER_WORKERS`] workers.
 pub const MIN_OUTCOMES: usize = 42;
+/// Workers of the paper's runs.
+pub const PAPER_WORKERS: usize = 24;
+/// The least minimum the worker-count rule gives ([`min_outcomes_for_workers`]).
+pub const MIN_OUTCOMES_FLOOR: usize = 10;
+
+/// The minimum outcome count for a run of `workers` workers in all: the paper's 42 scaled by
+/// `workers / 24` (rounded up), at least [`MIN_OUTCOMES_FLOOR`]. A class gathers outcomes in
+/// proportion to the workers, so the curriculum moves after about as many epochs as the
+/// paper's did (about one): with one worker, 10 outcomes instead of 42, reached in about 2
+/// epochs per 2 classes instead of about 20 (docs/curriculum.md#minimum-count).
+pub fn min_outcomes_for_workers(workers: usize) -> usize {
+    (MIN_OUTCOMES * workers)
+        .div_ceil(PAPER_WORKERS)
+        .max(MIN_OUTCOMES_FLOOR)
+}
 /// Share of the replay class distribution that is uniform.
 pub const REPLAY_EPSILON: f64 = 0.1;
 
@@ -23,6 +39,11 @@ pub struct Curriculum {
     queues: Vec<VecDeque<bool>>,
     window: usize,
     min_outcomes: usize,
+    /// The class probabilities as last recomputed ([`Curriculum::refresh`]), when they are
+    /// recomputed once per epoch (the original's); `None`: recomputed from the queues at every
+    /// draw.
+    #[serde(default)]
+    frozen: Option<Vec<f64>>,
 }
 
 impl Curriculum {
@@ -35,7 +56,27 @@ impl Curriculum {
             queues: vec![VecDeque::new(); n_classes],
             window: window.max(2),
             min_outcomes,
+            frozen: None,
         }
+    }
+
+    /// Probabilities recomputed only by [`Curriculum::refresh`] (once per epoch, as the
+    /// original), uniform until the first.
+    pub fn per_epoch(mut self) -> Curriculum {
+        let n = self.n_classes();
+        self.frozen = Some(vec![1.0 / n as f64; n]);
+        self
+    }
+
+    /// Recomputes the per-epoch probabilities from the queues (nothing when they are live).
+    pub fn refresh(&mut self) {
+        if self.frozen.is_some() {
+            self.frozen = Some(self.live_probabilities());
+        }
+    }
+
+    pub fn min_outcomes(&self) -> usize {
+        self.min_outcomes
     }
 
     pub fn n_classes(&self) -> usize {
@@ -83,8 +124,17 @@ impl Curriculum {
         }
     }
 
-    /// Probabilities of drawing each class for training.
+    /// Probabilities of drawing each class for training: as of the last
+    /// [`Curriculum::refresh`] when per epoch, else from the queues now.
     pub fn probabilities(&self) -> Vec<f64> {
+        match &self.frozen {
+            Some(p) => p.clone(),
+            None => self.live_probabilities(),
+        }
+    }
+
+    /// `LP / sum(LP)` from the queues now (uniform when every LP is 0).
+    fn live_probabilities(&self) -> Vec<f64> {
         let lp: Vec<f64> = (0..self.n_classes())
             .map(|c| self.learning_progress(c))
             .collect();
@@ -151,6 +201,35 @@ mod tests {
         assert_eq!(c.probabilities(), vec![0.0, 1.0]);
         let r = c.replay_probabilities();
         assert!((r[0] - 0.05).abs() < 1e-12 && (r[1] - 0.95).abs() < 1e-12);
+    }
+
+    #[test]
+    fn per_epoch_probabilities_change_only_on_refresh() {
+        let mut c = Curriculum::new(2).per_epoch();
+        for i in 0..100 {
+            c.record(1, i >= 50);
+        }
+        assert_eq!(c.probabilities(), vec![0.5, 0.5], "until the epoch ends");
+        c.refresh();
+        assert_eq!(c.probabilities(), vec![0.0, 1.0]);
+        for _ in 0..100 {
+            c.record(0, false);
+        }
+        c.record(1, true);
+        assert_eq!(
+            c.probabilities(),
+            vec![0.0, 1.0],
+            "until the next epoch ends"
+        );
+    }
+
+    #[test]
+    fn the_minimum_scales_with_the_workers() {
+        assert_eq!(min_outcomes_for_workers(24), MIN_OUTCOMES, "the paper's");
+        assert_eq!(min_outcomes_for_workers(48), 84);
+        assert_eq!(min_outcomes_for_workers(1), MIN_OUTCOMES_FLOOR);
+        assert_eq!(min_outcomes_for_workers(2), MIN_OUTCOMES_FLOOR);
+        assert_eq!(min_outcomes_for_workers(12), 21);
     }
 
     #[test]

@@ -41,16 +41,27 @@ pub fn sample_batch(
     sample_batch_weighted(buffer, kind, layout, n, future_p, None, rng)
 }
 
-/// Draws a buffer slot: uniformly, or first a class with probabilities `class_p` (among the
-/// classes the buffer holds, renormalised) and then an episode of that class uniformly.
+/// How replay batches draw their episodes by class (the curriculum's, docs/curriculum.md).
+#[derive(Clone, Copy, Debug)]
+pub struct ReplayClasses<'a> {
+    /// Probability of each class.
+    pub p: &'a [f64],
+    /// A class the buffer holds no episode of: when drawn, an episode drawn uniformly instead
+    /// (the original); false: such classes are never drawn (the others renormalised).
+    pub absent_uniform: bool,
+}
+
+/// Draws a buffer slot: uniformly, or first a class and then an episode of that class
+/// uniformly ([`ReplayClasses`]).
 struct SlotDraw {
-    /// Slots of each class present, and the class probabilities; empty: uniform.
+    /// Slots of each class (absent classes included when they fall back to uniform), and the
+    /// class probabilities; empty: uniform.
     by_class: Vec<(Vec<usize>, f64)>,
 }
 
 impl SlotDraw {
-    fn new(buffer: &ReplayBuffer, class_p: Option<&[f64]>) -> SlotDraw {
-        let Some(p) = class_p else {
+    fn new(buffer: &ReplayBuffer, classes: Option<ReplayClasses>) -> SlotDraw {
+        let Some(ReplayClasses { p, absent_uniform }) = classes else {
             return SlotDraw { by_class: vec![] };
         };
         let mut slots = vec![Vec::new(); p.len()];
@@ -62,7 +73,7 @@ impl SlotDraw {
         let by_class: Vec<(Vec<usize>, f64)> = slots
             .into_iter()
             .zip(p.iter().copied())
-            .filter(|(s, w)| !s.is_empty() && *w > 0.0)
+            .filter(|(s, w)| (absent_uniform || !s.is_empty()) && *w > 0.0)
             .collect();
         SlotDraw { by_class }
     }
@@ -74,11 +85,15 @@ impl SlotDraw {
         let weights: Vec<f64> = self.by_class.iter().map(|(_, w)| *w).collect();
         let k = crate::learn::train::curriculum::sample_categorical(&weights, rng);
         let slots = &self.by_class[k].0;
+        if slots.is_empty() {
+            // A class not (yet) in the buffer: the original's fallback.
+            return rng.index(buffer.len());
+        }
         slots[rng.index(slots.len())]
     }
 }
 
-/// [`sample_batch`], the episodes drawn by class with `class_p` when given (the curriculum's
+/// [`sample_batch`], the episodes drawn by class with `classes` when given (the curriculum's
 /// replay probabilities, docs/curriculum.md); uniformly otherwise, or when no class with a
 /// positive probability is held.
 pub fn sample_batch_weighted(
@@ -87,11 +102,11 @@ pub fn sample_batch_weighted(
     layout: GoalLayout,
     n: usize,
     future_p: f64,
-    class_p: Option<&[f64]>,
+    classes: Option<ReplayClasses>,
     rng: &mut Rng,
 ) -> Batch {
     assert!(!buffer.is_empty(), "sampling from an empty buffer");
-    let draw = SlotDraw::new(buffer, class_p);
+    let draw = SlotDraw::new(buffer, classes);
     let shape = buffer.shape();
     let (ol, gl, al, steps) = (shape.obs_len, shape.goal_len, shape.action_len, shape.steps);
     let mut b = Batch {
@@ -134,4 +149,35 @@ pub fn sample_batch_weighted(
         b.relabel_steps.push(chosen);
     }
     b
+}
+
+/// The desired goal of every transition of `ep`, each block relabelled as a batch would be
+/// (probability `future_p`, a future step t' in [t + 1, T]): what the original's goal
+/// normaliser is fed. `steps x goal_len` values, in step order.
+pub fn relabelled_goals(
+    ep: &crate::learn::train::buffer::StoredEpisode,
+    kind: GoalKind,
+    layout: GoalLayout,
+    future_p: f64,
+    rng: &mut Rng,
+) -> Vec<f32> {
+    let gl = layout.goal_len(kind);
+    let mut out = Vec::with_capacity(ep.steps * gl);
+    for t in 0..ep.steps {
+        let mut goal = ep.goal.clone();
+        for block in 0..layout.n_blocks {
+            if rng.bernoulli(future_p) {
+                let future = t + 1 + rng.index(ep.steps - t);
+                goals::copy_block_entries(
+                    kind,
+                    layout,
+                    block,
+                    ep.achieved_at(future, gl),
+                    &mut goal,
+                );
+            }
+        }
+        out.extend_from_slice(&goal);
+    }
+    out
 }

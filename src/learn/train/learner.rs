@@ -7,7 +7,7 @@
 
 use crate::learn::agent::{AnySac, Batch as SacBatch, GoalObs, UpdateStats};
 use crate::learn::train::buffer::ReplayBuffer;
-use crate::learn::train::her::{sample_batch_weighted, Batch};
+use crate::learn::train::her::{sample_batch_weighted, Batch, ReplayClasses};
 use crate::learn::train::normalizer::Normalizer;
 use crate::sim::goals::{GoalKind, GoalLayout};
 use crate::sim::rng::Rng;
@@ -76,7 +76,7 @@ impl Learner {
         out
     }
 
-    /// Samples an MC-HER batch of `n` transitions (episodes drawn with `episode_weights`
+    /// Samples an MC-HER batch of `n` transitions (episodes drawn by class with `classes`
     /// when given), normalises it and computes the SAC gradients into the networks' gradient
     /// buffers. Parameters are unchanged until [`AnySac::step`].
     #[allow(clippy::too_many_arguments)]
@@ -85,7 +85,7 @@ impl Learner {
         buffer: &ReplayBuffer,
         n: usize,
         her_future_p: f64,
-        episode_weights: Option<&[f64]>,
+        classes: Option<ReplayClasses>,
         batch_rng: &mut Rng,
         noise_rng: &mut Rng,
     ) -> UpdateStats {
@@ -95,7 +95,7 @@ impl Learner {
             self.layout,
             n,
             her_future_p,
-            episode_weights,
+            classes,
             batch_rng,
         );
         let ol = self.obs_norm.len();

@@ -33,8 +33,9 @@ use crate::learn::train::buffer::{EpisodeShape, ReplayBuffer, StoredEpisode};
 use crate::learn::train::collective::{Collective, SingleProcess};
 use crate::learn::train::config::CycleReset;
 use crate::learn::train::config::TrainConfig;
-use crate::learn::train::curriculum::Curriculum;
+use crate::learn::train::curriculum::{min_outcomes_for_workers, Curriculum, WINDOW};
 use crate::learn::train::discovery::{touches_held_out, DiscoveredGoals};
+use crate::learn::train::her::{relabelled_goals, ReplayClasses};
 use crate::learn::train::learner::Learner;
 use crate::learn::train::normalizer::Normalizer;
 use crate::sim::goals::{self, GoalKind, GoalLayout};
@@ -308,7 +309,20 @@ impl Trainer {
             goal_norm: (kind == GoalKind::Continuous)
                 .then(|| Normalizer::new(layout.goal_len(kind))),
             discovered: DiscoveredGoals::new(),
-            curriculum: Curriculum::new(n_classes),
+            curriculum: {
+                // The minimum count scales with every worker of the run, all processes
+                // included (docs/curriculum.md#minimum-count).
+                let min = match config.curriculum_min_outcomes {
+                    0 => min_outcomes_for_workers(config.workers * collective.size()),
+                    n => n,
+                };
+                let c = Curriculum::with_window(n_classes, WINDOW, min);
+                if config.lp_per_epoch {
+                    c.per_epoch()
+                } else {
+                    c
+                }
+            },
             cycle_rng: Rng::derive(seed, "cycles", 0),
             collective,
             episodes_started: 0,
@@ -484,7 +498,10 @@ impl Trainer {
         let p = self.config.her_future_p;
         let class_p = (self.kind == GoalKind::Continuous && self.config.curriculum)
             .then(|| self.curriculum.replay_probabilities());
-        let class_p = class_p.as_deref();
+        let absent_uniform = self.config.replay_absent_class_uniform;
+        let class_p = class_p
+            .as_deref()
+            .map(|p| ReplayClasses { p, absent_uniform });
         let grad_one = |w: &mut Worker| {
             (!w.buffer.is_empty()).then(|| {
                 w.learner
@@ -652,9 +669,14 @@ impl Trainer {
                 let success = rec.end.as_ref().is_some_and(|e| e.success_last_step);
                 outcomes.extend([job.class as f32, if success { 1.0 } else { 0.0 }]);
                 acc.self_eval_episodes += 1;
-                continue;
+                // The original also stores and trains on them; otherwise they only feed the
+                // curriculum.
+                if !self.config.self_eval_trained {
+                    continue;
+                }
+            } else {
+                acc.train_episodes += 1;
             }
-            acc.train_episodes += 1;
             let stored = to_stored(rec, &job.spec.desired_goal, job.class);
             // Held-out goals never reach the learner: not the buffer, not the normalisers,
             // not goal discovery (the last step included).
@@ -667,7 +689,24 @@ impl Trainer {
                 continue;
             }
             obs_delta.update(&stored.obs);
-            goal_delta.update(&stored.achieved);
+            if self.goal_norm.is_none() {
+                // Semantic goals go in raw: no goal normaliser.
+            } else if self.config.goal_norm_relabelled {
+                // The original feeds the goal normaliser the desired goals the learner will
+                // see: each transition's goal relabelled as MC-HER does (its own stream, so
+                // no other draw moves).
+                let mut rng = Rng::derive(self.seed, "goal-norm", job.spec.episode_id);
+                let relabelled = relabelled_goals(
+                    &stored,
+                    self.kind,
+                    self.layout,
+                    self.config.her_future_p,
+                    &mut rng,
+                );
+                goal_delta.update(&relabelled);
+            } else {
+                goal_delta.update(&stored.achieved);
+            }
             if self.kind == GoalKind::Semantic {
                 new_goals.extend_from_slice(stored.achieved_at(stored.steps, gl));
             }
@@ -795,6 +834,9 @@ impl Trainer {
             self.cycle(epoch, writer, &mut acc)?;
             on_cycle(cycle + 1);
         }
+        // Per-epoch learning progress (the original's): the probabilities the next epoch
+        // draws with. A no-op when they are recomputed at every draw.
+        self.curriculum.refresh();
         let evaluate =
             self.config.eval_every_epochs > 0 && (epoch + 1) % self.config.eval_every_epochs == 0;
         let class_rates = if evaluate {
@@ -1075,6 +1117,53 @@ mod tests {
         ep: &crate::trace::Episode,
     ) -> Vec<[f32; 3]> {
         replay_episode(world, ep).final_positions
+    }
+
+    #[test]
+    fn a_one_worker_curriculum_counts_its_classes_within_five_epochs() {
+        // docs/curriculum.md#minimum-count: the minimum scales with the workers, so with one
+        // worker every class has a learning progress after a few epochs (the paper's 42 would
+        // take about 20 here).
+        let config = TrainConfig {
+            goal_kind: GoalKind::Continuous,
+            n_blocks: 2,
+            cycles_per_epoch: 50,
+            updates_per_cycle: 0,
+            episode_steps: 2,
+            eval_every_epochs: 0,
+            trace_train_every: 0,
+            ..tiny("flat")
+        };
+        let mut trainer = Trainer::new(config.clone(), 8).unwrap();
+        assert_eq!(trainer.curriculum.min_outcomes(), 10);
+        let mut writer = TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
+        writer.write_header(&trainer.header("test")).unwrap();
+        for epoch in 0..5 {
+            trainer.epoch(epoch, &mut writer, |_| {}).unwrap();
+        }
+        for k in 0..trainer.curriculum.n_classes() {
+            let n = trainer.curriculum.outcomes(k);
+            assert!(n > 10, "class {k}: {n} outcomes after 5 epochs");
+            assert!(
+                n <= 42,
+                "class {k}: {n} outcomes, so the paper's 42 would not count yet"
+            );
+        }
+        // Self-evaluation episodes are trained on: the buffer holds them too.
+        let stored = trainer.workers[0].buffer.stored_total();
+        assert_eq!(
+            stored,
+            5 * 50 * 2,
+            "every episode, self-evaluations included"
+        );
+        let paper = TrainConfig {
+            curriculum_min_outcomes: 42,
+            ..config
+        };
+        assert_eq!(
+            Trainer::new(paper, 8).unwrap().curriculum.min_outcomes(),
+            42
+        );
     }
 
     #[test]
