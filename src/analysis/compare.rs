@@ -40,9 +40,13 @@ pub fn agent_name(header: &RunHeader) -> String {
         Some("continuous") => "C",
         _ => "S",
     };
-    match config.get("scenario").and_then(|s| s.as_str()) {
+    let agent = match config.get("scenario").and_then(|s| s.as_str()) {
         Some(s) if s != "none" => format!("{kind}-{arch}/{s}"),
         _ => format!("{kind}-{arch}"),
+    };
+    match config.get("label").and_then(|l| l.as_str()) {
+        Some(label) if !label.is_empty() => format!("{agent} {label}"),
+        _ => agent,
     }
 }
 
@@ -156,14 +160,19 @@ pub fn compare(runs: &[RunOutcomes], reference: &str) -> Comparison {
             });
         }
     }
+    // The whole name ("S-RN paper"), else the first agent whose architecture ends with it
+    // ("gn" for "S-GN").
     let ref_agent = by_agent
         .keys()
-        .find(|a| {
-            a.split('/')
-                .next()
-                .unwrap_or("")
-                .to_lowercase()
-                .ends_with(&reference.to_lowercase())
+        .find(|a| a.eq_ignore_ascii_case(reference))
+        .or_else(|| {
+            by_agent.keys().find(|a| {
+                a.split(['/', ' '])
+                    .next()
+                    .unwrap_or("")
+                    .to_lowercase()
+                    .ends_with(&reference.to_lowercase())
+            })
         })
         .cloned()
         .unwrap_or_default();
@@ -530,6 +539,30 @@ mod tests {
             .is_none());
         let text = render_comparison(&c);
         assert!(text.contains("S-DS") && text.contains(" *"), "{text}");
+    }
+
+    #[test]
+    fn labelled_runs_are_agents_of_their_own_and_a_label_can_be_the_reference() {
+        let header = |label: &str| RunHeader {
+            config_json: serde_json::json!({"arch": "rn", "goal_kind": "semantic",
+                "scenario": "none", "label": label})
+            .to_string(),
+            ..RunHeader::default()
+        };
+        assert_eq!(agent_name(&header("")), "S-RN");
+        assert_eq!(agent_name(&header("paper")), "S-RN paper");
+        let runs = vec![
+            run("S-RN paper", 0, 4, 3),
+            run("S-RN paper", 1, 4, 4),
+            run("S-RN fresh", 0, 1, 0),
+            run("S-RN fresh", 1, 2, 0),
+        ];
+        let c = compare(&runs, "s-rn paper");
+        assert_eq!(c.reference, "S-RN paper");
+        let fresh = c.global.iter().find(|g| g.agent == "S-RN fresh").unwrap();
+        assert!(fresh.welch_vs_reference.is_some());
+        // The architecture alone still finds an agent of it.
+        assert!(compare(&runs, "rn").reference.starts_with("S-RN"));
     }
 
     #[test]

@@ -57,7 +57,8 @@ struct Cli {
     /// report goes to reports/<trace stem> and the comparison to this directory).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Reference agent of the comparison's t-tests.
+    /// Reference agent of the comparison's t-tests: a whole agent name ("S-RN paper", a
+    /// labelled run), or an architecture ("gn": the first agent of it).
     #[arg(long, default_value = "gn")]
     reference: String,
     #[command(flatten)]

@@ -134,6 +134,10 @@ pub struct TrainConfig {
     /// counts; 0: the paper's 42 scaled with the number of workers, at least 10
     /// (`curriculum::min_outcomes_for_workers`; 10 for one or two workers).
     pub curriculum_min_outcomes: usize,
+    /// A name for this run's condition, shown after the agent's in comparisons ("S-RN
+    /// paper"): runs of one architecture that differ in other settings are told apart by it.
+    /// Empty: the agent's name alone.
+    pub label: String,
 }
 
 /// Settings added after the first recorded runs, with the value that reproduces a run made
@@ -197,6 +201,7 @@ impl Default for TrainConfig {
             lp_per_epoch: true,
             replay_absent_class_uniform: true,
             curriculum_min_outcomes: 0,
+            label: String::new(),
         }
     }
 }
