@@ -63,9 +63,9 @@ enum Command {
     /// Five blocks; Flat, RN, GN, IN and DS under the width settings of the reference: semantic
     /// goals with block positions on the edges and node width 2x (the PyTorch peer's), semantic
     /// with all 15 block features and 3x (the paper's semantic runs), continuous goals with
-    /// positions and 2x; each with and without matched capacity (RN a second edge MLP, DS a
-    /// second node MLP, Flat a third hidden layer) and pooling with attention or a sum. A `-`
-    /// marks a setting the architecture does not depend on.
+    /// positions and 2x; each pooling with attention or a sum, RN and DS with and without the
+    /// stacked second MLP, Flat with 2 or 3 hidden layers. A `-` marks a setting the
+    /// architecture does not depend on.
     Nets,
 }
 

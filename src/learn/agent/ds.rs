@@ -1,8 +1,9 @@
 //! Deep sets: no edge update. The node MLP on `[globals, node i, the goal entries of block i]`
 //! for every block, self-attention over the nodes, summed, then the readout. The twin critics
 //! share the node attention; the node MLP and the readout are two copies (as in GN). With
-//! matched capacity ([`Dims::matched`]) a second node MLP is stacked after the first (`phi_stack`;
-//! `phi1_stack` and `phi2_stack` in the critic, two copies like the first).
+//! [`Dims::stacked_mlp`] (the paper's DS, docs/learning.md#matched-capacity) a second node MLP
+//! is stacked after the first (`phi_stack`; `phi1_stack` and `phi2_stack` in the critic, two
+//! copies like the first).
 //!
 //! Block i's goal entries are its `3 (n - 1)` semantic entries of `g - ag` (its close entries
 //! and the above entries in both directions), in ascending goal index
@@ -44,7 +45,7 @@ impl SetArch for DsNodes {
             entries,
             with_action: critic,
         };
-        let spec = SetSpec::nodes(dims, nodes.width(), dims.matched, pooling);
+        let spec = SetSpec::nodes(dims, nodes.width(), dims.stacked_mlp, pooling);
         (nodes, Layout::new(), spec)
     }
 }

@@ -1,7 +1,8 @@
 //! Flat actor-critic: `[obs, g - ag]` through Linear-ReLU-Linear-ReLU and the heads; the
-//! critic is two copies of Linear-ReLU-Linear-ReLU-Linear on `[obs, g - ag, act]`. With matched
-//! capacity ([`Dims::matched`]) actor and critics have a third hidden Linear(256, 256)-ReLU
-//! (`l3`; `q1.4` and `q2.4`, the output layer moving to `.6`).
+//! critic is two copies of Linear-ReLU-Linear-ReLU-Linear on `[obs, g - ag, act]` (two hidden
+//! layers, as in every branch of the authors' code). With [`Dims::flat_hidden_layers`] 3 actor
+//! and critics have a third hidden Linear(256, 256)-ReLU (`l3`; `q1.4` and `q2.4`, the output
+//! layer moving to `.6`).
 
 use super::graph::take_cols;
 use super::{maybe, Actor, ActorHead, ActorHeadTape, Critic, Dims, GoalObs, DIM_ACT, HIDDEN};
@@ -40,10 +41,14 @@ impl FlatActor {
     pub fn new(dims: Dims) -> FlatActor {
         let mut layout = Layout::new();
         let inp = dims.obs() + dims.goal();
-        let mut hidden = vec![("l1", inp, HIDDEN), ("l2", HIDDEN, HIDDEN)];
-        if dims.matched {
-            hidden.push(("l3", HIDDEN, HIDDEN));
-        }
+        let names: Vec<String> = (1..=dims.flat_hidden_layers)
+            .map(|k| format!("l{k}"))
+            .collect();
+        let hidden: Vec<(&str, usize, usize)> = names
+            .iter()
+            .enumerate()
+            .map(|(k, name)| (name.as_str(), if k == 0 { inp } else { HIDDEN }, HIDDEN))
+            .collect();
         let head = ActorHead::new(&mut layout, "", &hidden);
         FlatActor { dims, layout, head }
     }
@@ -112,8 +117,8 @@ impl FlatCritic {
         let mut layout = Layout::new();
         let inp = dims.obs() + dims.goal() + DIM_ACT;
         // nn.Sequential(Linear, ReLU, Linear, ReLU, Linear): the Linears are items 0, 2, 4
-        // (0, 2, 4, 6 with the matched third hidden layer).
-        let hidden = if dims.matched { 3 } else { 2 };
+        // (0, 2, 4, 6 with a third hidden layer).
+        let hidden = dims.flat_hidden_layers;
         let q = ["q1", "q2"].map(|name| {
             let mut layers = vec![layout.linear(&format!("{name}.0"), inp, HIDDEN, false)];
             for k in 1..hidden {

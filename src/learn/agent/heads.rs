@@ -1,6 +1,6 @@
 //! The MLPs every network is built from: the actor's readout (hidden ReLU layers, then a mean
 //! head and a log-std head, [`ActorHead`]), the Q head ([`q_head`]), and the edge and node MLPs
-//! ([`mlp2`], stacked twice with matched capacity: [`Stacked`]). All work on rows: rows x in to
+//! ([`mlp2`], stacked twice in the paper's RN and DS: [`Stacked`]). All work on rows: rows x in to
 //! rows x out.
 
 use crate::learn::nn::{ensure_len, Layout, Linear, Mlp, MlpTape};
@@ -108,7 +108,7 @@ pub fn mlp2(layout: &mut Layout, prefix: &str, inp: usize, hid: usize, out: usiz
     }
 }
 
-/// An edge or node MLP ([`mlp2`]), followed with the matched-capacity option by a second one
+/// An edge or node MLP ([`mlp2`]), followed with [`super::Dims::stacked_mlp`] by a second one
 /// of the same output width: `Linear(out, 256) - ReLU - Linear(256, out) - ReLU` on every row
 /// (docs/learning.md#matched-capacity).
 #[derive(Clone, Debug)]

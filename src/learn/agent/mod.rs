@@ -7,6 +7,9 @@
 //! load directly and the committed reference update (`fixtures/reference/`, made by an earlier
 //! peer of the same networks) can be replayed to float tolerance. [`Sac::update`] is one gradient step, readable top to bottom.
 //!
+//! The PyTorch peer's networks (semantic goals, block positions on the edges, node width 2x,
+//! single MLPs) and IN and DS at the same widths:
+//!
 //! | arch | actor | critic |
 //! | --- | --- | --- |
 //! | GN | 234,956 | 356,884 |
@@ -20,24 +23,25 @@
 //! sum instead of attention ([`Pooling::Sum`], the ablation), which drops the attention
 //! parameters.
 //!
-//! The paper claims matched parameter counts; the public code does not match them. With
-//! [`Dims::matched`] RN stacks a second edge MLP, DS a second node MLP and Flat gets a third
-//! hidden layer (GN and IN, the reference capacity, are unchanged):
+//! The paper's agents (the authors' experiment branches, docs/learning.md#matched-capacity)
+//! stack a second edge MLP in RN and a second node MLP in DS ([`Dims::stacked_mlp`], the
+//! paper's "matched capacity"); Flat keeps the peer's two hidden layers, a third is a setting
+//! ([`Dims::flat_hidden_layers`]). At the peer's widths:
 //!
-//! | arch, matched | actor | critic |
+//! | arch | actor | critic |
 //! | --- | --- | --- |
-//! | RN | 74,716 | 88,278 |
-//! | Flat | 163,336 | 325,122 |
-//! | DS | 110,420 | 218,530 |
+//! | RN, stacked | 74,716 | 88,278 |
+//! | DS, stacked | 110,420 | 218,530 |
+//! | Flat, 3 hidden layers (not the paper's) | 163,336 | 325,122 |
 //!
 //! RN, DS, GN and IN are one pipeline (`set_net.rs`): per sample a set of rows (RN's edges, the
 //! nodes of the others; GN's and IN's node rows hold the output of an edge stage), a stacked
 //! MLP on every row, pooled (`PooledSet`, `pool.rs`), then the actor head or the twin Q heads
 //! (`heads.rs`). Each architecture's file states only its inputs and wiring (`SetArch`).
 //!
-//! [`parameter_table`] (`autotelic nets`) lists every architecture under every width setting:
-//! all 15 block features on the edges and node width 3x (the paper's semantic runs), continuous
-//! goals, matched capacity, sum pooling.
+//! [`parameter_table`] (`autotelic nets`) lists every architecture under every setting: all 15
+//! block features on the edges and node width 3x (the paper's semantic runs), continuous goals,
+//! sum pooling, the stacked MLP, Flat's layers.
 
 mod bench;
 mod ds;
@@ -58,7 +62,7 @@ pub use ds::{DsActor, DsCritic};
 pub use flat::{FlatActor, FlatCritic};
 pub use gn::{GnActor, GnCritic};
 pub use heads::{ActorHead, ActorHeadTape};
-pub use nets::{param_counts, parameter_table};
+pub use nets::{layouts, param_counts, parameter_table};
 pub use pool::Pooling;
 pub use rn::{RnActor, RnCritic};
 pub use sac::{AnySac, Batch, Sac, SacConfig, UpdateStats};
@@ -119,10 +123,12 @@ pub struct Dims {
     /// Output width of NN_node (GN, IN, DS) as a multiple of its input: 2 (the refactor and
     /// the PyTorch peer) or 3 (the paper's semantic runs).
     pub node_factor: usize,
-    /// docs/learning.md#matched-capacity: RN stacks a second edge MLP, DS a second node
-    /// MLP, Flat gets a third hidden layer; GN and IN, the reference capacity, are unchanged.
-    /// Off in the PyTorch peer and the public code.
-    pub matched: bool,
+    /// docs/learning.md#matched-capacity: RN stacks a second edge MLP, DS a second node MLP
+    /// (the authors' experiment branches, so the paper's agents); off in the later refactor
+    /// and the PyTorch peer. GN, IN and Flat have no such MLP.
+    pub stacked_mlp: bool,
+    /// Flat's hidden layers: 2 (every branch of the authors' code, the PyTorch peer) or 3.
+    pub flat_hidden_layers: usize,
 }
 
 impl Default for Dims {
@@ -133,14 +139,16 @@ impl Default for Dims {
 }
 
 impl Dims {
-    /// `n_obj` blocks, semantic goals, positions on the edges, node width 2x.
+    /// `n_obj` blocks, semantic goals, positions on the edges, node width 2x, single MLPs, two
+    /// hidden layers in Flat.
     pub fn semantic(n_obj: usize) -> Dims {
         Dims {
             n_obj,
             goal_kind: GoalKind::Semantic,
             edge_features: EdgeFeatures::Positions,
             node_factor: 2,
-            matched: false,
+            stacked_mlp: false,
+            flat_hidden_layers: 2,
         }
     }
 

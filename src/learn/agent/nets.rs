@@ -1,38 +1,45 @@
-//! Parameter counts of every architecture under the widths of docs/learning.md#width-settings:
-//! what the edge network sees of each block, the node MLP's output width, the pooling, and the
-//! matched-capacity option. `autotelic nets` prints [`parameter_table`].
+//! Parameter counts of every architecture under the settings of docs/learning.md: what the
+//! edge network sees of each block, the node MLP's output width, the pooling, RN's and DS's
+//! stacked MLP and Flat's hidden layers. `autotelic nets` prints [`parameter_table`].
 
 use super::{
     Actor, Arch, Critic, Dims, DsActor, DsCritic, EdgeFeatures, FlatActor, FlatCritic, GnActor,
     GnCritic, Pooling, RnActor, RnCritic,
 };
+use crate::learn::nn::Layout;
 
-/// (actor, critic) parameter counts of `arch` built from `dims`, pooling its sets with
-/// `pooling`; the critic is the twin-Q module (both Q networks, their shared parts once).
-/// The same networks [`super::AnySac::with_pooling`] trains.
-pub fn param_counts(arch: Arch, dims: Dims, pooling: Pooling) -> (usize, usize) {
-    fn count<A: Actor, C: Critic>(a: A, c: C) -> (usize, usize) {
-        (a.layout().len(), c.layout().len())
+/// The (actor, critic) parameter layouts of `arch` built from `dims`, pooling its sets with
+/// `pooling`: the networks [`super::AnySac::with_pooling`] trains.
+pub fn layouts(arch: Arch, dims: Dims, pooling: Pooling) -> (Layout, Layout) {
+    fn of<A: Actor, C: Critic>(a: A, c: C) -> (Layout, Layout) {
+        (a.layout().clone(), c.layout().clone())
     }
     match arch {
-        Arch::Flat => count(FlatActor::new(dims), FlatCritic::new(dims)),
-        Arch::Rn => count(
+        Arch::Flat => of(FlatActor::new(dims), FlatCritic::new(dims)),
+        Arch::Rn => of(
             RnActor::with_pooling(dims, pooling),
             RnCritic::with_pooling(dims, pooling),
         ),
-        Arch::Gn => count(
+        Arch::Gn => of(
             GnActor::with_options(dims, true, pooling),
             GnCritic::with_options(dims, true, pooling),
         ),
-        Arch::In => count(
+        Arch::In => of(
             GnActor::with_options(dims, false, pooling),
             GnCritic::with_options(dims, false, pooling),
         ),
-        Arch::Ds => count(
+        Arch::Ds => of(
             DsActor::with_pooling(dims, pooling),
             DsCritic::with_pooling(dims, pooling),
         ),
     }
+}
+
+/// (actor, critic) parameter counts of `arch` built from `dims`, pooling its sets with
+/// `pooling`; the critic is the twin-Q module (both Q networks, their shared parts once).
+pub fn param_counts(arch: Arch, dims: Dims, pooling: Pooling) -> (usize, usize) {
+    let (actor, critic) = layouts(arch, dims, pooling);
+    (actor.len(), critic.len())
 }
 
 /// The settings an architecture's size depends on, besides the blocks and the goal kind.
@@ -44,23 +51,21 @@ pub(crate) struct Uses {
     pub node_factor: bool,
     /// [`Pooling`]: every graph network.
     pub pooling: bool,
-    /// [`Dims::matched`]: Flat, RN, DS (GN and IN are the reference capacity).
-    pub matched: bool,
+    /// [`Dims::stacked_mlp`]: RN, DS.
+    pub stacked_mlp: bool,
+    /// [`Dims::flat_hidden_layers`]: Flat.
+    pub flat_hidden_layers: bool,
 }
 
 impl Uses {
     pub(crate) fn of(arch: Arch) -> Uses {
-        let (edge_features, node_factor, pooling, matched) = match arch {
-            Arch::Flat => (false, false, false, true),
-            Arch::Rn => (true, false, true, true),
-            Arch::Gn | Arch::In => (true, true, true, false),
-            Arch::Ds => (false, true, true, true),
-        };
+        let graph = arch != Arch::Flat;
         Uses {
-            edge_features,
-            node_factor,
-            pooling,
-            matched,
+            edge_features: matches!(arch, Arch::Rn | Arch::Gn | Arch::In),
+            node_factor: matches!(arch, Arch::Gn | Arch::In | Arch::Ds),
+            pooling: graph,
+            stacked_mlp: matches!(arch, Arch::Rn | Arch::Ds),
+            flat_hidden_layers: arch == Arch::Flat,
         }
     }
 }
@@ -80,9 +85,35 @@ pub(crate) fn table_settings() -> [Dims; 3] {
     ]
 }
 
-/// The table cells of a setting, `-` where the architecture does not depend on it: arch, goal,
-/// edge input, node width, pooling, matched.
-fn setting_cells(arch: Arch, dims: Dims, pooling: Pooling) -> [String; 6] {
+/// The variants of every setting of the table (stacked MLP, Flat's layers), the paper's first.
+pub(crate) fn table_variants(base: Dims) -> Vec<Dims> {
+    let mut out = Vec::new();
+    for stacked_mlp in [true, false] {
+        for flat_hidden_layers in [2, 3] {
+            out.push(Dims {
+                stacked_mlp,
+                flat_hidden_layers,
+                ..base
+            });
+        }
+    }
+    out
+}
+
+/// The table's columns before the counts.
+const SETTING_COLUMNS: [&str; 7] = [
+    "arch",
+    "goal",
+    "edge input",
+    "node width",
+    "pooling",
+    "stacked MLP",
+    "flat layers",
+];
+
+/// The table cells of a setting, `-` where the architecture does not depend on it: the
+/// [`SETTING_COLUMNS`].
+fn setting_cells(arch: Arch, dims: Dims, pooling: Pooling) -> [String; 7] {
     let u = Uses::of(arch);
     let dash = |used: bool, s: &str| if used { s.to_string() } else { "-".to_string() };
     let edge = match dims.edge_features {
@@ -95,20 +126,20 @@ fn setting_cells(arch: Arch, dims: Dims, pooling: Pooling) -> [String; 6] {
         dash(u.edge_features, edge),
         dash(u.node_factor, &format!("{}x", dims.node_factor)),
         dash(u.pooling, pooling.name()),
-        dash(u.matched, if dims.matched { "yes" } else { "no" }),
+        dash(u.stacked_mlp, if dims.stacked_mlp { "yes" } else { "no" }),
+        dash(u.flat_hidden_layers, &dims.flat_hidden_layers.to_string()),
     ]
 }
 
-/// Every (setting, pooling, matched, arch) of the table, without the repeats: a row whose
+/// Every (setting, pooling, variant, arch) of the table, without the repeats: a row whose
 /// setting differs from an earlier one only where the architecture does not look is left out.
 pub(crate) fn table_rows() -> Vec<(Arch, Dims, Pooling)> {
     let mut rows = Vec::new();
-    let mut seen: Vec<[String; 6]> = Vec::new();
+    let mut seen: Vec<[String; 7]> = Vec::new();
     for base in table_settings() {
         for pooling in [Pooling::Attention, Pooling::Sum] {
-            for matched in [false, true] {
+            for dims in table_variants(base) {
                 for arch in Arch::ALL {
-                    let dims = Dims { matched, ..base };
                     let cells = setting_cells(arch, dims, pooling);
                     if !seen.contains(&cells) {
                         seen.push(cells);
@@ -137,32 +168,28 @@ fn thousands(n: usize) -> String {
 /// A Markdown table of every architecture's actor and critic parameter counts for 5 blocks:
 /// semantic goals with block positions on the edges and node width 2x (the PyTorch peer's),
 /// semantic with all 15 block features and 3x (the paper's semantic runs), continuous goals
-/// with positions and 2x; each with and without matched capacity, pooling with attention or a
-/// sum. A `-` marks a setting the architecture does not depend on; such repeats are printed
-/// once.
+/// with positions and 2x; each pooling with attention or a sum, RN and DS with and without the
+/// stacked MLP, Flat with 2 or 3 hidden layers. A `-` marks a setting the architecture does not
+/// depend on; such repeats are printed once.
 pub fn parameter_table() -> String {
-    let header = [
-        "arch",
-        "goal",
-        "edge input",
-        "node width",
-        "pooling",
-        "matched",
-        "actor params",
-        "critic params",
-    ];
+    let header: Vec<&str> = SETTING_COLUMNS
+        .iter()
+        .copied()
+        .chain(["actor params", "critic params"])
+        .collect();
+    let n = SETTING_COLUMNS.len();
     let mut lines = vec![
         "Actor and critic (twin Q networks, their shared parts once) parameter counts, 5 blocks."
             .to_string(),
-        "A `-`: the architecture does not depend on that setting.".to_string(),
+        "A `-`: the architecture does not depend on that setting. The paper's agents: RN and DS"
+            .to_string(),
+        "stacked, Flat with 2 hidden layers.".to_string(),
         String::new(),
         format!("| {} |", header.join(" | ")),
         format!(
             "| {} |",
-            header
-                .iter()
-                .enumerate()
-                .map(|(i, _)| if i >= 6 { "---:" } else { "---" })
+            (0..header.len())
+                .map(|i| if i >= n { "---:" } else { "---" })
                 .collect::<Vec<_>>()
                 .join(" | ")
         ),

@@ -119,7 +119,8 @@ pub struct SetSpec {
     pub mlp: &'static str,
     /// The MLP's output width, the width of the pooled rows.
     pub out: usize,
-    /// Whether a second MLP `{mlp}_stack` follows the first (matched capacity, [`Stacked`]).
+    /// Whether a second MLP `{mlp}_stack` follows the first ([`super::Dims::stacked_mlp`],
+    /// [`Stacked`]).
     pub stacked: bool,
     /// The pooling's module name: `edge_att` or `node_att`.
     pub pool: &'static str,

@@ -1,8 +1,8 @@
 //! Relation network: the edge MLP on every directed edge, self-attention over all edges of a
 //! sample, summed, then the readout. The twin Q heads read the same pooled vector. It can pool
-//! with a sum instead of attention (the ablation). With matched capacity
-//! ([`Dims::matched`]) a second edge MLP, `mp_stack`, is stacked after the first, shared by the
-//! twin critics like the first.
+//! with a sum instead of attention (the ablation). With [`Dims::stacked_mlp`] (the paper's RN,
+//! docs/learning.md#matched-capacity) a second edge MLP, `mp_stack`, is stacked after the
+//! first, shared by the twin critics like the first.
 //!
 //! The set of a sample is its edge rows ([`EdgeInputs`], with the globals): actor
 //! `[body, edge goal, obj_i, obj_j]` (18 values for 5 blocks and positions), critic
@@ -29,7 +29,7 @@ pub(crate) fn edge_out(graph: &Graph) -> usize {
 impl SetArch for EdgeInputs {
     fn build(dims: Dims, pooling: Pooling, critic: bool) -> (EdgeInputs, Layout, SetSpec) {
         let graph = Graph::new(dims);
-        let spec = SetSpec::edges(edge_out(&graph), dims.matched, pooling);
+        let spec = SetSpec::edges(edge_out(&graph), dims.stacked_mlp, pooling);
         (EdgeInputs::new(graph, true, critic), Layout::new(), spec)
     }
 }

@@ -1,9 +1,9 @@
-//! The width settings of docs/learning.md on every architecture: matched capacity (its
-//! parameter counts worked out by hand, its backward passes against finite differences, RN's
-//! permutation symmetry), all 15 block features on the edges, node width 3x, continuous goals,
-//! and the parameter table.
+//! The settings of docs/learning.md on every architecture: RN's and DS's stacked MLP and
+//! Flat's third hidden layer (their parameter counts worked out by hand, their backward passes
+//! against finite differences, RN's permutation symmetry), all 15 block features on the edges,
+//! node width 3x, continuous goals, and the parameter table.
 
-use super::nets::{table_rows, table_settings, Uses};
+use super::nets::{layouts, table_rows, table_settings, table_variants, Uses};
 use super::tests::check_permutation_symmetry_in;
 use super::tests_in_ds::{actor_head, att, check_backward, lin, mlp2, q_head};
 use super::*;
@@ -11,9 +11,25 @@ use crate::learn::nn::Layout;
 use crate::sim::goals::GoalKind;
 use crate::sim::rng::Rng;
 
-/// `d` with matched capacity.
-fn matched(d: Dims) -> Dims {
-    Dims { matched: true, ..d }
+/// `d` with RN's and DS's stacked MLP.
+fn stacked(d: Dims) -> Dims {
+    Dims {
+        stacked_mlp: true,
+        ..d
+    }
+}
+
+/// `d` with Flat's third hidden layer.
+fn flat3(d: Dims) -> Dims {
+    Dims {
+        flat_hidden_layers: 3,
+        ..d
+    }
+}
+
+/// The paper's agents on `d`'s widths: RN and DS stacked, Flat with 2 hidden layers.
+fn papers_agents(d: Dims) -> Dims {
+    stacked(d)
 }
 
 /// The paper's semantic widths: all 15 block features on the edges, node width 3x.
@@ -28,15 +44,15 @@ fn paper(d: Dims) -> Dims {
 /// (actor, critic) parameter counts by hand for any `Dims`; `sum` drops the attention.
 fn by_hand(arch: Arch, d: Dims, sum: bool) -> (usize, usize) {
     let a = |h: usize| if sum { 0 } else { att(h) };
-    // The stacked edge or node MLP of matched capacity, Linear(h, 256) - ReLU - Linear(256, h).
-    let stack = |h: usize| if d.matched { mlp2(h, h) } else { 0 };
+    // The stacked edge or node MLP, Linear(h, 256) - ReLU - Linear(256, h).
+    let stack = |h: usize| if d.stacked_mlp { mlp2(h, h) } else { 0 };
     let nf = d.node_factor;
     // Edge input besides the globals: edge goal, both blocks' features.
     let local = d.edge_goal() + 2 * d.edge_features.per_block();
     match arch {
         Arch::Flat => {
             let inp = d.obs() + d.goal();
-            let extra = if d.matched { 2 } else { 1 }; // hidden Linear(256, 256) layers
+            let extra = d.flat_hidden_layers - 1; // hidden Linear(256, 256) layers
             (
                 lin(inp, HIDDEN) + extra * lin(HIDDEN, HIDDEN) + 2 * lin(HIDDEN, DIM_ACT),
                 2 * (lin(inp + DIM_ACT, HIDDEN) + extra * lin(HIDDEN, HIDDEN) + lin(HIDDEN, 1)),
@@ -78,32 +94,41 @@ fn by_hand(arch: Arch, d: Dims, sum: bool) -> (usize, usize) {
 }
 
 #[test]
-fn matched_parameter_counts_by_hand() {
-    let d = matched(Dims::default());
-    let counts = |a: Arch| AnySac::new(a, d, SacConfig::default(), 0).param_counts();
+fn stacked_mlp_and_flat_layer_parameter_counts_by_hand() {
+    let d = Dims::default();
+    let counts = |a: Arch, d: Dims| AnySac::new(a, d, SacConfig::default(), 0).param_counts();
     // 5 blocks, semantic goals, positions on the edges, node width 2x, attention:
-    // Flat: one more Linear(256, 256), 256*256+256 = 65,792, in the actor and in each Q:
-    //   actor 97,544 + 65,792 = 163,336; critic 193,538 + 2*65,792 = 325,122.
-    // RN: the stacked edge MLP on the 54-wide edges, 54*256+256 + 256*54+54 = 27,958, in the
-    //   actor and once in the critic (shared by the twin Qs):
+    // Flat, 3 hidden layers: one more Linear(256, 256), 256*256+256 = 65,792, in the actor and
+    //   in each Q: actor 97,544 + 65,792 = 163,336; critic 193,538 + 2*65,792 = 325,122.
+    // RN stacked: the stacked edge MLP on the 54-wide edges, 54*256+256 + 256*54+54 = 27,958,
+    //   in the actor and once in the critic (shared by the twin Qs):
     //   actor 46,758 + 27,958 = 74,716; critic 60,320 + 27,958 = 88,278.
-    // DS: the stacked node MLP, actor on 74-wide nodes 74*256+256 + 256*74+74 = 38,218, critic
-    //   on 82-wide nodes 82*256+256 + 256*82+82 = 42,322 in each of the two copies:
-    //   actor 72,202 + 38,218 = 110,420; critic 133,886 + 2*42,322 = 218,530.
-    // GN and IN are the reference capacity and do not change.
-    assert_eq!(counts(Arch::Flat), (163_336, 325_122));
-    assert_eq!(counts(Arch::Rn), (74_716, 88_278));
-    assert_eq!(counts(Arch::Ds), (110_420, 218_530));
-    assert_eq!(counts(Arch::Gn), (234_956, 356_884));
-    assert_eq!(counts(Arch::In), (115_066, 193_670));
+    // DS stacked: the stacked node MLP, actor on 74-wide nodes 74*256+256 + 256*74+74 =
+    //   38,218, critic on 82-wide nodes 82*256+256 + 256*82+82 = 42,322 in each of the two
+    //   copies: actor 72,202 + 38,218 = 110,420; critic 133,886 + 2*42,322 = 218,530.
+    assert_eq!(counts(Arch::Flat, flat3(d)), (163_336, 325_122));
+    assert_eq!(counts(Arch::Rn, stacked(d)), (74_716, 88_278));
+    assert_eq!(counts(Arch::Ds, stacked(d)), (110_420, 218_530));
+    // Each setting is one architecture's: the stacked MLP leaves Flat, GN and IN as they are,
+    // the third layer the graph networks.
+    let plain = |a: Arch| counts(a, d);
+    assert_eq!(counts(Arch::Flat, stacked(d)), plain(Arch::Flat));
+    for arch in [Arch::Gn, Arch::In] {
+        assert_eq!(counts(arch, stacked(d)), plain(arch), "{arch:?}");
+    }
+    for arch in [Arch::Rn, Arch::Gn, Arch::In, Arch::Ds] {
+        assert_eq!(counts(arch, flat3(d)), plain(arch), "{arch:?}");
+    }
     for arch in Arch::ALL {
-        assert_eq!(counts(arch), by_hand(arch, d, false), "{arch:?}");
+        for v in [stacked(d), flat3(d), stacked(flat3(d))] {
+            assert_eq!(counts(arch, v), by_hand(arch, v, false), "{arch:?} {v:?}");
+        }
     }
 }
 
 #[test]
-fn matched_parameter_names_are_readable() {
-    let d = matched(Dims::default());
+fn stacked_and_flat_parameter_names_are_readable() {
+    let d = flat3(stacked(Dims::default()));
     let names = |l: &Layout| -> Vec<String> {
         l.params
             .iter()
@@ -160,31 +185,6 @@ fn matched_parameter_names_are_readable() {
     );
 }
 
-/// The layouts of `arch`'s actor and critic.
-fn layouts(arch: Arch, d: Dims, pooling: Pooling) -> (Layout, Layout) {
-    match arch {
-        Arch::Flat => (
-            FlatActor::new(d).layout().clone(),
-            FlatCritic::new(d).layout().clone(),
-        ),
-        Arch::Rn => (
-            RnActor::with_pooling(d, pooling).layout().clone(),
-            RnCritic::with_pooling(d, pooling).layout().clone(),
-        ),
-        Arch::Gn | Arch::In => {
-            let globals = arch == Arch::Gn;
-            (
-                GnActor::with_options(d, globals, pooling).layout().clone(),
-                GnCritic::with_options(d, globals, pooling).layout().clone(),
-            )
-        }
-        Arch::Ds => (
-            DsActor::with_pooling(d, pooling).layout().clone(),
-            DsCritic::with_pooling(d, pooling).layout().clone(),
-        ),
-    }
-}
-
 #[test]
 fn settings_an_architecture_ignores_leave_its_networks_unchanged() {
     // What the parameter table's `-` claims.
@@ -219,8 +219,11 @@ fn settings_an_architecture_ignores_leave_its_networks_unchanged() {
             if !u.pooling {
                 variants.push((d, Pooling::Sum));
             }
-            if !u.matched {
-                variants.push((matched(d), Pooling::Attention));
+            if !u.stacked_mlp {
+                variants.push((stacked(d), Pooling::Attention));
+            }
+            if !u.flat_hidden_layers {
+                variants.push((flat3(d), Pooling::Attention));
             }
             for (v, pooling) in variants {
                 assert_eq!(
@@ -244,13 +247,12 @@ fn parameter_table_counts_match_the_layout_by_hand() {
             "{arch:?} {d:?} {pooling:?}"
         );
     }
-    // Every architecture appears under every setting, pooling and matched option at least once
-    // (a repeat only where the architecture ignores the difference).
+    // Every architecture appears under every setting, pooling and variant at least once (a
+    // repeat only where the architecture ignores the difference).
     for arch in Arch::ALL {
         for base in table_settings() {
             for pooling in [Pooling::Attention, Pooling::Sum] {
-                for m in [false, true] {
-                    let d = Dims { matched: m, ..base };
+                for d in table_variants(base) {
                     let want = nets::param_counts(arch, d, pooling);
                     assert!(
                         rows.iter()
@@ -267,30 +269,33 @@ fn parameter_table_counts_match_the_layout_by_hand() {
         table.lines().filter(|l| l.starts_with("| ")).count(),
         rows.len() + 2
     );
-    // The PyTorch peer's counts.
+    // The PyTorch peer's counts, and the paper's agents at its semantic widths.
     for line in [
-        "| flat | semantic | - | - | - | no | 97,544 | 193,538 |",
-        "| rn | semantic | positions | - | attention | no | 46,758 | 60,320 |",
-        "| gn | semantic | positions | 2x | attention | - | 234,956 | 356,884 |",
+        "| flat | semantic | - | - | - | - | 2 | 97,544 | 193,538 |",
+        "| rn | semantic | positions | - | attention | no | - | 46,758 | 60,320 |",
+        "| gn | semantic | positions | 2x | attention | - | - | 234,956 | 356,884 |",
+        "| flat | semantic | - | - | - | - | 3 | 163,336 | 325,122 |",
+        "| rn | semantic | positions | - | attention | yes | - | 74,716 | 88,278 |",
+        "| ds | semantic | - | 2x | attention | yes | - | 110,420 | 218,530 |",
     ] {
         assert!(table.contains(line), "{line}\n{table}");
     }
 }
 
 #[test]
-fn matched_backward_matches_finite_differences() {
-    let d = matched(Dims::default());
-    check_backward("flat matched", FlatActor::new(d), FlatCritic::new(d));
-    check_backward("rn matched", RnActor::new(d), RnCritic::new(d));
-    check_backward("ds matched", DsActor::new(d), DsCritic::new(d));
+fn stacked_and_flat_backward_matches_finite_differences() {
+    let d = stacked(flat3(Dims::default()));
+    check_backward("flat 3 layers", FlatActor::new(d), FlatCritic::new(d));
+    check_backward("rn stacked", RnActor::new(d), RnCritic::new(d));
+    check_backward("ds stacked", DsActor::new(d), DsCritic::new(d));
     let s = Pooling::Sum;
     check_backward(
-        "rn matched sum",
+        "rn stacked sum",
         RnActor::with_pooling(d, s),
         RnCritic::with_pooling(d, s),
     );
     check_backward(
-        "ds matched sum",
+        "ds stacked sum",
         DsActor::with_pooling(d, s),
         DsCritic::with_pooling(d, s),
     );
@@ -315,21 +320,28 @@ fn check_backward_all(label: &str, d: Dims) {
 
 #[test]
 fn paper_widths_backward_matches_finite_differences() {
-    check_backward_all("all-15 3x matched", matched(paper(Dims::semantic(5))));
+    check_backward_all(
+        "all-15 3x, the paper's agents",
+        papers_agents(paper(Dims::semantic(5))),
+    );
 }
 
 #[test]
 fn continuous_goals_backward_matches_finite_differences() {
     check_backward_all("continuous", Dims::continuous(5));
     check_backward_all(
-        "continuous all-15 3x matched",
-        matched(paper(Dims::continuous(5))),
+        "continuous all-15 3x, the paper's agents",
+        papers_agents(paper(Dims::continuous(5))),
+    );
+    check_backward_all(
+        "continuous, the paper's agents",
+        papers_agents(Dims::continuous(5)),
     );
 }
 
 #[test]
-fn matched_rn_is_invariant_to_relabelling_blocks() {
-    let d = matched(Dims::default());
+fn stacked_rn_is_invariant_to_relabelling_blocks() {
+    let d = stacked(Dims::default());
     for pooling in [Pooling::Attention, Pooling::Sum] {
         check_permutation_symmetry_in(d, Arch::Rn, pooling, false);
     }
@@ -337,7 +349,7 @@ fn matched_rn_is_invariant_to_relabelling_blocks() {
 
 #[test]
 fn paper_widths_keep_the_graph_networks_invariant() {
-    let d = matched(paper(Dims::default()));
+    let d = papers_agents(paper(Dims::default()));
     for arch in [Arch::Rn, Arch::Gn, Arch::In] {
         check_permutation_symmetry_in(d, arch, Pooling::Attention, false);
     }
@@ -346,15 +358,17 @@ fn paper_widths_keep_the_graph_networks_invariant() {
 
 #[test]
 fn every_setting_of_every_architecture_updates() {
-    // Every arch x goal kind x edge input x node width x matched x pooling: one SAC update on
-    // a random batch, finite losses, the networks of the parameter table.
+    // Every arch x goal kind x edge input x node width x variant x pooling: one SAC update on
+    // a random batch, finite losses, the networks of the parameter table. The two variants
+    // toggle every architecture's own setting: the paper's agents (RN and DS stacked, Flat
+    // with 2 hidden layers), and the others (single MLPs, 3 layers).
     let batch = 4;
     let mut cases = 0;
     for arch in Arch::ALL {
         for kind in GoalKind::ALL {
             for edge_features in [EdgeFeatures::Positions, EdgeFeatures::All] {
                 for node_factor in [2, 3] {
-                    for matched in [false, true] {
+                    for (stacked_mlp, flat_hidden_layers) in [(true, 2), (false, 3)] {
                         for pooling in [Pooling::Attention, Pooling::Sum] {
                             let base = match kind {
                                 GoalKind::Semantic => Dims::semantic(5),
@@ -363,7 +377,8 @@ fn every_setting_of_every_architecture_updates() {
                             let d = Dims {
                                 edge_features,
                                 node_factor,
-                                matched,
+                                stacked_mlp,
+                                flat_hidden_layers,
                                 ..base
                             };
                             let mut rng = Rng::new(cases);

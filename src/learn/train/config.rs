@@ -1,10 +1,11 @@
 //! Every hyperparameter of a training run, one documented field each, read from TOML. The
 //! defaults are the paper's schedule (docs/learning.md#schedule) for one worker; the presets
-//! in `configs/` name the paper's agents.
+//! in `configs/` name the paper's agents. Configurations written before `stacked_mlp` and
+//! `flat_hidden_layers` existed are read as they were meant ([`TrainConfig::from_toml`]).
 
 use serde::{Deserialize, Serialize};
 
-use crate::learn::agent::{Arch, EdgeFeatures, Pooling, SacConfig};
+use crate::learn::agent::{Arch, Dims, EdgeFeatures, Pooling, SacConfig};
 use crate::learn::nn::AdamConfig;
 use crate::sim::goals::{GoalKind, TransferScenario};
 
@@ -24,10 +25,16 @@ pub struct TrainConfig {
     pub node_factor: usize,
     /// Pooling of every set: "attention" (the paper's) or "sum" (the ablation).
     pub pooling: Pooling,
-    /// The "matched capacity" option: an extra stacked edge MLP for RN, an extra node MLP for
-    /// DS, a third hidden layer for Flat (GN and IN unchanged); `autotelic nets` lists the
-    /// parameter counts.
-    pub matched: bool,
+    /// RN's NN_edge and DS's NN_node each followed by a second, stacked MLP of the same output
+    /// width: true is the paper's RN and DS (the authors' experiment branches, the "matched
+    /// capacity" of docs/learning.md#matched-capacity), false one MLP (the later refactor, the
+    /// PyTorch peer). GN, IN and Flat have none. The key `matched` of older configurations
+    /// reads as this one. `autotelic nets` lists the parameter counts.
+    #[serde(alias = "matched")]
+    pub stacked_mlp: bool,
+    /// Flat's hidden layers, 2 or 3: 2 is the paper's (every branch of the authors' code); 3
+    /// is the deeper Flat the paper's text speaks of, which no branch has (an ablation).
+    pub flat_hidden_layers: usize,
     /// Worker threads, each with its own world, replay buffer and random streams; their
     /// gradients are summed before each Adam step (paper: 24 MPI processes). A seed gives one
     /// run for a given number of workers.
@@ -104,7 +111,8 @@ impl Default for TrainConfig {
             edge_features: EdgeFeatures::Positions,
             node_factor: 2,
             pooling: Pooling::Attention,
-            matched: false,
+            stacked_mlp: true,
+            flat_hidden_layers: 2,
             workers: 1,
             n_blocks: 5,
             scenario: TransferScenario::None,
@@ -136,6 +144,18 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// The sizes and settings of this run's networks.
+    pub fn dims(&self) -> Dims {
+        Dims {
+            goal_kind: self.goal_kind,
+            edge_features: self.edge_features,
+            node_factor: self.node_factor,
+            stacked_mlp: self.stacked_mlp,
+            flat_hidden_layers: self.flat_hidden_layers,
+            ..Dims::semantic(self.n_blocks)
+        }
+    }
+
     /// The learner's settings of this run.
     pub fn sac_config(&self) -> SacConfig {
         SacConfig {
@@ -167,9 +187,13 @@ pub enum ConfigError {
 }
 
 impl TrainConfig {
-    /// Parses TOML text; `path` only names the source in errors.
+    /// Parses TOML text; `path` only names the source in errors. A configuration that names
+    /// `matched` was written before `stacked_mlp` and `flat_hidden_layers` existed (a
+    /// checkpoint's, a run directory's): `matched` then also gave Flat its third hidden layer,
+    /// which is how `flat_hidden_layers` is read where it is not named, so that it builds the
+    /// networks it was written with.
     pub fn from_toml(text: &str, path: &str) -> Result<TrainConfig, ConfigError> {
-        let config: TrainConfig = toml::from_str(text).map_err(|e| {
+        let mut config: TrainConfig = toml::from_str(text).map_err(|e| {
             // One line: where, then what (toml's own text spans several lines).
             let line = e
                 .span()
@@ -180,6 +204,12 @@ impl TrainConfig {
                 reason: format!("{at}{}", e.message()),
             }
         })?;
+        let keys: toml::Table = toml::from_str(text).expect("parsed above");
+        if keys.contains_key("matched") {
+            if !keys.contains_key("flat_hidden_layers") {
+                config.flat_hidden_layers = if config.stacked_mlp { 3 } else { 2 };
+            }
+        }
         config.validate(path)?;
         Ok(config)
     }
@@ -206,6 +236,13 @@ impl TrainConfig {
         }
         if !(2..=3).contains(&self.node_factor) {
             return bad("node_factor", self.node_factor.to_string(), "2 or 3");
+        }
+        if !(2..=3).contains(&self.flat_hidden_layers) {
+            return bad(
+                "flat_hidden_layers",
+                self.flat_hidden_layers.to_string(),
+                "2 or 3",
+            );
         }
         if !(1..=256).contains(&self.workers) {
             return bad("workers", self.workers.to_string(), "1..=256");
@@ -276,6 +313,92 @@ mod tests {
             n += 1;
         }
         assert!(n >= 5);
+    }
+
+    #[test]
+    fn every_shipped_preset_names_every_setting() {
+        // So that none is read with the older keys' meaning, nor falls back on a default.
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+        let all: toml::Table = toml::from_str(&TrainConfig::default().to_toml()).unwrap();
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            let keys: toml::Table =
+                toml::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+            let missing: Vec<&String> = all.keys().filter(|k| !keys.contains_key(*k)).collect();
+            assert!(missing.is_empty(), "{}: {missing:?}", path.display());
+            assert!(!keys.contains_key("matched"), "{}", path.display());
+        }
+    }
+
+    #[test]
+    fn the_defaults_are_the_papers_agents() {
+        let c = TrainConfig::default();
+        assert!(c.stacked_mlp);
+        assert_eq!(c.flat_hidden_layers, 2);
+        let d = c.dims();
+        assert!(d.stacked_mlp && d.flat_hidden_layers == 2);
+        // A configuration that does not name them gets them too.
+        assert_eq!(
+            TrainConfig::from_toml("arch = \"ds\"\n", "x")
+                .unwrap()
+                .dims(),
+            d
+        );
+    }
+
+    /// A configuration as written before the stacked MLP and Flat's layers were settings of
+    /// their own (the whole file, as checkpoints and run directories hold it).
+    fn legacy(arch: &str, matched: bool) -> String {
+        let new = TrainConfig {
+            arch: arch.parse().unwrap(),
+            ..TrainConfig::default()
+        }
+        .to_toml();
+        let mut lines: Vec<String> = new
+            .lines()
+            .filter(|l| {
+                !["stacked_mlp", "flat_hidden_layers"]
+                    .iter()
+                    .any(|k| l.starts_with(&format!("{k} =")))
+            })
+            .map(str::to_string)
+            .collect();
+        lines.push(format!("matched = {matched}"));
+        lines.join("\n")
+    }
+
+    #[test]
+    fn older_configurations_build_the_networks_they_were_written_with() {
+        let read = |arch: &str, matched: bool| TrainConfig::from_toml(&legacy(arch, matched), "x");
+        // `matched` stacked RN's and DS's MLP and gave Flat its third layer.
+        for (arch, matched, stacked, layers) in [
+            ("rn", false, false, 2),
+            ("rn", true, true, 3),
+            ("ds", false, false, 2),
+            ("flat", true, true, 3),
+            ("flat", false, false, 2),
+        ] {
+            let c = read(arch, matched).unwrap();
+            assert_eq!(
+                (c.stacked_mlp, c.flat_hidden_layers),
+                (stacked, layers),
+                "{arch} matched = {matched}"
+            );
+        }
+        // The parameter counts of those builds (5 blocks, semantic goals, positions, 2x).
+        let counts = |arch: &str, matched: bool| {
+            let c = read(arch, matched).unwrap();
+            crate::learn::agent::param_counts(c.arch, c.dims(), c.pooling)
+        };
+        assert_eq!(counts("flat", true), (163_336, 325_122));
+        assert_eq!(counts("rn", false), (46_758, 60_320));
+        // A named new key wins over the older meaning.
+        let text = legacy("flat", true) + "\nflat_hidden_layers = 2\n";
+        let c = TrainConfig::from_toml(&text, "x").unwrap();
+        assert_eq!(c.flat_hidden_layers, 2);
+        // Both names of one setting are one too many.
+        let text = legacy("rn", true) + "\nstacked_mlp = true\n";
+        assert!(TrainConfig::from_toml(&text, "x").is_err());
     }
 
     #[test]

@@ -24,7 +24,7 @@
 use std::io::{Seek, Write};
 use std::time::Instant;
 
-use crate::learn::agent::{AnySac, Dims, UpdateStats};
+use crate::learn::agent::{AnySac, UpdateStats};
 use crate::learn::nn::matmul_kernel;
 use crate::learn::train::buffer::{EpisodeShape, ReplayBuffer, StoredEpisode};
 use crate::learn::train::collective::{Collective, SingleProcess};
@@ -215,13 +215,7 @@ impl Trainer {
         let arch = config.arch;
         let pooling = config.pooling;
         let sac_config = config.sac_config();
-        let dims = Dims {
-            goal_kind: kind,
-            edge_features: config.edge_features,
-            node_factor: config.node_factor,
-            matched: config.matched,
-            ..Dims::semantic(config.n_blocks)
-        };
+        let dims = config.dims();
         let shape = EpisodeShape {
             obs_len: world.obs_len(),
             goal_len: layout.goal_len(kind),
