@@ -64,8 +64,8 @@ enum Command {
     /// goals with block positions on the edges and node width 2x (the PyTorch peer's), semantic
     /// with all 15 block features and 3x (the paper's semantic runs), continuous goals with
     /// positions and 2x; each pooling with attention or a sum, RN and DS with and without the
-    /// stacked second MLP, Flat with 2 or 3 hidden layers. A `-` marks a setting the
-    /// architecture does not depend on.
+    /// stacked second MLP, Flat with 2 or 3 hidden layers, IN in the shared or the separate
+    /// wiring. A `-` marks a setting the architecture does not depend on.
     Nets,
 }
 

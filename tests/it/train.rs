@@ -73,10 +73,15 @@ fn unknown_architecture_on_the_command_line_is_a_usage_error() {
 
 /// The arguments of a tiny run of `epochs` epochs into `out` (RN, 3 blocks, 2 workers).
 fn tiny_run<'a>(epochs: &'a str, out: &'a str) -> Vec<&'a str> {
+    tiny_run_of("rn", epochs, out)
+}
+
+/// [`tiny_run`] of the architecture `arch`.
+fn tiny_run_of<'a>(arch: &'a str, epochs: &'a str, out: &'a str) -> Vec<&'a str> {
     vec![
         "train",
         "--arch",
-        "rn",
+        arch,
         "--n-blocks",
         "3",
         "--epochs",
@@ -126,6 +131,29 @@ fn a_resumed_run_writes_the_bytes_of_a_run_never_stopped() {
         std::fs::read_to_string(dir.join("whole/metrics.csv")).unwrap(),
         std::fs::read_to_string(dir.join("split/metrics.csv")).unwrap()
     );
+}
+
+#[test]
+fn a_resumed_in_run_with_the_shared_wiring_continues_bit_for_bit() {
+    // The default configuration's IN is the shared wiring: the checkpoint holds the actor
+    // without an edge stage and the target critic whose edge stage is the online one.
+    let dir = TempDir::new("train_resume_in");
+    let whole = autotelic(dir.path(), &tiny_run_of("in", "2", "whole"));
+    assert_eq!(whole.code, 0, "{}", whole.stderr);
+    let config = std::fs::read_to_string(dir.join("whole/config.toml")).unwrap();
+    assert!(config.contains("in_wiring = \"shared\""), "{config}");
+    let first = autotelic(dir.path(), &tiny_run_of("in", "1", "split"));
+    assert_eq!(first.code, 0, "{}", first.stderr);
+    let rest = autotelic(
+        dir.path(),
+        &["train", "--resume", "split", "--epochs", "2", "--quiet"],
+    );
+    assert_eq!(rest.code, 0, "{}", rest.stderr);
+    let (ca, cb) = (
+        std::fs::read(dir.join("whole/checkpoint.safetensors")).unwrap(),
+        std::fs::read(dir.join("split/checkpoint.safetensors")).unwrap(),
+    );
+    assert!(ca == cb, "final checkpoints differ");
 }
 
 #[test]

@@ -57,7 +57,7 @@ impl FlatActor {
 impl Actor for FlatActor {
     type Tape = FlatActorTape;
 
-    fn forward(&self, p: &[f32], x: &GoalObs, tape: &mut FlatActorTape) {
+    fn forward(&self, p: &[f32], _critic: &[f32], x: &GoalObs, tape: &mut FlatActorTape) {
         ensure_len(&mut tape.x, x.batch * self.head.trunk.inp());
         flat_inputs(self.dims, x, None, &mut tape.x);
         self.head.forward(p, &tape.x, x.batch, &mut tape.head);

@@ -6,7 +6,10 @@
 //! The interaction network (IN) is the same network without the globals in the edge input:
 //! edges `[edge goal, pos_i, pos_j]` (8 values, in actor and critic alike), so the edge MLP's
 //! output is 3 x 8 = 24 wide (the "3 x actor edge input" rule) and the action reaches the
-//! critic through the node input only. Either can pool with a sum instead of attention.
+//! critic through the node input only. Either can pool with a sum instead of attention. The
+//! IN actor here has an edge stage of its own ([`InWiring::Separate`]); the shared wiring's
+//! actor borrows the critic's (`in_shared.rs`), and its critic is this one on
+//! [`Graph::interaction`]'s edges.
 //!
 //! The set of a sample is its node rows ([`GnNodes`]): actor `[body, obj_i, agg_i]`, critic
 //! `[act, body, obj_i, agg_i]` (GN 79 and 83 values for 5 blocks, IN 49 and 53), where
@@ -17,7 +20,7 @@ use super::graph::{take_cols, EdgeInputs, Graph};
 use super::pool::{PooledSet, PooledSetTape, Pooling, SetSpec};
 use super::rn::edge_out;
 use super::set_net::{RowsTape, SetActor, SetArch, SetCritic, SetInputs};
-use super::{maybe, Dims, GoalObs, DIM_ACT, DIM_BODY, DIM_OBJ};
+use super::{maybe, Dims, GoalObs, InWiring, DIM_ACT, DIM_BODY, DIM_OBJ};
 use crate::learn::nn::Layout;
 
 /// The graph network's actor (`GnActor::new`: GN, the PyTorch peer's; `interaction`: IN).
@@ -47,16 +50,20 @@ pub struct EdgeTape {
 }
 
 impl GnNodes {
-    /// GN (`edge_globals`) or IN: the edge stage registered in a new layout (`mp`, `edge_att`),
-    /// then the node MLP `phi` to `node_factor` times the node width, pooled by `node_att`;
-    /// two copies of the MLP in the critic.
-    fn build_with(
+    /// GN (`edge_globals`) or IN: the edge stage registered first in a new layout (`mp`,
+    /// `edge_att`), then the node MLP `phi` to `node_factor` times the node width, pooled by
+    /// `node_att`; two copies of the MLP in the critic.
+    pub(super) fn build_with(
         dims: Dims,
         pooling: Pooling,
         critic: bool,
         edge_globals: bool,
     ) -> (GnNodes, Layout, SetSpec) {
-        let graph = Graph::new(dims);
+        let graph = if edge_globals {
+            Graph::new(dims)
+        } else {
+            Graph::interaction(dims)
+        };
         let edge_out = if edge_globals {
             edge_out(&graph)
         } else {
@@ -89,8 +96,12 @@ impl GnActor {
         GnActor::with_options(dims, false, Pooling::Attention)
     }
 
-    /// GN (`edge_globals`) or IN, pooling every set with `pooling`.
+    /// GN (`edge_globals`) or IN with the separate wiring, pooling every set with `pooling`.
     pub fn with_options(dims: Dims, edge_globals: bool, pooling: Pooling) -> GnActor {
+        assert!(
+            edge_globals || dims.in_wiring == InWiring::Separate,
+            "IN's shared wiring has no actor edge stage: its actor is InSharedActor"
+        );
         SetActor::assemble(GnNodes::build_with(dims, pooling, false, edge_globals))
     }
 }
@@ -101,7 +112,7 @@ impl GnCritic {
         GnCritic::with_options(dims, false, Pooling::Attention)
     }
 
-    /// GN (`edge_globals`) or IN, pooling every set with `pooling`.
+    /// GN (`edge_globals`) or IN (either wiring), pooling every set with `pooling`.
     pub fn with_options(dims: Dims, edge_globals: bool, pooling: Pooling) -> GnCritic {
         SetCritic::assemble(GnNodes::build_with(dims, pooling, true, edge_globals))
     }

@@ -4,12 +4,13 @@
 //! (0,1), (0,2), ..., (1,0), (1,2), ...; edge (i, j) is aggregated into node i, so node i's
 //! edges are rows `(n - 1) i .. (n - 1) (i + 1)` of the edge matrix. Edge (i, j) carries the
 //! goal entries relating i and j of `g - ag`: semantic `[close{i,j}, above(i,j)]`, continuous
-//! block i's three target-minus-achieved coordinates.
+//! block i's three target-minus-achieved coordinates (IN's shared wiring: block i's, then
+//! block j's, [`Graph::interaction`]).
 //!
 //! [`EdgeInputs`] gathers the edge rows: RN's set, and the input of GN's and IN's edge stage.
 
 use super::set_net::SetInputs;
-use super::{Dims, GoalObs, DIM_ACT, DIM_BODY, DIM_OBJ};
+use super::{Dims, GoalObs, InWiring, DIM_ACT, DIM_BODY, DIM_OBJ};
 use crate::sim::goals::{GoalKind, GoalLayout};
 
 /// Index tables of the fully connected graph on `n` blocks.
@@ -18,13 +19,29 @@ pub struct Graph {
     pub dims: Dims,
     /// (sender i, receiver j) of each edge.
     pub edges: Vec<(usize, usize)>,
-    /// Goal indices of each edge, `dims.edge_goal()` per edge, flattened: semantic
-    /// `[close{i,j}, above(i,j)]`, continuous block i's three coordinates.
+    /// Goal indices of each edge, [`Graph::edge_goal_len`] per edge, flattened: semantic
+    /// `[close{i,j}, above(i,j)]`, continuous block i's three coordinates (and block j's).
     pub edge_goal: Vec<usize>,
+    /// Continuous goals: the edge carries both blocks' coordinates, not only block i's.
+    both_blocks: bool,
 }
 
 impl Graph {
+    /// The graph of RN, GN, and IN with the separate wiring: a continuous edge (i, j) carries
+    /// block i's coordinates.
     pub fn new(dims: Dims) -> Graph {
+        Graph::with_edge_goals(dims, false)
+    }
+
+    /// IN's graph: with the shared wiring (the authors' code) a continuous edge (i, j) carries
+    /// both blocks' coordinates, block i's then block j's (6 values); otherwise
+    /// [`Graph::new`]'s.
+    pub fn interaction(dims: Dims) -> Graph {
+        let both = dims.in_wiring == InWiring::Shared && dims.goal_kind == GoalKind::Continuous;
+        Graph::with_edge_goals(dims, both)
+    }
+
+    fn with_edge_goals(dims: Dims, both_blocks: bool) -> Graph {
         let n = dims.n_obj;
         // The goal's own index formulas: the graph reads the entries the goal layout defines.
         let layout = GoalLayout { n_blocks: n };
@@ -38,7 +55,12 @@ impl Graph {
                         GoalKind::Semantic => {
                             edge_goal.extend([layout.close_index(i, j), layout.above_index(i, j)])
                         }
-                        GoalKind::Continuous => edge_goal.extend(3 * i..3 * i + 3),
+                        GoalKind::Continuous => {
+                            edge_goal.extend(3 * i..3 * i + 3);
+                            if both_blocks {
+                                edge_goal.extend(3 * j..3 * j + 3);
+                            }
+                        }
                     }
                 }
             }
@@ -47,13 +69,25 @@ impl Graph {
             dims,
             edges,
             edge_goal,
+            both_blocks,
+        }
+    }
+
+    /// Goal values on each edge: [`Dims::edge_goal`], twice that with both blocks'
+    /// coordinates.
+    pub fn edge_goal_len(&self) -> usize {
+        if self.both_blocks {
+            2 * self.dims.edge_goal()
+        } else {
+            self.dims.edge_goal()
         }
     }
 
     /// Edge width besides the globals: the edge goal and both blocks' features (8 for
-    /// semantic goals and positions, 9 continuous; 32 / 33 with all 15 features).
+    /// semantic goals and positions, 9 continuous, 12 with both blocks' coordinates; 32 / 33 /
+    /// 36 with all 15 features).
     pub fn edge_local(&self) -> usize {
-        self.dims.edge_goal() + 2 * self.dims.edge_features.per_block()
+        self.edge_goal_len() + 2 * self.dims.edge_features.per_block()
     }
 
     /// Edges per node (the size of each node's incoming set).
@@ -87,7 +121,7 @@ impl Graph {
         } else {
             self.edge_local()
         };
-        let (gw, ow) = (self.dims.edge_goal(), self.dims.edge_features.per_block());
+        let (gw, ow) = (self.edge_goal_len(), self.dims.edge_features.per_block());
         for b in 0..x.batch {
             let obs = &x.obs[b * d_obs..(b + 1) * d_obs];
             let (g, ag) = (

@@ -15,7 +15,7 @@
 //! | GN | 234,956 | 356,884 |
 //! | RN | 46,758 | 60,320 |
 //! | Flat | 97,544 | 193,538 |
-//! | IN | 115,066 | 193,670 |
+//! | IN, separate | 115,066 | 193,670 |
 //! | DS | 72,202 | 133,886 |
 //!
 //! IN and DS have no PyTorch peer; they follow GN's conventions (module names, feature order,
@@ -23,25 +23,29 @@
 //! sum instead of attention ([`Pooling::Sum`], the ablation), which drops the attention
 //! parameters.
 //!
-//! The paper's agents (the authors' experiment branches, docs/learning.md#matched-capacity)
-//! stack a second edge MLP in RN and a second node MLP in DS ([`Dims::stacked_mlp`], the
-//! paper's "matched capacity"); Flat keeps the peer's two hidden layers, a third is a setting
-//! ([`Dims::flat_hidden_layers`]). At the peer's widths:
+//! The paper's agents (the authors' experiment branches, docs/learning.md#matched-capacity and
+//! docs/learning.md#in) stack a second edge MLP in RN and a second node MLP in DS
+//! ([`Dims::stacked_mlp`], the paper's "matched capacity"), and IN's actor has no edge stage of
+//! its own but reads the critic's ([`InWiring::Shared`], [`InSharedActor`]); Flat keeps the
+//! peer's two hidden layers, a third is a setting ([`Dims::flat_hidden_layers`]). At the peer's
+//! widths:
 //!
 //! | arch | actor | critic |
 //! | --- | --- | --- |
 //! | RN, stacked | 74,716 | 88,278 |
 //! | DS, stacked | 110,420 | 218,530 |
+//! | IN, shared | 104,194 | 193,670 |
 //! | Flat, 3 hidden layers (not the paper's) | 163,336 | 325,122 |
 //!
 //! RN, DS, GN and IN are one pipeline (`set_net.rs`): per sample a set of rows (RN's edges, the
-//! nodes of the others; GN's and IN's node rows hold the output of an edge stage), a stacked
+//! nodes of the others; GN's and IN's node rows hold the output of an edge stage, for IN's shared
+//! actor the critic's), a stacked
 //! MLP on every row, pooled (`PooledSet`, `pool.rs`), then the actor head or the twin Q heads
 //! (`heads.rs`). Each architecture's file states only its inputs and wiring (`SetArch`).
 //!
 //! [`parameter_table`] (`autotelic nets`) lists every architecture under every setting: all 15
 //! block features on the edges and node width 3x (the paper's semantic runs), continuous goals,
-//! sum pooling, the stacked MLP, Flat's layers.
+//! sum pooling, the stacked MLP, Flat's layers, IN's wiring.
 
 mod bench;
 mod ds;
@@ -49,6 +53,7 @@ mod flat;
 mod gn;
 pub mod graph;
 mod heads;
+mod in_shared;
 mod nets;
 mod pool;
 mod rn;
@@ -62,6 +67,7 @@ pub use ds::{DsActor, DsCritic};
 pub use flat::{FlatActor, FlatCritic};
 pub use gn::{GnActor, GnCritic};
 pub use heads::{ActorHead, ActorHeadTape};
+pub use in_shared::InSharedActor;
 pub use nets::{layouts, param_counts, parameter_table};
 pub use pool::Pooling;
 pub use rn::{RnActor, RnCritic};
@@ -111,6 +117,23 @@ impl EdgeFeatures {
     }
 }
 
+/// IN's wiring (docs/learning.md#in).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum InWiring {
+    /// The authors' code, the paper's: the actor has no edge stage of its own and reads the
+    /// critic's (trained by the critic's loss alone), the target critic reads the online edge
+    /// stage, and continuous edges carry both blocks' target-minus-achieved coordinates.
+    Shared,
+    /// An edge stage of the actor's own and the target critic's own copy; continuous edges
+    /// carry block i's coordinates, as in the other graph networks.
+    Separate,
+}
+
+crate::named_enum!(InWiring, "IN wiring", {
+    Shared => "shared",
+    Separate => "separate",
+});
+
 /// The input sizes and the width settings every network is built from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Dims {
@@ -129,6 +152,9 @@ pub struct Dims {
     pub stacked_mlp: bool,
     /// Flat's hidden layers: 2 (every branch of the authors' code, the PyTorch peer) or 3.
     pub flat_hidden_layers: usize,
+    /// IN's wiring: the actor borrowing the critic's edge stage (the authors' code), or an edge
+    /// stage of its own (the PyTorch peer's conventions).
+    pub in_wiring: InWiring,
 }
 
 impl Default for Dims {
@@ -140,7 +166,7 @@ impl Default for Dims {
 
 impl Dims {
     /// `n_obj` blocks, semantic goals, positions on the edges, node width 2x, single MLPs, two
-    /// hidden layers in Flat.
+    /// hidden layers in Flat, IN with an edge stage of the actor's own.
     pub fn semantic(n_obj: usize) -> Dims {
         Dims {
             n_obj,
@@ -149,6 +175,7 @@ impl Dims {
             node_factor: 2,
             stacked_mlp: false,
             flat_hidden_layers: 2,
+            in_wiring: InWiring::Separate,
         }
     }
 
@@ -253,7 +280,16 @@ pub trait Actor {
     type Tape: Default;
     fn layout(&self) -> &Layout;
     fn dims(&self) -> Dims;
-    fn forward(&self, p: &[f32], x: &GoalObs, tape: &mut Self::Tape);
+    /// The forward pass on the actor's parameters `p`; `critic` holds the online critic's,
+    /// which IN's shared wiring reads in [`Actor::shared_critic_params`] and every other actor
+    /// ignores.
+    fn forward(&self, p: &[f32], critic: &[f32], x: &GoalObs, tape: &mut Self::Tape);
+    /// The critic's parameters this actor reads, and no gradient of its reaches: IN's shared
+    /// wiring, the critic's edge stage. The target critic reads the online ones there too
+    /// ([`Sac::step`]). Empty for every other actor.
+    fn shared_critic_params(&self) -> std::ops::Range<usize> {
+        0..0
+    }
     /// (mean, raw log-std) of the last forward pass, batch x 4 each.
     fn head<'t>(&self, tape: &'t Self::Tape, batch: usize) -> (&'t [f32], &'t [f32]);
     /// Adds the parameter gradients of the last forward pass to `grad`, given the gradients of
@@ -307,5 +343,7 @@ mod reference;
 mod tests;
 #[cfg(test)]
 mod tests_in_ds;
+#[cfg(test)]
+mod tests_in_shared;
 #[cfg(test)]
 mod tests_options;

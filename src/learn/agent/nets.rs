@@ -1,10 +1,11 @@
 //! Parameter counts of every architecture under the settings of docs/learning.md: what the
 //! edge network sees of each block, the node MLP's output width, the pooling, RN's and DS's
-//! stacked MLP and Flat's hidden layers. `autotelic nets` prints [`parameter_table`].
+//! stacked MLP, Flat's hidden layers and IN's wiring. `autotelic nets` prints
+//! [`parameter_table`].
 
 use super::{
     Actor, Arch, Critic, Dims, DsActor, DsCritic, EdgeFeatures, FlatActor, FlatCritic, GnActor,
-    GnCritic, Pooling, RnActor, RnCritic,
+    GnCritic, InSharedActor, InWiring, Pooling, RnActor, RnCritic,
 };
 use crate::learn::nn::Layout;
 
@@ -24,10 +25,13 @@ pub fn layouts(arch: Arch, dims: Dims, pooling: Pooling) -> (Layout, Layout) {
             GnActor::with_options(dims, true, pooling),
             GnCritic::with_options(dims, true, pooling),
         ),
-        Arch::In => of(
-            GnActor::with_options(dims, false, pooling),
-            GnCritic::with_options(dims, false, pooling),
-        ),
+        Arch::In => {
+            let critic = GnCritic::with_options(dims, false, pooling);
+            match dims.in_wiring {
+                InWiring::Shared => of(InSharedActor::with_pooling(dims, pooling), critic),
+                InWiring::Separate => of(GnActor::with_options(dims, false, pooling), critic),
+            }
+        }
         Arch::Ds => of(
             DsActor::with_pooling(dims, pooling),
             DsCritic::with_pooling(dims, pooling),
@@ -36,7 +40,8 @@ pub fn layouts(arch: Arch, dims: Dims, pooling: Pooling) -> (Layout, Layout) {
 }
 
 /// (actor, critic) parameter counts of `arch` built from `dims`, pooling its sets with
-/// `pooling`; the critic is the twin-Q module (both Q networks, their shared parts once).
+/// `pooling`; the critic is the twin-Q module (both Q networks, their shared parts once; IN's
+/// shared edge stage is the critic's).
 pub fn param_counts(arch: Arch, dims: Dims, pooling: Pooling) -> (usize, usize) {
     let (actor, critic) = layouts(arch, dims, pooling);
     (actor.len(), critic.len())
@@ -55,6 +60,8 @@ pub(crate) struct Uses {
     pub stacked_mlp: bool,
     /// [`Dims::flat_hidden_layers`]: Flat.
     pub flat_hidden_layers: bool,
+    /// [`Dims::in_wiring`]: IN.
+    pub in_wiring: bool,
 }
 
 impl Uses {
@@ -66,6 +73,7 @@ impl Uses {
             pooling: graph,
             stacked_mlp: matches!(arch, Arch::Rn | Arch::Ds),
             flat_hidden_layers: arch == Arch::Flat,
+            in_wiring: arch == Arch::In,
         }
     }
 }
@@ -85,23 +93,27 @@ pub(crate) fn table_settings() -> [Dims; 3] {
     ]
 }
 
-/// The variants of every setting of the table (stacked MLP, Flat's layers), the paper's first.
+/// The variants of every setting of the table (stacked MLP, Flat's layers, IN's wiring), the
+/// paper's first.
 pub(crate) fn table_variants(base: Dims) -> Vec<Dims> {
     let mut out = Vec::new();
     for stacked_mlp in [true, false] {
         for flat_hidden_layers in [2, 3] {
-            out.push(Dims {
-                stacked_mlp,
-                flat_hidden_layers,
-                ..base
-            });
+            for in_wiring in [InWiring::Shared, InWiring::Separate] {
+                out.push(Dims {
+                    stacked_mlp,
+                    flat_hidden_layers,
+                    in_wiring,
+                    ..base
+                });
+            }
         }
     }
     out
 }
 
 /// The table's columns before the counts.
-const SETTING_COLUMNS: [&str; 7] = [
+const SETTING_COLUMNS: [&str; 8] = [
     "arch",
     "goal",
     "edge input",
@@ -109,11 +121,12 @@ const SETTING_COLUMNS: [&str; 7] = [
     "pooling",
     "stacked MLP",
     "flat layers",
+    "IN wiring",
 ];
 
 /// The table cells of a setting, `-` where the architecture does not depend on it: the
 /// [`SETTING_COLUMNS`].
-fn setting_cells(arch: Arch, dims: Dims, pooling: Pooling) -> [String; 7] {
+fn setting_cells(arch: Arch, dims: Dims, pooling: Pooling) -> [String; 8] {
     let u = Uses::of(arch);
     let dash = |used: bool, s: &str| if used { s.to_string() } else { "-".to_string() };
     let edge = match dims.edge_features {
@@ -128,6 +141,7 @@ fn setting_cells(arch: Arch, dims: Dims, pooling: Pooling) -> [String; 7] {
         dash(u.pooling, pooling.name()),
         dash(u.stacked_mlp, if dims.stacked_mlp { "yes" } else { "no" }),
         dash(u.flat_hidden_layers, &dims.flat_hidden_layers.to_string()),
+        dash(u.in_wiring, dims.in_wiring.name()),
     ]
 }
 
@@ -135,7 +149,7 @@ fn setting_cells(arch: Arch, dims: Dims, pooling: Pooling) -> [String; 7] {
 /// setting differs from an earlier one only where the architecture does not look is left out.
 pub(crate) fn table_rows() -> Vec<(Arch, Dims, Pooling)> {
     let mut rows = Vec::new();
-    let mut seen: Vec<[String; 7]> = Vec::new();
+    let mut seen: Vec<[String; 8]> = Vec::new();
     for base in table_settings() {
         for pooling in [Pooling::Attention, Pooling::Sum] {
             for dims in table_variants(base) {
@@ -169,8 +183,8 @@ fn thousands(n: usize) -> String {
 /// semantic goals with block positions on the edges and node width 2x (the PyTorch peer's),
 /// semantic with all 15 block features and 3x (the paper's semantic runs), continuous goals
 /// with positions and 2x; each pooling with attention or a sum, RN and DS with and without the
-/// stacked MLP, Flat with 2 or 3 hidden layers. A `-` marks a setting the architecture does not
-/// depend on; such repeats are printed once.
+/// stacked MLP, Flat with 2 or 3 hidden layers, IN in either wiring. A `-` marks a setting the
+/// architecture does not depend on; such repeats are printed once.
 pub fn parameter_table() -> String {
     let header: Vec<&str> = SETTING_COLUMNS
         .iter()
@@ -183,7 +197,8 @@ pub fn parameter_table() -> String {
             .to_string(),
         "A `-`: the architecture does not depend on that setting. The paper's agents: RN and DS"
             .to_string(),
-        "stacked, Flat with 2 hidden layers.".to_string(),
+        "stacked, Flat with 2 hidden layers, IN shared (its edge stage counted in the critic)."
+            .to_string(),
         String::new(),
         format!("| {} |", header.join(" | ")),
         format!(

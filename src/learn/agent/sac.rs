@@ -3,7 +3,7 @@
 
 use super::{
     Actor, Arch, Critic, Dims, DsActor, DsCritic, FlatActor, FlatCritic, GnActor, GnCritic,
-    GoalObs, Pooling, RnActor, RnCritic, DIM_ACT,
+    GoalObs, InSharedActor, InWiring, Pooling, RnActor, RnCritic, DIM_ACT,
 };
 use crate::learn::nn::{
     ensure_len, mse, mse_backward, polyak, tanh_gaussian_backward, tanh_gaussian_sample, Adam,
@@ -213,8 +213,12 @@ impl<A: Actor, C: Critic> Sac<A, C> {
 
         // 1. Critic target, no gradients: a' ~ pi(.|s'), y = r + gamma (min Q'(s', a') -
         //    alpha log pi(a'|s')), with the *target* critic. No done mask (docs/goals.md#rewards).
-        self.actor
-            .forward(&self.actor_params, &next, &mut ws.actor_next);
+        self.actor.forward(
+            &self.actor_params,
+            &self.critic_params,
+            &next,
+            &mut ws.actor_next,
+        );
         let (mean, log_std) = self.actor.head(&ws.actor_next, n);
         tanh_gaussian_sample(mean, log_std, eps_next, n, DIM_ACT, &mut ws.sample_next);
         self.critic.forward(
@@ -229,8 +233,12 @@ impl<A: Actor, C: Critic> Sac<A, C> {
         }
 
         // 2. Policy loss: pi ~ pi(.|s) (reparameterised) through the online critic.
-        self.actor
-            .forward(&self.actor_params, &now, &mut ws.actor_pi);
+        self.actor.forward(
+            &self.actor_params,
+            &self.critic_params,
+            &now,
+            &mut ws.actor_pi,
+        );
         let (mean, log_std) = self.actor.head(&ws.actor_pi, n);
         tanh_gaussian_sample(mean, log_std, eps_pi, n, DIM_ACT, &mut ws.sample_pi);
         self.critic.forward(
@@ -355,7 +363,9 @@ impl<A: Actor, C: Critic> Sac<A, C> {
 
     /// The second half of an update: one Adam step of actor and critic on `actor_grad` and
     /// `critic_grad` (one worker's, or the sum over workers), then every `target_every`
-    /// updates the Polyak average of the target critic.
+    /// updates the Polyak average of the target critic. The critic's parameters the actor
+    /// reads (IN's shared edge stage, [`Actor::shared_critic_params`]) are not averaged: the
+    /// target takes the online ones after every step, so it reads the online edge features.
     pub fn step(&mut self) {
         self.actor_opt
             .step(&mut self.actor_params, &self.actor_grad);
@@ -374,14 +384,20 @@ impl<A: Actor, C: Critic> Sac<A, C> {
                 self.config.polyak,
             );
         }
+        let shared = self.actor.shared_critic_params();
+        self.target_params[shared.clone()].copy_from_slice(&self.critic_params[shared]);
     }
 
     /// The policy's action for each row of `x` (batch x 4): `tanh(mean)` when `eps` is `None`
     /// (deterministic evaluation), else the sample `tanh(mean + eps std)`.
     pub fn act(&mut self, x: &GoalObs, eps: Option<&[f32]>, out: &mut [f32]) {
         let n = x.batch;
-        self.actor
-            .forward(&self.actor_params, x, &mut self.ws.actor_act);
+        self.actor.forward(
+            &self.actor_params,
+            &self.critic_params,
+            x,
+            &mut self.ws.actor_act,
+        );
         let (mean, log_std) = self.actor.head(&self.ws.actor_act, n);
         match eps {
             None => {
@@ -425,8 +441,11 @@ pub enum AnySac {
     Flat(Sac<FlatActor, FlatCritic>),
     Rn(Sac<RnActor, RnCritic>),
     Gn(Sac<GnActor, GnCritic>),
-    /// The interaction network: GN's networks without globals on the edges.
+    /// The interaction network with the separate wiring: GN's networks without globals on
+    /// the edges.
     In(Sac<GnActor, GnCritic>),
+    /// The interaction network with the shared wiring: the actor reads the critic's edge stage.
+    InShared(Sac<InSharedActor, GnCritic>),
     Ds(Sac<DsActor, DsCritic>),
 }
 
@@ -438,6 +457,7 @@ macro_rules! with_sac {
             AnySac::Rn($s) => $body,
             AnySac::Gn($s) => $body,
             AnySac::In($s) => $body,
+            AnySac::InShared($s) => $body,
             AnySac::Ds($s) => $body,
         }
     };
@@ -476,12 +496,20 @@ impl AnySac {
                 config,
                 seed,
             )),
-            Arch::In => AnySac::In(Sac::new(
-                GnActor::with_options(dims, false, pooling),
-                GnCritic::with_options(dims, false, pooling),
-                config,
-                seed,
-            )),
+            Arch::In => match dims.in_wiring {
+                InWiring::Shared => AnySac::InShared(Sac::new(
+                    InSharedActor::with_pooling(dims, pooling),
+                    GnCritic::with_options(dims, false, pooling),
+                    config,
+                    seed,
+                )),
+                InWiring::Separate => AnySac::In(Sac::new(
+                    GnActor::with_options(dims, false, pooling),
+                    GnCritic::with_options(dims, false, pooling),
+                    config,
+                    seed,
+                )),
+            },
             Arch::Ds => AnySac::Ds(Sac::new(
                 DsActor::with_pooling(dims, pooling),
                 DsCritic::with_pooling(dims, pooling),
@@ -496,7 +524,7 @@ impl AnySac {
             AnySac::Flat(_) => Arch::Flat,
             AnySac::Rn(_) => Arch::Rn,
             AnySac::Gn(_) => Arch::Gn,
-            AnySac::In(_) => Arch::In,
+            AnySac::In(_) | AnySac::InShared(_) => Arch::In,
             AnySac::Ds(_) => Arch::Ds,
         }
     }

@@ -1,7 +1,8 @@
 //! The graph networks past their inputs (RN, DS, GN, IN). Each architecture gathers, for every
 //! sample, one set of `len` rows ([`SetInputs`]: the edges for RN, the nodes for DS, GN and
-//! IN, whose node rows hold the output of an edge stage of their own); a stacked MLP runs on
-//! every row and the rows of a sample are pooled ([`PooledSet`]); then
+//! IN, whose node rows hold the output of an edge stage, their own or, for IN's shared actor,
+//! the critic's); a stacked MLP runs on every row and the rows of a sample are pooled
+//! ([`PooledSet`]); then
 //!
 //! - the actor ([`SetActor`]): the actor head `rho` on the pooled vector;
 //! - the critic ([`SetCritic`]): twin Q heads `rho1`, `rho2`, which read one pooled vector
@@ -17,6 +18,7 @@ use super::pool::{PooledSet, PooledSetTape, SetSpec};
 use super::{maybe, Actor, Critic, Dims, GoalObs, Pooling, HIDDEN};
 use crate::learn::nn::{ensure_len, Layout, Mlp, MlpTape};
 use std::fmt::Debug;
+use std::ops::Range;
 
 /// The set of a graph network: `len` rows of `width` values per sample, gathered from the
 /// observation, the goal (and a critic's action), for GN and IN through an edge stage.
@@ -46,6 +48,13 @@ pub trait SetInputs: Clone + Debug {
     /// The column where a critic's action starts in every row; `None` where the rows do not
     /// hold it (an actor's, IN's edges).
     fn action_col(&self) -> Option<usize>;
+
+    /// The critic's parameters the stage reads instead of its own network's, and sends no
+    /// gradient to (IN's shared actor: the critic's edge stage); empty for the others, whose
+    /// [`SetInputs::forward`] reads the network's own parameters.
+    fn critic_params(&self) -> Range<usize> {
+        0..0
+    }
 
     /// Whether [`SetInputs::backward`] reads dL/d(rows), with or without `d_act` asked for:
     /// a plain gather only for the action.
@@ -132,7 +141,7 @@ pub struct SetActorTape<T> {
 impl<I: SetArch> SetActor<I> {
     /// The architecture's actor (for GN the full graph network), pooling with attention.
     pub fn new(dims: Dims) -> SetActor<I> {
-        SetActor::with_pooling(dims, Pooling::Attention)
+        Self::with_pooling(dims, Pooling::Attention)
     }
 
     /// The architecture's actor, pooling every set with `pooling`.
@@ -159,9 +168,15 @@ impl<I: SetInputs> SetActor<I> {
 impl<I: SetInputs> Actor for SetActor<I> {
     type Tape = SetActorTape<I::Tape>;
 
-    fn forward(&self, p: &[f32], x: &GoalObs, t: &mut Self::Tape) {
+    fn forward(&self, p: &[f32], critic: &[f32], x: &GoalObs, t: &mut Self::Tape) {
         let b = x.batch;
-        self.inputs.gather(p, x, None, &mut t.rows);
+        // The rows from the actor's parameters, or from the critic's edge stage (IN shared).
+        let stage = if self.inputs.critic_params().is_empty() {
+            p
+        } else {
+            critic
+        };
+        self.inputs.gather(stage, x, None, &mut t.rows);
         // One set per sample.
         let pooled = self
             .set
@@ -200,6 +215,10 @@ impl<I: SetInputs> Actor for SetActor<I> {
         let rows = &mut t.rows;
         self.inputs
             .backward(p, Some(grad), b, &mut rows.inputs, &rows.d_rows, None);
+    }
+
+    fn shared_critic_params(&self) -> Range<usize> {
+        self.inputs.critic_params()
     }
 
     fn layout(&self) -> &Layout {

@@ -285,7 +285,7 @@ fn repeated_updates_on_one_batch_fit_the_critic() {
 }
 
 /// Relabel the blocks of `b` (rows of obs, ag, g): new block k is old block `perm[k]`; the goal
-/// entries move with the blocks.
+/// entries move with the blocks (a pair's predicates, or a block's coordinates).
 pub(super) fn relabel(d: Dims, perm: &[usize], b: &OwnedBatch) -> OwnedBatch {
     let (n, d_obs, d_goal) = (d.n_obj, d.obs(), d.goal());
     let layout = crate::sim::goals::GoalLayout { n_blocks: n };
@@ -297,6 +297,15 @@ pub(super) fn relabel(d: Dims, perm: &[usize], b: &OwnedBatch) -> OwnedBatch {
                 o[r * d_obs + dst..r * d_obs + dst + DIM_OBJ]
                     .copy_from_slice(&i[r * d_obs + src..r * d_obs + src + DIM_OBJ]);
             }
+        }
+        if d.goal_kind == crate::sim::goals::GoalKind::Continuous {
+            for k in 0..n {
+                let (dst, src) = (r * d_goal + 3 * k, r * d_goal + 3 * perm[k]);
+                for (o, i) in [(&mut out.g, &b.g), (&mut out.ag, &b.ag)] {
+                    o[dst..dst + 3].copy_from_slice(&i[src..src + 3]);
+                }
+            }
+            continue;
         }
         for a in 0..n {
             for c in 0..n {

@@ -140,7 +140,7 @@ fn rel_l2(pairs: &[(f64, f64)], floor: f64) -> f64 {
 /// still, in f32 a single coordinate can be off by several percent (rounding of the loss, a
 /// crossed kink), so the error is taken per tensor: [`rel_l2`] over its 6 coordinates, floored
 /// at 1e-2 of the network's largest |gradient|. Returns the worst tensor's.
-fn fd_coordinates(
+pub(super) fn fd_coordinates(
     label: &str,
     layout: &Layout,
     p0: &[f32],
@@ -189,11 +189,11 @@ fn fd_coordinates(
 }
 
 /// Finite-difference step (on parameters and actions).
-const FD_STEP: f32 = 1e-3;
+pub(super) const FD_STEP: f32 = 1e-3;
 
 /// Tolerance of the f32 finite-difference checks (per tensor, relative): a wrong backward pass
 /// gives errors of order 1.
-const FD_TOL: f64 = 1e-1;
+pub(super) const FD_TOL: f64 = 1e-1;
 
 /// A tiny batch: 3 samples of `random_batch` (goals +-1, so g - ag in {-2, 0, 2}).
 fn tiny(d: Dims, rng: &mut Rng) -> OwnedBatch {
@@ -219,7 +219,8 @@ fn goal_obs(b: &OwnedBatch) -> GoalObs<'_> {
     }
 }
 
-fn fd_check_actor<A: Actor>(label: &str, actor: A, seed: u64) -> f64 {
+/// `critic`: the critic's parameters, which IN's shared actor reads (held fixed here).
+pub(super) fn fd_check_actor<A: Actor>(label: &str, actor: A, critic: &[f32], seed: u64) -> f64 {
     let (mut rng, b, p0) = fd_setup(actor.dims(), actor.layout(), seed);
     let (n, x) = (b.batch, goal_obs(&b));
     // Loss = sum(wm * mean + ws * log_std).
@@ -227,7 +228,7 @@ fn fd_check_actor<A: Actor>(label: &str, actor: A, seed: u64) -> f64 {
     let ws: Vec<f32> = (0..n * DIM_ACT).map(|_| rng.normal_f32()).collect();
     let mut tape = A::Tape::default();
     let loss = |p: &[f32], tape: &mut A::Tape| {
-        actor.forward(p, &x, tape);
+        actor.forward(p, critic, &x, tape);
         let (m, s) = actor.head(tape, n);
         (0..n * DIM_ACT)
             .map(|i| wm[i] as f64 * m[i] as f64 + ws[i] as f64 * s[i] as f64)
@@ -248,7 +249,7 @@ fn fd_check_actor<A: Actor>(label: &str, actor: A, seed: u64) -> f64 {
 }
 
 /// Returns the worst parameter-gradient error and the worst action-gradient error.
-fn fd_check_critic<C: Critic>(label: &str, critic: C, seed: u64) -> (f64, f64) {
+pub(super) fn fd_check_critic<C: Critic>(label: &str, critic: C, seed: u64) -> (f64, f64) {
     let (mut rng, b, p0) = fd_setup(critic.dims(), critic.layout(), seed);
     let (n, x) = (b.batch, goal_obs(&b));
     let w1: Vec<f32> = (0..n).map(|_| rng.normal_f32()).collect();
@@ -315,7 +316,8 @@ fn fd_check_critic<C: Critic>(label: &str, critic: C, seed: u64) -> (f64, f64) {
 }
 
 pub(super) fn check_backward<A: Actor, C: Critic>(label: &str, actor: A, critic: C) {
-    let ea = fd_check_actor(label, actor, 31);
+    let critic_params = critic.layout().init::<f32>(&mut Rng::new(41));
+    let ea = fd_check_actor(label, actor, &critic_params, 31);
     let (ec, eact) = fd_check_critic(label, critic, 37);
     assert!(
         ea < FD_TOL && ec < FD_TOL && eact < FD_TOL,

@@ -1,7 +1,8 @@
 //! The settings of docs/learning.md on every architecture: RN's and DS's stacked MLP and
 //! Flat's third hidden layer (their parameter counts worked out by hand, their backward passes
 //! against finite differences, RN's permutation symmetry), all 15 block features on the edges,
-//! node width 3x, continuous goals, and the parameter table.
+//! node width 3x, continuous goals, and the parameter table. IN's shared wiring has its own
+//! tests (`tests_in_shared.rs`); its counts are here.
 
 use super::nets::{layouts, table_rows, table_settings, table_variants, Uses};
 use super::tests::check_permutation_symmetry_in;
@@ -27,9 +28,18 @@ fn flat3(d: Dims) -> Dims {
     }
 }
 
-/// The paper's agents on `d`'s widths: RN and DS stacked, Flat with 2 hidden layers.
+/// `d` with IN's shared wiring.
+pub(super) fn shared(d: Dims) -> Dims {
+    Dims {
+        in_wiring: InWiring::Shared,
+        ..d
+    }
+}
+
+/// The paper's agents on `d`'s widths: RN and DS stacked, Flat with 2 hidden layers, IN
+/// shared.
 fn papers_agents(d: Dims) -> Dims {
-    stacked(d)
+    shared(stacked(d))
 }
 
 /// The paper's semantic widths: all 15 block features on the edges, node width 3x.
@@ -47,8 +57,16 @@ fn by_hand(arch: Arch, d: Dims, sum: bool) -> (usize, usize) {
     // The stacked edge or node MLP, Linear(h, 256) - ReLU - Linear(256, h).
     let stack = |h: usize| if d.stacked_mlp { mlp2(h, h) } else { 0 };
     let nf = d.node_factor;
-    // Edge input besides the globals: edge goal, both blocks' features.
-    let local = d.edge_goal() + 2 * d.edge_features.per_block();
+    // Edge input besides the globals: edge goal, both blocks' features. IN's shared wiring puts
+    // both blocks' coordinates on a continuous edge.
+    let both =
+        arch == Arch::In && d.in_wiring == InWiring::Shared && d.goal_kind == GoalKind::Continuous;
+    let edge_goal = if both {
+        2 * d.edge_goal()
+    } else {
+        d.edge_goal()
+    };
+    let local = edge_goal + 2 * d.edge_features.per_block();
     match arch {
         Arch::Flat => {
             let inp = d.obs() + d.goal();
@@ -76,8 +94,14 @@ fn by_hand(arch: Arch, d: Dims, sum: bool) -> (usize, usize) {
             let nin_a = DIM_BODY + DIM_OBJ + eout;
             let nin_c = DIM_ACT + nin_a;
             let (na, nc) = (nf * nin_a, nf * nin_c);
+            // The shared wiring's actor has no edge stage: it reads the critic's.
+            let actor_edges = if arch == Arch::In && d.in_wiring == InWiring::Shared {
+                0
+            } else {
+                mlp2(ein_a, eout) + a(eout)
+            };
             (
-                mlp2(ein_a, eout) + a(eout) + mlp2(nin_a, na) + a(na) + actor_head(na),
+                actor_edges + mlp2(nin_a, na) + a(na) + actor_head(na),
                 mlp2(ein_c, eout) + a(eout) + 2 * mlp2(nin_c, nc) + a(nc) + 2 * q_head(nc),
             )
         }
@@ -122,6 +146,29 @@ fn stacked_mlp_and_flat_layer_parameter_counts_by_hand() {
     for arch in Arch::ALL {
         for v in [stacked(d), flat3(d), stacked(flat3(d))] {
             assert_eq!(counts(arch, v), by_hand(arch, v, false), "{arch:?} {v:?}");
+        }
+    }
+}
+
+#[test]
+fn in_shared_parameter_counts_by_hand() {
+    let counts = |d: Dims| AnySac::new(Arch::In, d, SacConfig::default(), 0).param_counts();
+    // Semantic goals, positions, 2x: the actor is IN's without its edge stage, mp 8,472 and
+    //   edge_att 2,400: 115,066 - 10,872 = 104,194; the critic is IN's, 193,670.
+    assert_eq!(counts(shared(Dims::default())), (104_194, 193_670));
+    // Continuous goals, positions, 2x: edges [g - ag of block i (3), of block j (3), pos_i,
+    //   pos_j], 12 values; mp 12*256+256 + 256*36+36 = 12,580, edge_att 4*(36*36+36) = 5,328.
+    //   Actor nodes 10 + 15 + 36 = 61: phi 61*256+256 + 256*122+122 = 47,226, node_att
+    //   4*(122*122+122) = 60,024, rho 122*256+256 + 2*(256*4+4) = 33,544; total 140,794.
+    //   Critic nodes 65: 2 phi 2*(65*256+256 + 256*130+130) = 100,612, node_att
+    //   4*(130*130+130) = 68,120, 2 rho 2*(130*256+256 + 256+1) = 67,586, and the edge
+    //   stage; total 254,226.
+    assert_eq!(counts(shared(Dims::continuous(5))), (140_794, 254_226));
+    // The separate wiring is today's IN (continuous: block i's 3 coordinates on an edge).
+    assert_eq!(counts(Dims::default()), (115_066, 193_670));
+    for base in table_settings() {
+        for d in [shared(base), base] {
+            assert_eq!(counts(d), by_hand(Arch::In, d, false), "{d:?}");
         }
     }
 }
@@ -225,6 +272,9 @@ fn settings_an_architecture_ignores_leave_its_networks_unchanged() {
             if !u.flat_hidden_layers {
                 variants.push((flat3(d), Pooling::Attention));
             }
+            if !u.in_wiring {
+                variants.push((shared(d), Pooling::Attention));
+            }
             for (v, pooling) in variants {
                 assert_eq!(
                     layouts(arch, v, pooling),
@@ -271,12 +321,13 @@ fn parameter_table_counts_match_the_layout_by_hand() {
     );
     // The PyTorch peer's counts, and the paper's agents at its semantic widths.
     for line in [
-        "| flat | semantic | - | - | - | - | 2 | 97,544 | 193,538 |",
-        "| rn | semantic | positions | - | attention | no | - | 46,758 | 60,320 |",
-        "| gn | semantic | positions | 2x | attention | - | - | 234,956 | 356,884 |",
-        "| flat | semantic | - | - | - | - | 3 | 163,336 | 325,122 |",
-        "| rn | semantic | positions | - | attention | yes | - | 74,716 | 88,278 |",
-        "| ds | semantic | - | 2x | attention | yes | - | 110,420 | 218,530 |",
+        "| flat | semantic | - | - | - | - | 2 | - | 97,544 | 193,538 |",
+        "| rn | semantic | positions | - | attention | no | - | - | 46,758 | 60,320 |",
+        "| gn | semantic | positions | 2x | attention | - | - | - | 234,956 | 356,884 |",
+        "| in | semantic | positions | 2x | attention | - | - | shared | 104,194 | 193,670 |",
+        "| flat | semantic | - | - | - | - | 3 | - | 163,336 | 325,122 |",
+        "| rn | semantic | positions | - | attention | yes | - | - | 74,716 | 88,278 |",
+        "| ds | semantic | - | 2x | attention | yes | - | - | 110,420 | 218,530 |",
     ] {
         assert!(table.contains(line), "{line}\n{table}");
     }
@@ -310,11 +361,15 @@ fn check_backward_all(label: &str, d: Dims) {
     );
     check_backward(&format!("rn {label}"), RnActor::new(d), RnCritic::new(d));
     check_backward(&format!("gn {label}"), GnActor::new(d), GnCritic::new(d));
-    check_backward(
-        &format!("in {label}"),
-        GnActor::interaction(d),
-        GnCritic::interaction(d),
-    );
+    let label_in = format!("in {} {label}", d.in_wiring.name());
+    match d.in_wiring {
+        InWiring::Shared => {
+            check_backward(&label_in, InSharedActor::new(d), GnCritic::interaction(d))
+        }
+        InWiring::Separate => {
+            check_backward(&label_in, GnActor::interaction(d), GnCritic::interaction(d))
+        }
+    }
     check_backward(&format!("ds {label}"), DsActor::new(d), DsCritic::new(d));
 }
 
@@ -361,14 +416,16 @@ fn every_setting_of_every_architecture_updates() {
     // Every arch x goal kind x edge input x node width x variant x pooling: one SAC update on
     // a random batch, finite losses, the networks of the parameter table. The two variants
     // toggle every architecture's own setting: the paper's agents (RN and DS stacked, Flat
-    // with 2 hidden layers), and the others (single MLPs, 3 layers).
+    // with 2 hidden layers, IN shared), and the others (single MLPs, 3 layers, separate).
     let batch = 4;
     let mut cases = 0;
     for arch in Arch::ALL {
         for kind in GoalKind::ALL {
             for edge_features in [EdgeFeatures::Positions, EdgeFeatures::All] {
                 for node_factor in [2, 3] {
-                    for (stacked_mlp, flat_hidden_layers) in [(true, 2), (false, 3)] {
+                    for (stacked_mlp, flat_hidden_layers, in_wiring) in
+                        [(true, 2, InWiring::Shared), (false, 3, InWiring::Separate)]
+                    {
                         for pooling in [Pooling::Attention, Pooling::Sum] {
                             let base = match kind {
                                 GoalKind::Semantic => Dims::semantic(5),
@@ -379,6 +436,7 @@ fn every_setting_of_every_architecture_updates() {
                                 node_factor,
                                 stacked_mlp,
                                 flat_hidden_layers,
+                                in_wiring,
                                 ..base
                             };
                             let mut rng = Rng::new(cases);

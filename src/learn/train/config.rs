@@ -1,11 +1,12 @@
 //! Every hyperparameter of a training run, one documented field each, read from TOML. The
 //! defaults are the paper's schedule (docs/learning.md#schedule) for one worker; the presets
-//! in `configs/` name the paper's agents. Configurations written before `stacked_mlp` and
-//! `flat_hidden_layers` existed are read as they were meant ([`TrainConfig::from_toml`]).
+//! in `configs/` name the paper's agents. Configurations written before `stacked_mlp`,
+//! `flat_hidden_layers` and `in_wiring` existed are read as they were meant
+//! ([`TrainConfig::from_toml`]).
 
 use serde::{Deserialize, Serialize};
 
-use crate::learn::agent::{Arch, Dims, EdgeFeatures, Pooling, SacConfig};
+use crate::learn::agent::{Arch, Dims, EdgeFeatures, InWiring, Pooling, SacConfig};
 use crate::learn::nn::AdamConfig;
 use crate::sim::goals::{GoalKind, TransferScenario};
 
@@ -35,6 +36,13 @@ pub struct TrainConfig {
     /// Flat's hidden layers, 2 or 3: 2 is the paper's (every branch of the authors' code); 3
     /// is the deeper Flat the paper's text speaks of, which no branch has (an ablation).
     pub flat_hidden_layers: usize,
+    /// IN's wiring (docs/learning.md#in): "shared" is the paper's (the authors' code): the
+    /// actor has no edge stage of its own but reads the critic's NN_edge and edge attention,
+    /// which only the critic's loss trains; the target critic reads the online edge stage;
+    /// continuous edges carry both blocks' target-minus-achieved coordinates (6 values).
+    /// "separate": an edge stage of the actor's own, the target's own copy, block i's 3
+    /// coordinates on continuous edges.
+    pub in_wiring: InWiring,
     /// Worker threads, each with its own world, replay buffer and random streams; their
     /// gradients are summed before each Adam step (paper: 24 MPI processes). A seed gives one
     /// run for a given number of workers.
@@ -113,6 +121,7 @@ impl Default for TrainConfig {
             pooling: Pooling::Attention,
             stacked_mlp: true,
             flat_hidden_layers: 2,
+            in_wiring: InWiring::Shared,
             workers: 1,
             n_blocks: 5,
             scenario: TransferScenario::None,
@@ -152,6 +161,7 @@ impl TrainConfig {
             node_factor: self.node_factor,
             stacked_mlp: self.stacked_mlp,
             flat_hidden_layers: self.flat_hidden_layers,
+            in_wiring: self.in_wiring,
             ..Dims::semantic(self.n_blocks)
         }
     }
@@ -188,10 +198,10 @@ pub enum ConfigError {
 
 impl TrainConfig {
     /// Parses TOML text; `path` only names the source in errors. A configuration that names
-    /// `matched` was written before `stacked_mlp` and `flat_hidden_layers` existed (a
-    /// checkpoint's, a run directory's): `matched` then also gave Flat its third hidden layer,
-    /// which is how `flat_hidden_layers` is read where it is not named, so that it builds the
-    /// networks it was written with.
+    /// `matched` was written before `stacked_mlp`, `flat_hidden_layers` and `in_wiring`
+    /// existed (a checkpoint's, a run directory's): `matched` then also gave Flat its third
+    /// hidden layer and IN had the separate wiring, which is how the settings it does not name
+    /// are read, so that it builds the networks it was written with.
     pub fn from_toml(text: &str, path: &str) -> Result<TrainConfig, ConfigError> {
         let mut config: TrainConfig = toml::from_str(text).map_err(|e| {
             // One line: where, then what (toml's own text spans several lines).
@@ -208,6 +218,9 @@ impl TrainConfig {
         if keys.contains_key("matched") {
             if !keys.contains_key("flat_hidden_layers") {
                 config.flat_hidden_layers = if config.stacked_mlp { 3 } else { 2 };
+            }
+            if !keys.contains_key("in_wiring") {
+                config.in_wiring = InWiring::Separate;
             }
         }
         config.validate(path)?;
@@ -335,19 +348,16 @@ mod tests {
         let c = TrainConfig::default();
         assert!(c.stacked_mlp);
         assert_eq!(c.flat_hidden_layers, 2);
+        assert_eq!(c.in_wiring, InWiring::Shared);
         let d = c.dims();
-        assert!(d.stacked_mlp && d.flat_hidden_layers == 2);
+        assert!(d.stacked_mlp && d.flat_hidden_layers == 2 && d.in_wiring == InWiring::Shared);
         // A configuration that does not name them gets them too.
-        assert_eq!(
-            TrainConfig::from_toml("arch = \"ds\"\n", "x")
-                .unwrap()
-                .dims(),
-            d
-        );
+        let read = TrainConfig::from_toml("arch = \"in\"\n", "x").unwrap();
+        assert_eq!(read.dims(), d);
     }
 
-    /// A configuration as written before the stacked MLP and Flat's layers were settings of
-    /// their own (the whole file, as checkpoints and run directories hold it).
+    /// A configuration as written before the stacked MLP, Flat's layers and IN's wiring were
+    /// settings of their own (the whole file, as checkpoints and run directories hold it).
     fn legacy(arch: &str, matched: bool) -> String {
         let new = TrainConfig {
             arch: arch.parse().unwrap(),
@@ -357,7 +367,7 @@ mod tests {
         let mut lines: Vec<String> = new
             .lines()
             .filter(|l| {
-                !["stacked_mlp", "flat_hidden_layers"]
+                !["stacked_mlp", "flat_hidden_layers", "in_wiring"]
                     .iter()
                     .any(|k| l.starts_with(&format!("{k} =")))
             })
@@ -370,7 +380,7 @@ mod tests {
     #[test]
     fn older_configurations_build_the_networks_they_were_written_with() {
         let read = |arch: &str, matched: bool| TrainConfig::from_toml(&legacy(arch, matched), "x");
-        // `matched` stacked RN's and DS's MLP and gave Flat its third layer.
+        // `matched` stacked RN's and DS's MLP and gave Flat its third layer; IN was separate.
         for (arch, matched, stacked, layers) in [
             ("rn", false, false, 2),
             ("rn", true, true, 3),
@@ -380,8 +390,8 @@ mod tests {
         ] {
             let c = read(arch, matched).unwrap();
             assert_eq!(
-                (c.stacked_mlp, c.flat_hidden_layers),
-                (stacked, layers),
+                (c.stacked_mlp, c.flat_hidden_layers, c.in_wiring),
+                (stacked, layers, InWiring::Separate),
                 "{arch} matched = {matched}"
             );
         }
@@ -392,10 +402,11 @@ mod tests {
         };
         assert_eq!(counts("flat", true), (163_336, 325_122));
         assert_eq!(counts("rn", false), (46_758, 60_320));
+        assert_eq!(counts("in", false), (115_066, 193_670));
         // A named new key wins over the older meaning.
-        let text = legacy("flat", true) + "\nflat_hidden_layers = 2\n";
+        let text = legacy("flat", true) + "\nflat_hidden_layers = 2\nin_wiring = \"shared\"\n";
         let c = TrainConfig::from_toml(&text, "x").unwrap();
-        assert_eq!(c.flat_hidden_layers, 2);
+        assert_eq!((c.flat_hidden_layers, c.in_wiring), (2, InWiring::Shared));
         // Both names of one setting are one too many.
         let text = legacy("rn", true) + "\nstacked_mlp = true\n";
         assert!(TrainConfig::from_toml(&text, "x").is_err());
