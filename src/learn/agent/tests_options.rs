@@ -334,6 +334,17 @@ fn parameter_table_counts_match_the_layout_by_hand() {
 }
 
 #[test]
+fn the_parameter_table_in_the_docs_is_the_printed_one() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/learning.md");
+    let docs = std::fs::read_to_string(path).unwrap();
+    assert!(
+        docs.contains(&parameter_table()),
+        "docs/learning.md#parameter-counts: paste `autotelic nets`:\n{}",
+        parameter_table()
+    );
+}
+
+#[test]
 fn stacked_and_flat_backward_matches_finite_differences() {
     let d = stacked(flat3(Dims::default()));
     check_backward("flat 3 layers", FlatActor::new(d), FlatCritic::new(d));
