@@ -2,7 +2,7 @@
 //! episodes of several traces, mean +- std over seeds, and Welch's t-test of every agent's
 //! global success rate against a reference agent (the paper's stars, alpha 0.05).
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 
 use serde::Serialize;
@@ -22,6 +22,11 @@ pub struct RunOutcomes {
     pub agent: String,
     pub seed: u64,
     pub outcomes: Vec<EpisodeOutcome>,
+    /// A training trace's epochs that ended (their metrics record is in the trace): only their
+    /// evaluations count, so a run stopped during an evaluation (by a time budget) is not
+    /// judged on the classes it happened to evaluate before the stop. `None`: every
+    /// evaluation counts (demo traces, which have no epochs).
+    pub complete_epochs: Option<BTreeSet<u32>>,
 }
 
 /// The agent a run header describes: goal kind and architecture from its configuration, plus
@@ -104,6 +109,13 @@ pub fn class_rates(run: &RunOutcomes) -> BTreeMap<(u32, String), f64> {
     for o in &run.outcomes {
         let v = &o.verdict;
         if !v.counts_as_evaluation() {
+            continue;
+        }
+        if run
+            .complete_epochs
+            .as_ref()
+            .is_some_and(|done| !done.contains(&v.epoch))
+        {
             continue;
         }
         let e = tally.entry((v.epoch, v.goal_class.clone())).or_default();
@@ -330,6 +342,14 @@ pub fn transfer_rows(runs: &[RunOutcomes]) -> Vec<TransferRow> {
         let Some((base, scenario)) = agent.split_once('/') else {
             continue;
         };
+        // "S-GN/combinations paper": the scenario, then the run's label.
+        let (scenario, label) = scenario.split_once(' ').unwrap_or((scenario, ""));
+        let base = if label.is_empty() {
+            base.to_string()
+        } else {
+            format!("{base} {label}")
+        };
+        let base = base.as_str();
         let scenario = match scenario {
             "combinations" => TransferScenario::Combinations,
             "pyramids-and-stacks" => TransferScenario::PyramidsAndStacks,
@@ -503,6 +523,7 @@ mod tests {
             agent: agent.into(),
             seed,
             outcomes,
+            complete_epochs: None,
         }
     }
 
@@ -566,6 +587,25 @@ mod tests {
     }
 
     #[test]
+    fn an_epoch_cut_short_during_its_evaluation_does_not_count() {
+        // A run stopped by its time budget while evaluating epoch 1: only C1 of it was
+        // evaluated, and it must not stand for the epoch.
+        let mut r = run("S-RN", 0, 1, 0);
+        for o in r.outcomes.iter_mut() {
+            o.verdict.epoch = 0;
+        }
+        let mut cut = r.outcomes[0].clone();
+        cut.verdict.epoch = 1;
+        cut.verdict.success_last_step = true;
+        r.outcomes.push(cut);
+        r.complete_epochs = Some([0].into_iter().collect());
+        let rates = class_rates(&r);
+        assert!(rates.keys().all(|(epoch, _)| *epoch == 0), "{rates:?}");
+        r.complete_epochs = None;
+        assert!(class_rates(&r).keys().any(|(epoch, _)| *epoch == 1));
+    }
+
+    #[test]
     fn final_rows_take_each_seed_at_its_own_last_epoch() {
         let at = |agent: &str, seed: u64, epoch: u32, wins: usize| RunOutcomes {
             trace: String::new(),
@@ -574,6 +614,7 @@ mod tests {
             outcomes: (0..4)
                 .flat_map(|k| [outcome(0, "C1", false), outcome(epoch, "C1", k < wins)])
                 .collect(),
+            complete_epochs: None,
         };
         let runs = vec![
             at("S-RN", 0, 60, 4),
@@ -608,6 +649,7 @@ mod tests {
                 agent: agent.into(),
                 seed,
                 outcomes,
+                complete_epochs: None,
             }
         };
         let runs = vec![

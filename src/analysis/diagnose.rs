@@ -301,6 +301,7 @@ mod tests {
             agent: "S-RN".into(),
             seed,
             outcomes,
+            complete_epochs: None,
         }
     }
 

@@ -305,6 +305,13 @@ fn rebuild_start(
             ));
         }
     } else {
+        if let Some(id) = start.continues_episode {
+            return Err(at_start(
+                "continues_episode",
+                id.to_string(),
+                format!("none for reset kind {:?}", start.reset_kind),
+            ));
+        }
         let reset_kind = ResetKind::parse(&start.reset_kind).ok_or_else(|| {
             at_start(
                 "reset kind",
@@ -471,4 +478,64 @@ fn check_end(episode: &Episode, verdict: &EpisodeVerdict) -> Result<(), Divergen
         );
     }
     Ok(())
+}
+
+/// What a continued episode must find of the episode it continues: its last step's world hash,
+/// its reset seed and its goal.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChainLink {
+    pub last_world_hash: Vec<u8>,
+    pub reset_seed: u64,
+    pub goal_key: u64,
+}
+
+impl ChainLink {
+    /// The link an episode offers to one that continues it (`None` without steps).
+    pub fn of(episode: &Episode) -> Option<ChainLink> {
+        Some(ChainLink {
+            last_world_hash: episode.steps.last()?.world_hash.clone(),
+            reset_seed: episode.start.reset_seed,
+            goal_key: goal_key(&episode.start.desired_goal),
+        })
+    }
+}
+
+/// Checks a continued episode against the episode it continues, when the trace holds it: the
+/// start snapshot must be that episode's final state (its last recorded world hash is the
+/// blake3 of the snapshot), with the same reset seed and goal. `None` when it holds, when the
+/// episode does not continue another, or when that one is not in the trace (training traces
+/// hold whole cycles, so it is there when the trace is whole).
+pub fn check_continuation(episode: &Episode, previous: Option<&ChainLink>) -> Option<Divergence> {
+    let start = &episode.start;
+    start.continues_episode?;
+    let previous = previous?;
+    let at_start = |quantity: &str, recorded: String, replayed: String| {
+        Some(diverge(start, None, quantity, recorded, replayed))
+    };
+    let snapshot_hash = blake3::hash(&start.initial_snapshot);
+    if snapshot_hash.as_bytes()[..] != previous.last_world_hash[..] {
+        return at_start(
+            "initial snapshot against the continued episode's end (hash)",
+            crate::hex(&snapshot_hash.as_bytes()[..8], ""),
+            crate::hex(
+                &previous.last_world_hash[..previous.last_world_hash.len().min(8)],
+                "",
+            ),
+        );
+    }
+    if start.reset_seed != previous.reset_seed {
+        return at_start(
+            "reset seed against the continued episode's",
+            start.reset_seed.to_string(),
+            previous.reset_seed.to_string(),
+        );
+    }
+    if goal_key(&start.desired_goal) != previous.goal_key {
+        return at_start(
+            "desired goal against the continued episode's",
+            "another goal".into(),
+            "the same goal".into(),
+        );
+    }
+    None
 }

@@ -6,7 +6,10 @@
 
 use rayon::prelude::*;
 
+use std::collections::BTreeMap;
+
 use super::eval::{evaluate_episode, EpisodeOutcome};
+use super::replay::{check_continuation, ChainLink, Divergence};
 use crate::sim::world::WorldConfig;
 use crate::trace::Episode;
 
@@ -33,8 +36,23 @@ pub fn replay_in_batches<E: Send>(
         Iterator::take(&mut *stream, batch_len).collect::<Result<Vec<_>, E>>()
     };
     let mut outcomes: Vec<(u64, EpisodeOutcome)> = Vec::new();
+    // What each episode offers one that continues it (training cycles), by id.
+    let mut links: BTreeMap<u64, ChainLink> = BTreeMap::new();
     let mut batch = read_batch(episodes)?;
     while !batch.is_empty() {
+        // A continued episode against the one it continues, which the stream yielded before
+        // it (in an earlier batch or earlier in this one).
+        let chain_breaks: Vec<Option<Divergence>> = batch
+            .iter()
+            .map(|ep| {
+                let link = ep.start.continues_episode.and_then(|id| links.get(&id));
+                let broken = check_continuation(ep, link);
+                if let Some(l) = ChainLink::of(ep) {
+                    links.insert(ep.start.episode_id, l);
+                }
+                broken
+            })
+            .collect();
         let mut done: Vec<(u64, EpisodeOutcome)> = Vec::new();
         let mut next = Ok(Vec::new());
         pool.in_place_scope(|scope| {
@@ -51,6 +69,13 @@ pub fn replay_in_batches<E: Send>(
             // Decoded here while the pool replays: the second of the two batches in memory.
             next = read_batch(&mut *episodes);
         });
+        for ((_, outcome), broken) in done.iter_mut().zip(chain_breaks) {
+            if let (Some(d), None) = (broken, &outcome.verdict.divergence) {
+                outcome.verdict.divergence = Some(d);
+                outcome.verdict.steps_verified = 0;
+                outcome.failure = None;
+            }
+        }
         for (ep, (_, outcome)) in batch.iter().zip(&done) {
             on_replayed(ep, outcome);
         }

@@ -247,6 +247,9 @@ pub fn verify_trace(
         trace: path.display().to_string(),
         agent: agent_name(&header),
         seed: header.run_seed,
+        // A training run's epochs end with a metrics record; a demo (scripted) has none.
+        complete_epochs: (!agent_name(&header).starts_with("scripted:"))
+            .then(|| metrics.iter().map(|m| m.epoch).collect()),
         outcomes,
     };
     // Plots of this run: success per epoch and class, the curriculum, the failures.

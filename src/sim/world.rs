@@ -239,7 +239,7 @@ pub enum WorldError {
     OutOfRange { field: &'static str, value: f32 },
     #[error("world snapshot does not decode: {reason}")]
     BadSnapshot { reason: String },
-    #[error("world snapshot has layout version {found}, this build reads {supported}")]
+    #[error("world snapshot has layout version {found}, this build reads 1..={supported}")]
     SnapshotVersion { found: u32, supported: u32 },
     #[error(
         "stacked reset of height {height} needs at least that many blocks, world has {n_blocks}"
@@ -836,6 +836,20 @@ impl World {
         {
             return Err(WorldError::BadSnapshot {
                 reason: "block bodies do not match the configuration".into(),
+            });
+        }
+        // The gripper's bodies and joints must be there too: stepping and observing index
+        // them directly.
+        let bodies = &state.physics.bodies;
+        if bodies.get(state.hand).is_none()
+            || state.fingers.iter().any(|&f| bodies.get(f).is_none())
+            || state
+                .finger_joints
+                .iter()
+                .any(|&j| state.physics.impulse_joints.get(j).is_none())
+        {
+            return Err(WorldError::BadSnapshot {
+                reason: "the gripper's bodies or joints are missing".into(),
             });
         }
         Ok(World { config, state })

@@ -120,8 +120,9 @@ fn a_full_speed_push_moves_the_block_with_the_hand_not_off_the_table() {
                 top <= 1.15 * hand,
                 "{hand_command}, action {action}: block at {top:.2} m/s behind a hand at {hand:.2} m/s"
             );
-            // 0.095 m of contact travel (a little more under the relative command, whose hand
-            // coasts on after its last push), then a short slide (mu = 1).
+            // 0.095 m of contact travel, a little more as the hand coasts on after the push
+            // ends (it stops pushing once it has covered 0.20 m, with its target ahead of it
+            // under the accumulated command), then a short slide (mu = 1).
             assert!(
                 (0.07..0.25).contains(&moved),
                 "{hand_command}, action {action}: moved {moved:.3} m"

@@ -75,7 +75,8 @@ pub struct TrainConfig {
     pub epochs: u32,
     /// Cycles per epoch (paper: 50).
     pub cycles_per_epoch: u32,
-    /// Training episodes per cycle and worker (paper: 2), each with its own goal.
+    /// Training episodes per cycle and worker (paper: 2): one goal for all of them with
+    /// `cycle_reset = "continue"`, a goal each with "fresh".
     pub episodes_per_cycle: u32,
     /// Gradient updates per cycle (paper: 30).
     pub updates_per_cycle: u32,
@@ -103,8 +104,9 @@ pub struct TrainConfig {
     pub eval_every_epochs: u32,
     /// Evaluation goals per class (paper: 24).
     pub eval_goals_per_class: usize,
-    /// Write every this many-th training episode to the trace in full (0: none). Evaluation
-    /// episodes are always written.
+    /// Write about one training episode in this many to the trace in full (0: none): every
+    /// this many-th episode, or with `cycle_reset = "continue"` every this many-th worker
+    /// cycle whole, so its continued episodes replay. Evaluation episodes are always written.
     pub trace_train_every: u32,
     /// Continuous goals: draw training classes by learning progress (docs/curriculum.md);
     /// false draws them uniformly (the ablation).
@@ -272,8 +274,20 @@ impl TrainConfig {
     /// `matched` was written before `stacked_mlp`, `flat_hidden_layers` and `in_wiring`
     /// existed (a checkpoint's, a run directory's): `matched` then also gave Flat its third
     /// hidden layer and IN had the separate wiring, which is how the settings it does not name
-    /// are read, so that it builds the networks it was written with.
+    /// are read, so that it builds the networks it was written with; the settings added since
+    /// (`settings_added`) likewise read with the values it ran with, as a checkpoint's do
+    /// ([`TrainConfig::from_recorded_toml`]), so an old run's file reruns that run.
     pub fn from_toml(text: &str, path: &str) -> Result<TrainConfig, ConfigError> {
+        if let Ok(table) = toml::from_str::<toml::Table>(text) {
+            let old = table.contains_key("matched");
+            if old
+                && settings_added()
+                    .iter()
+                    .any(|(k, _)| !table.contains_key(*k))
+            {
+                return TrainConfig::from_recorded_toml(text, path);
+            }
+        }
         let mut config: TrainConfig = toml::from_str(text).map_err(|e| {
             // One line: where, then what (toml's own text spans several lines).
             let line = e
@@ -389,6 +403,13 @@ impl TrainConfig {
         }
         if !(0.0..1.0).contains(&self.gamma) {
             return bad("gamma", self.gamma.to_string(), "in [0, 1)");
+        }
+        if self.curriculum_min_outcomes >= crate::learn::train::curriculum::WINDOW {
+            return bad(
+                "curriculum_min_outcomes",
+                self.curriculum_min_outcomes.to_string(),
+                "below the 1000-outcome window (0: scaled with the workers)",
+            );
         }
         if !(self.lr > 0.0 && self.lr.is_finite()) {
             return bad("lr", self.lr.to_string(), "positive");
@@ -537,5 +558,18 @@ mod tests {
             TrainConfig::from_recorded_toml(&now.to_toml(), "ckpt").unwrap(),
             now
         );
+    }
+
+    #[test]
+    fn an_old_run_file_reruns_the_run_it_describes() {
+        // reports/learning/s3-rn-30m.toml predates every setting added since: it names
+        // `matched` and none of them.
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("reports/learning/s3-rn-30m.toml");
+        let c = TrainConfig::from_toml(&std::fs::read_to_string(&path).unwrap(), "s3").unwrap();
+        assert_eq!(c.hand_command, HandCommand::Accumulated);
+        assert_eq!(c.cycle_reset, CycleReset::Fresh);
+        assert!(!c.stacked_mlp && !c.self_eval_trained && !c.lp_per_epoch);
+        assert_eq!(c.curriculum_min_outcomes, 42);
     }
 }

@@ -9,7 +9,8 @@
 //!      one ended (unless a block fell, or a continuous goal was reached); with "fresh" every
 //!      episode has its own goal and reset. With probability `self_eval_p`
 //!      (continuous goals) the cycle is a self-evaluation instead: uniform classes,
-//!      deterministic policy, unbiased reset, outcomes to the curriculum, nothing stored;
+//!      deterministic policy, unbiased reset, outcomes to the curriculum, and (with
+//!      `self_eval_trained`, the original's) stored and trained on like the others;
 //!   2. in worker order, an episode that touches a held-out goal is dropped whole; otherwise it
 //!      is stored in its worker's buffer, feeds the normalisers and (semantic) adds its final
 //!      configuration to the discovered goals;
@@ -341,7 +342,7 @@ impl Trainer {
             name: "run".into(),
             seed: self.seed,
         }];
-        for name in ["networks", "cycles", "reset", "eval-goals"] {
+        for name in ["networks", "cycles", "reset", "eval-goals", "goal-norm"] {
             seeds.push(pb::NamedSeed {
                 name: name.to_string(),
                 seed: Rng::derive_seed(self.seed, name, 0),
@@ -615,7 +616,10 @@ impl Trainer {
                 for e in 0..self.config.episodes_per_cycle {
                     let mut spec = self.next_spec(phase, name.clone(), goal.clone(), epoch, reset);
                     if e == 0 {
-                        traced = every > 0 && spec.episode_id % every == 0;
+                        // One cycle in `every`, by its first episode id: about one training
+                        // episode in `every`, as with fresh cycles.
+                        let epc = u64::from(self.config.episodes_per_cycle.max(1));
+                        traced = every > 0 && (spec.episode_id / epc) % every == 0;
                     }
                     spec.continues = previous;
                     previous = Some(spec.episode_id);

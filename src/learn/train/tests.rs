@@ -164,3 +164,79 @@ fn relabelling_makes_rewarding_transitions_from_failures() {
         mean(&without)
     );
 }
+
+#[test]
+fn relabelled_goals_for_the_normaliser_come_from_the_future_of_each_step() {
+    let layout = GoalLayout::new(5).unwrap();
+    let kind = GoalKind::Continuous;
+    let (e, _) = episode(kind, 3);
+    let gl = layout.goal_len(kind);
+    let goals = super::her::relabelled_goals(&e, kind, layout, FUTURE_P, &mut Rng::new(9));
+    assert_eq!(goals.len(), STEPS * gl);
+    let mut relabelled = 0;
+    for (t, goal) in goals.chunks_exact(gl).enumerate() {
+        for b in 0..5 {
+            let entries = &goal[3 * b..3 * b + 3];
+            if entries == &e.goal[3 * b..3 * b + 3] {
+                continue;
+            }
+            relabelled += 1;
+            // Some t' in [t + 1, T]: the achieved position after step t' - 1.
+            assert!(
+                (t + 1..=STEPS).any(|f| &e.achieved_at(f, gl)[3 * b..3 * b + 3] == entries),
+                "step {t}, block {b}: not a future achieved position"
+            );
+        }
+    }
+    assert!(
+        relabelled > STEPS * 5 / 2,
+        "about 0.8 of the entries: {relabelled}"
+    );
+}
+
+#[test]
+fn a_replay_class_absent_from_the_buffer_gives_way_to_a_uniform_episode() {
+    use super::her::{sample_batch_weighted, ReplayClasses};
+    let layout = GoalLayout::new(5).unwrap();
+    let kind = GoalKind::Semantic;
+    let (e, _) = episode(kind, 1);
+    let shape = EpisodeShape {
+        obs_len: 85,
+        goal_len: layout.goal_len(kind),
+        action_len: 4,
+        steps: STEPS,
+    };
+    let mut buffer = ReplayBuffer::new(shape, 10);
+    let mut rng = Rng::new(0);
+    for class in [0, 2] {
+        let ep = StoredEpisode { class, ..e.clone() };
+        buffer.store(ep, &mut rng).unwrap();
+    }
+    // Class 1 is absent and most likely; class 2 is held but has probability 0.
+    let p = [0.1, 0.9, 0.0];
+    let share_of_class_2 = |absent_uniform: bool| {
+        let classes = ReplayClasses {
+            p: &p,
+            absent_uniform,
+        };
+        let b = sample_batch_weighted(
+            &buffer,
+            kind,
+            layout,
+            2000,
+            0.8,
+            Some(classes),
+            &mut Rng::new(5),
+        );
+        let n = b
+            .origin
+            .iter()
+            .filter(|(slot, _)| buffer.episode(*slot).class == 2)
+            .count();
+        n as f64 / 2000.0
+    };
+    // The original: 0.9 of the draws fall back to the whole buffer, half of it class 2.
+    assert!((share_of_class_2(true) - 0.45).abs() < 0.05);
+    // Renormalised over the held classes with weight: class 0 only.
+    assert_eq!(share_of_class_2(false), 0.0);
+}
