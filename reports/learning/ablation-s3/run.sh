@@ -14,6 +14,10 @@ cd "$(dirname "$0")/../../.."
 bin="${CARGO_TARGET_DIR:-target}/release/autotelic"
 out="${1:-runs/ablation-s3}"
 budget_secs="${BUDGET_SECS:-1800}"
+if [ ! -x "$bin" ]; then
+    echo "run.sh: $bin not found; run 'cargo build --release' first (or set CARGO_TARGET_DIR)" >&2
+    exit 1
+fi
 mkdir -p "$out"
 jobs=()
 for seed in 0 1 2; do
