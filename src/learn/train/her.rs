@@ -118,23 +118,7 @@ pub fn sample_batch_weighted(
         let ep = buffer.episode(slot);
         let t = rng.index(steps);
         let mut goal = ep.goal.clone();
-        let mut chosen = Vec::with_capacity(layout.n_blocks);
-        for block in 0..layout.n_blocks {
-            if rng.bernoulli(future_p) {
-                // t' in [t + 1, T]: achieved[t'] is the configuration after step t' - 1.
-                let future = t + 1 + rng.index(steps - t);
-                goals::copy_block_entries(
-                    kind,
-                    layout,
-                    block,
-                    ep.achieved_at(future, gl),
-                    &mut goal,
-                );
-                chosen.push(Some(future));
-            } else {
-                chosen.push(None);
-            }
-        }
+        let chosen = relabel_blocks(ep, t, kind, layout, future_p, rng, &mut goal);
         // The easy-to-get-wrong line: the reward of transition t is judged on the
         // configuration *after* the step (achieved[t + 1]) against the relabelled goal.
         let reward = goals::reward(kind, layout, ep.achieved_at(t + 1, gl), &goal);
@@ -165,19 +149,33 @@ pub fn relabelled_goals(
     let mut out = Vec::with_capacity(ep.steps * gl);
     for t in 0..ep.steps {
         let mut goal = ep.goal.clone();
-        for block in 0..layout.n_blocks {
-            if rng.bernoulli(future_p) {
-                let future = t + 1 + rng.index(ep.steps - t);
-                goals::copy_block_entries(
-                    kind,
-                    layout,
-                    block,
-                    ep.achieved_at(future, gl),
-                    &mut goal,
-                );
-            }
-        }
+        relabel_blocks(ep, t, kind, layout, future_p, rng, &mut goal);
         out.extend_from_slice(&goal);
     }
     out
+}
+
+/// MC-HER on the goal of transition `t` of `ep`: each block independently, with probability
+/// `future_p`, gets its entries from the achieved goal at a future step t' in [t + 1, T]. The
+/// t' chosen for each block (`None` where it kept the episode's goal).
+fn relabel_blocks(
+    ep: &crate::learn::train::buffer::StoredEpisode,
+    t: usize,
+    kind: GoalKind,
+    layout: GoalLayout,
+    future_p: f64,
+    rng: &mut Rng,
+    goal: &mut [f32],
+) -> Vec<Option<usize>> {
+    let gl = layout.goal_len(kind);
+    (0..layout.n_blocks)
+        .map(|block| {
+            rng.bernoulli(future_p).then(|| {
+                // t' in [t + 1, T]: achieved[t'] is the configuration after step t' - 1.
+                let future = t + 1 + rng.index(ep.steps - t);
+                goals::copy_block_entries(kind, layout, block, ep.achieved_at(future, gl), goal);
+                future
+            })
+        })
+        .collect()
 }
