@@ -88,6 +88,31 @@ pub struct Comparison {
     /// Per agent, every seed's global success at its own last evaluated epoch (runs stopped by
     /// a time budget end at different epochs), with the test against the reference's.
     pub last: Vec<LastRow>,
+    /// How many of each seed's last evaluations [`Comparison::window`] averages.
+    pub window_evals: usize,
+    /// Per agent and class (and "global"): each seed's mean success over its own last
+    /// `window_evals` evaluated epochs, mean +- std over seeds, and the test against the
+    /// reference's seeds on the same class. Steadier than one final evaluation.
+    pub window: Vec<WindowRow>,
+}
+
+/// How many of each seed's last evaluations the window rows average (the paper's figures
+/// smooth over evaluations; ten is the ablation study's choice).
+pub const DEFAULT_WINDOW_EVALS: usize = 10;
+
+/// One agent's success in one class ("global": the mean of the classes) over each seed's last
+/// evaluations.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct WindowRow {
+    pub agent: String,
+    pub class: String,
+    /// (seed, first epoch of the window, last epoch, mean success over the window's
+    /// evaluations of this class).
+    pub per_seed: Vec<(u64, u32, u32, f64)>,
+    pub mean: f64,
+    pub std: f64,
+    pub welch_vs_reference: Option<Welch>,
+    pub star: bool,
 }
 
 /// The final global success of one agent over seeds, each seed at its last evaluated epoch.
@@ -129,8 +154,59 @@ pub fn class_rates(run: &RunOutcomes) -> BTreeMap<(u32, String), f64> {
 }
 
 /// Groups runs by agent and compares them. `reference` names an agent (case-insensitive
-/// match of the part before any '/', e.g. "gn" matches "S-GN").
+/// match of the part before any '/', e.g. "gn" matches "S-GN"); the window rows average each
+/// seed's last [`DEFAULT_WINDOW_EVALS`] evaluations.
 pub fn compare(runs: &[RunOutcomes], reference: &str) -> Comparison {
+    compare_with_window(runs, reference, DEFAULT_WINDOW_EVALS)
+}
+
+/// Per seed and class ("global" too): the mean success over the seed's last `window`
+/// evaluated epochs, with that window's first and last epoch. A class is averaged over the
+/// window's epochs that evaluated it; "global" over the window's per-epoch means of the
+/// classes. Empty for a seed with no evaluation.
+fn window_means(
+    rates: &BTreeMap<(u32, String), f64>,
+    window: usize,
+) -> BTreeMap<String, (u32, u32, f64)> {
+    let epochs: BTreeSet<u32> = rates.keys().map(|(e, _)| *e).collect();
+    let kept: Vec<u32> = epochs
+        .iter()
+        .rev()
+        .take(window.max(1))
+        .rev()
+        .copied()
+        .collect();
+    let (Some(&first), Some(&last)) = (kept.first(), kept.last()) else {
+        return BTreeMap::new();
+    };
+    let mut per_class: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    let mut global = Vec::new();
+    for &epoch in &kept {
+        let at: Vec<(&String, f64)> = rates
+            .iter()
+            .filter(|((e, _), _)| *e == epoch)
+            .map(|((_, c), &r)| (c, r))
+            .collect();
+        for &(c, r) in &at {
+            per_class.entry(c.clone()).or_default().push(r);
+        }
+        global.push(at.iter().map(|x| x.1).sum::<f64>() / at.len() as f64);
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let mut out: BTreeMap<String, (u32, u32, f64)> = per_class
+        .into_iter()
+        .map(|(c, v)| (c, (first, last, mean(&v))))
+        .collect();
+    out.insert("global".to_string(), (first, last, mean(&global)));
+    out
+}
+
+/// [`compare`] with the window rows over each seed's last `window_evals` evaluations.
+pub fn compare_with_window(
+    runs: &[RunOutcomes],
+    reference: &str,
+    window_evals: usize,
+) -> Comparison {
     // agent -> seed -> (epoch, class) -> rate; BTreeMaps keep every output ordered.
     let mut by_agent: BTreeMap<String, BTreeMap<u64, BTreeMap<(u32, String), f64>>> =
         BTreeMap::new();
@@ -252,12 +328,101 @@ pub fn compare(runs: &[RunOutcomes], reference: &str) -> Comparison {
             }
         })
         .collect();
+    // Each seed over its own last evaluations, per class.
+    let windows: BTreeMap<&String, BTreeMap<String, Vec<(u64, u32, u32, f64)>>> = by_agent
+        .iter()
+        .map(|(agent, seeds)| {
+            let mut by_class: BTreeMap<String, Vec<(u64, u32, u32, f64)>> = BTreeMap::new();
+            for (&seed, rates) in seeds {
+                for (class, (first, last, m)) in window_means(rates, window_evals) {
+                    by_class
+                        .entry(class)
+                        .or_default()
+                        .push((seed, first, last, m));
+                }
+            }
+            (agent, by_class)
+        })
+        .collect();
+    let values = |v: &[(u64, u32, u32, f64)]| v.iter().map(|x| x.3).collect::<Vec<f64>>();
+    let mut window = Vec::new();
+    for (agent, by_class) in &windows {
+        let mut classes: Vec<&String> = by_class.keys().collect();
+        // "global" first, then the classes in the paper's order.
+        classes.sort_by_key(|c| {
+            (
+                *c != "global",
+                crate::sim::goals::class_order(c),
+                (*c).clone(),
+            )
+        });
+        for class in classes {
+            let per_seed = &by_class[class];
+            let (mean, std) = mean_std(&values(per_seed));
+            let welch = if **agent == ref_agent {
+                None
+            } else {
+                windows
+                    .get(&ref_agent)
+                    .and_then(|r| r.get(class))
+                    .and_then(|r| welch_t_test(&values(per_seed), &values(r)))
+            };
+            window.push(WindowRow {
+                agent: (*agent).clone(),
+                class: class.clone(),
+                per_seed: per_seed.clone(),
+                mean,
+                std,
+                star: welch.is_some_and(|w| w.significant(ALPHA)),
+                welch_vs_reference: welch,
+            });
+        }
+    }
     Comparison {
         reference: ref_agent,
         classes,
         global,
         last,
+        window_evals,
+        window,
     }
+}
+
+/// The window rows as text: per agent, global then each class, mean +- std over seeds and
+/// Welch's p against the reference.
+pub fn render_window(c: &Comparison) -> String {
+    let mut out = String::new();
+    if c.window.is_empty() {
+        return out;
+    }
+    let _ = writeln!(
+        out,
+        "agents over each seed's last {} evaluations (success, mean +- std over seeds; * p < {ALPHA} against {})",
+        c.window_evals,
+        if c.reference.is_empty() { "no reference" } else { &c.reference }
+    );
+    let mut agent = "";
+    for row in &c.window {
+        if row.agent != agent {
+            agent = &row.agent;
+            let _ = writeln!(out, "  {agent}");
+        }
+        let p = row
+            .welch_vs_reference
+            .map(|w| format!("p = {:.4}", w.p))
+            .unwrap_or_else(|| "-".into());
+        let _ = writeln!(
+            out,
+            "    {:10} {:.3} +- {:.3}  ({} seeds)  {}{}",
+            row.class,
+            row.mean,
+            row.std,
+            row.per_seed.len(),
+            p,
+            if row.star { " *" } else { "" }
+        );
+    }
+    out
 }
 
 /// The comparison at each agent's last epoch, as text.
@@ -307,6 +472,7 @@ pub fn render_comparison(c: &Comparison) -> String {
             if row.star { " *" } else { "" }
         );
     }
+    out.push_str(&render_window(c));
     out
 }
 
@@ -525,6 +691,72 @@ mod tests {
             outcomes,
             complete_epochs: None,
         }
+    }
+
+    /// A run evaluated at `epochs`, C1 succeeding `c1(epoch)` times of 4 and S2 never.
+    fn run_over(agent: &str, seed: u64, epochs: &[u32], c1: impl Fn(u32) -> usize) -> RunOutcomes {
+        let mut outcomes = Vec::new();
+        for &e in epochs {
+            for i in 0..4 {
+                outcomes.push(outcome(e, "C1", i < c1(e)));
+                outcomes.push(outcome(e, "S2", false));
+            }
+        }
+        RunOutcomes {
+            trace: format!("{agent}-{seed}"),
+            agent: agent.into(),
+            seed,
+            outcomes,
+            complete_epochs: None,
+        }
+    }
+
+    #[test]
+    fn the_window_averages_each_seeds_own_last_evaluations() {
+        // Seeds stopped at different epochs: each is averaged over its own last 2.
+        let runs = vec![
+            run_over("S-RN paper", 0, &[0, 1, 2, 3], |e| e as usize), // C1 0, .25, .5, .75
+            run_over("S-RN paper", 1, &[0, 1, 2], |e| e as usize + 1), // .25, .5, .75
+            run_over("S-RN before", 0, &[0, 1, 2, 3, 4, 5], |_| 0),
+            run_over("S-RN before", 1, &[0, 1], |_| 1),
+        ];
+        let c = compare_with_window(&runs, "S-RN paper", 2);
+        assert_eq!(c.window_evals, 2);
+        let row = |agent: &str, class: &str| {
+            c.window
+                .iter()
+                .find(|r| r.agent == agent && r.class == class)
+                .unwrap()
+                .clone()
+        };
+        let paper_c1 = row("S-RN paper", "C1");
+        assert_eq!(paper_c1.per_seed, vec![(0, 2, 3, 0.625), (1, 1, 2, 0.625)]);
+        assert!(paper_c1.welch_vs_reference.is_none());
+        let paper_global = row("S-RN paper", "global");
+        assert_eq!(
+            paper_global.per_seed[0],
+            (0, 2, 3, 0.3125),
+            "C1 and S2 averaged"
+        );
+        let before_c1 = row("S-RN before", "C1");
+        assert_eq!(before_c1.per_seed, vec![(0, 4, 5, 0.0), (1, 0, 1, 0.25)]);
+        assert_eq!(
+            before_c1.welch_vs_reference,
+            crate::analysis::stats::welch_t_test(&[0.0, 0.25], &[0.625, 0.625])
+        );
+        // S2 is zero in every seed of both: no test (no variance), no star.
+        assert!(row("S-RN before", "S2").welch_vs_reference.is_none());
+        assert!(!row("S-RN before", "S2").star);
+        // "global" comes first within an agent.
+        let first = c.window.iter().find(|r| r.agent == "S-RN before").unwrap();
+        assert_eq!(first.class, "global");
+        let text = render_comparison(&c);
+        assert!(text.contains("last 2 evaluations"), "{text}");
+        // The default window is ten evaluations.
+        assert_eq!(
+            compare(&runs, "S-RN paper").window_evals,
+            DEFAULT_WINDOW_EVALS
+        );
     }
 
     #[test]

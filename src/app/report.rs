@@ -6,7 +6,8 @@ use std::path::{Path, PathBuf};
 
 use super::{write_files, Completion, Error, Progress};
 use crate::analysis::compare::{
-    agent_name, compare, render_comparison, render_transfer, transfer_rows, RunOutcomes,
+    agent_name, compare, compare_with_window, render_comparison, render_transfer, transfer_rows,
+    RunOutcomes,
 };
 use crate::analysis::eval::cases::CaseSelection;
 use crate::analysis::replay::{replay_episode_with, world_config};
@@ -26,6 +27,8 @@ pub struct ReportOptions {
     pub out: Option<PathBuf>,
     /// The reference agent of the comparison's t-tests.
     pub reference: String,
+    /// How many of each seed's last evaluations the comparison's window rows average.
+    pub window_evals: usize,
     /// Replay threads (default: all cores). The result does not depend on it.
     pub jobs: Option<usize>,
     /// Where the failure cases go (default `<report>/failures.rrd`).
@@ -39,6 +42,7 @@ impl Default for ReportOptions {
         ReportOptions {
             out: None,
             reference: "gn".into(),
+            window_evals: crate::analysis::compare::DEFAULT_WINDOW_EVALS,
             jobs: None,
             rerun: RerunTarget::default(),
             rerun_cases: 4,
@@ -70,7 +74,7 @@ pub fn report(
             .out
             .clone()
             .unwrap_or_else(|| PathBuf::from("reports").join("comparison"));
-        for e in write_comparison(&runs, &opts.reference, &dir, progress) {
+        for e in write_comparison(&runs, &opts.reference, opts.window_evals, &dir, progress) {
             completion.fail(e, progress);
         }
     }
@@ -106,11 +110,12 @@ pub fn verify_traces(
 pub fn write_comparison(
     runs: &[RunOutcomes],
     reference: &str,
+    window_evals: usize,
     dir: &Path,
     progress: &dyn Progress,
 ) -> Vec<Error> {
     let mut errors = Vec::new();
-    let comparison = compare(runs, reference);
+    let comparison = compare_with_window(runs, reference, window_evals);
     progress.say(render_comparison(&comparison).trim_end());
     let transfer = transfer_rows(runs);
     let mut charts = plots::success_charts(&comparison);
@@ -132,6 +137,7 @@ pub fn write_comparison(
         tables::write_frame(&mut c, dir, "classes")?;
         tables::write_frame(&mut g, dir, "global")?;
         tables::write_frame(&mut tables::final_frame(&comparison)?, dir, "final")?;
+        tables::write_frame(&mut tables::window_frame(&comparison)?, dir, "window")?;
         if !transfer.is_empty() {
             tables::write_frame(&mut tables::transfer_frame(&transfer)?, dir, "transfer")?;
         }

@@ -39,8 +39,8 @@ const DIAGNOSE: &str = "autotelic-report diagnose";
     episodes per kind for the rerun viewer (`rerun OUT/failures.rrd`), one tab each with the 3-D world,\n\
     the goal's target configuration, the goal predicates and reward over the steps and the classification\n\
     in a text log; --rerun connect or --rerun spawn streams them to a live viewer instead. Given several traces, also compares the runs\n\
-    (reports/comparison/ by default): comparison.json, the classes, global and transfer tables (CSV\n\
-    and Parquet) and plots/ with mean +- std bands over seeds and a star where an agent differs from\n\
+    (reports/comparison/ by default): comparison.json, the classes, global, final, window and transfer\n\
+    tables (CSV and Parquet) and plots/ with mean +- std bands over seeds and a star where an agent differs from\n\
     --reference (p < 0.05).\n\n\
     `autotelic-report diagnose TRACE...` finds the seeds that part from the others (see its --help).\n\n\
     Exit codes:\n  0  every episode verified bit-exact, nothing lost\n  1  error: the file is missing, unreadable, not an autotelic trace, or of an unknown format version\n  2  usage error\n  3  divergence or data loss: a replay parted from the recording, the file was cut short\n     (the episodes before the cut are still verified and reported), a CRC failed, or a chunk\n     does not decompress (damaged bytes)"
@@ -61,6 +61,11 @@ struct Cli {
     /// labelled run), or an architecture ("gn": the first agent of it).
     #[arg(long, default_value = "gn")]
     reference: String,
+    /// The comparison's window: each seed's success averaged over its own last N evaluated
+    /// epochs, per class and global, mean +- std over seeds, tested against --reference
+    /// (window.csv; steadier than one final evaluation).
+    #[arg(long, value_name = "N", default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
+    window_evals: u32,
     #[command(flatten)]
     shared: Shared,
     /// Failure cases sent to rerun per failure kind: evaluation episodes first, then the
@@ -134,6 +139,7 @@ fn report(mut cli: Cli) -> Result<Completion, Error> {
     let opts = ReportOptions {
         out: cli.out,
         reference: cli.reference,
+        window_evals: cli.window_evals as usize,
         jobs: cli.shared.jobs,
         rerun,
         rerun_cases: cli.rerun_cases,

@@ -138,6 +138,53 @@ pub fn final_frame(c: &Comparison) -> Result<DataFrame, TableError> {
     )
 }
 
+/// The window rows: one row per (agent, class, seed) with the seed's mean success over its
+/// last evaluations, and the agent's mean, std and test against the reference in that class.
+pub fn window_frame(c: &Comparison) -> Result<DataFrame, TableError> {
+    let mut agent = Vec::new();
+    let mut class = Vec::new();
+    let mut seed = Vec::new();
+    let mut first = Vec::new();
+    let mut last = Vec::new();
+    let mut success = Vec::new();
+    let mut mean = Vec::new();
+    let mut std = Vec::new();
+    let mut welch_p: Vec<Option<f64>> = Vec::new();
+    let mut star = Vec::new();
+    for row in &c.window {
+        for &(s, f, l, m) in &row.per_seed {
+            agent.push(row.agent.clone());
+            class.push(row.class.clone());
+            seed.push(s);
+            first.push(f);
+            last.push(l);
+            success.push(m);
+            mean.push(row.mean);
+            std.push(row.std);
+            welch_p.push(row.welch_vs_reference.map(|w| w.p));
+            star.push(row.star);
+        }
+    }
+    let n = agent.len();
+    frame(
+        "window",
+        vec![
+            col("agent", agent),
+            col("class", class),
+            col("seed", seed),
+            col("first_epoch", first),
+            col("last_epoch", last),
+            col("window_evals", vec![c.window_evals as u64; n]),
+            col("success", success),
+            col("agent_mean", mean),
+            col("agent_std", std),
+            col("reference", vec![c.reference.clone(); n]),
+            col("agent_welch_p", welch_p),
+            col("agent_significant", star),
+        ],
+    )
+}
+
 /// The transfer tables, one row per (agent, scenario, class) plus a "global" class per
 /// (agent, scenario).
 pub fn transfer_frame(rows: &[TransferRow]) -> Result<DataFrame, TableError> {

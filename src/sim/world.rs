@@ -381,6 +381,12 @@ pub enum ResetKind {
     Semantic,
     /// An exact stack of the given height at a random base, the other blocks as above.
     Stacked { height: usize },
+    /// As `Semantic`, and block 0 (placed first) at least 0.09 m (xy) from the gripper start:
+    /// the original's training reset with more than 4 blocks, whose table reset is a no-stack
+    /// goal draw with the base kept clear of the gripper
+    /// (`goals::BASE_CLEAR_OF_START_XY_M`). Appended last: the other variants keep their
+    /// encodings.
+    SemanticClearOfStart,
 }
 
 impl ResetKind {
@@ -388,12 +394,16 @@ impl ResetKind {
         match self {
             ResetKind::Semantic => "semantic".to_string(),
             ResetKind::Stacked { height } => format!("stacked:{height}"),
+            ResetKind::SemanticClearOfStart => "semantic:clear-of-start".to_string(),
         }
     }
 
     pub fn parse(s: &str) -> Option<ResetKind> {
         if s == "semantic" {
             return Some(ResetKind::Semantic);
+        }
+        if s == "semantic:clear-of-start" {
+            return Some(ResetKind::SemanticClearOfStart);
         }
         let h = s.strip_prefix("stacked:")?.parse().ok()?;
         Some(ResetKind::Stacked { height: h })
@@ -442,14 +452,19 @@ pub fn reset_positions(
     for &b in order.iter().skip(stack_height) {
         // Rejection sampling; the square holds far more than 6 blocks at this spacing, but
         // bound the loop and fall back to a deterministic grid point so it can never hang.
+        let clear_of_start = kind == ResetKind::SemanticClearOfStart && b == 0;
         let mut chosen = None;
         for _ in 0..10_000 {
             let x = sx + rng.range_f32(-RESET_SPREAD_M, RESET_SPREAD_M);
             let y = sy + rng.range_f32(-RESET_SPREAD_M, RESET_SPREAD_M);
-            let ok = positions.iter().all(|p| {
+            let spaced = positions.iter().all(|p| {
                 let (dx, dy) = (p[0] - x, p[1] - y);
                 (dx * dx + dy * dy).sqrt() >= RESET_MIN_DIST_M
             });
+            let (dx, dy) = (x - sx, y - sy);
+            let clear = !clear_of_start
+                || (dx * dx + dy * dy).sqrt() >= crate::sim::goals::BASE_CLEAR_OF_START_XY_M;
+            let ok = spaced && clear;
             if ok {
                 chosen = Some([x, y]);
                 break;
@@ -1253,6 +1268,43 @@ mod reset_tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn clear_of_start_reset_keeps_block_0_away_from_the_gripper_and_the_spacing() {
+        let config = WorldConfig::default();
+        let [sx, sy, _] = config.gripper_start_m;
+        let mut near_without = 0;
+        for seed in 0..200 {
+            let p = reset_positions(
+                &config,
+                ResetKind::SemanticClearOfStart,
+                &mut Rng::new(seed),
+            )
+            .unwrap();
+            let d0 = ((p[0][0] - sx).powi(2) + (p[0][1] - sy).powi(2)).sqrt();
+            assert!(d0 >= goals::BASE_CLEAR_OF_START_XY_M, "seed {seed}: {d0}");
+            for (i, a) in p.iter().enumerate() {
+                assert_eq!(a[2], BLOCK_REST_Z_M);
+                for b in &p[i + 1..] {
+                    let d = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+                    assert!(d >= RESET_MIN_DIST_M, "seed {seed}: blocks {d} m apart");
+                }
+            }
+            let q = reset_positions(&config, ResetKind::Semantic, &mut Rng::new(seed)).unwrap();
+            let e0 = ((q[0][0] - sx).powi(2) + (q[0][1] - sy).powi(2)).sqrt();
+            near_without += (e0 < goals::BASE_CLEAR_OF_START_XY_M) as usize;
+            if e0 >= goals::BASE_CLEAR_OF_START_XY_M {
+                assert_eq!(p, q, "seed {seed}: a first draw that is clear is kept");
+            }
+        }
+        assert!(
+            near_without > 20,
+            "the plain reset puts block 0 near the start"
+        );
+        let kind = ResetKind::SemanticClearOfStart;
+        assert_eq!(kind.label(), "semantic:clear-of-start");
+        assert_eq!(ResetKind::parse(&kind.label()), Some(kind));
     }
 
     #[test]

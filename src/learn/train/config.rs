@@ -151,6 +151,11 @@ pub struct TrainConfig {
     /// counts; 0: the paper's 42 scaled with the number of workers, at least 10
     /// (`curriculum::min_outcomes_for_workers`; 10 for one or two workers).
     pub curriculum_min_outcomes: usize,
+    /// Continuous goals with more than 4 blocks: block 0's target is redrawn while within
+    /// 0.09 m (xy) of the gripper start, in every goal of the run, and a training episode's
+    /// table reset keeps block 0 as clear (the original's, whose training reset is a no-stack
+    /// goal draw); false draws the base anywhere. No effect with 4 blocks or fewer.
+    pub base_clear_of_gripper: bool,
     /// A name for this run's condition, shown after the agent's in comparisons ("S-RN
     /// paper"): runs of one architecture that differ in other settings are told apart by it.
     /// Empty: the agent's name alone.
@@ -170,6 +175,7 @@ fn settings_added() -> Vec<(&'static str, toml::Value)> {
         ("lp_per_epoch", Boolean(false)),
         ("replay_absent_class_uniform", Boolean(false)),
         ("curriculum_min_outcomes", Integer(42)),
+        ("base_clear_of_gripper", Boolean(false)),
     ]
 }
 
@@ -220,6 +226,7 @@ impl Default for TrainConfig {
             lp_per_epoch: true,
             replay_absent_class_uniform: true,
             curriculum_min_outcomes: 0,
+            base_clear_of_gripper: true,
             label: String::new(),
         }
     }
@@ -551,6 +558,7 @@ mod tests {
         c.lp_per_epoch = false;
         c.replay_absent_class_uniform = false;
         c.curriculum_min_outcomes = 42;
+        c.base_clear_of_gripper = false;
         assert_eq!(old, c);
         // A config that has them keeps them.
         let now = TrainConfig::default();

@@ -433,7 +433,8 @@ impl Trainer {
                     self.curriculum.sample_class(rng)
                 };
                 let [gx, gy, _] = self.world.gripper_start_m;
-                let goal = goals::sample_continuous_goal(layout, k, [gx, gy], rng);
+                let base_draw = goals::BaseDraw::from_setting(self.config.base_clear_of_gripper);
+                let goal = goals::sample_continuous_goal_with(layout, k, [gx, gy], base_draw, rng);
                 let max_height = layout.n_blocks.min(5);
                 // A stack needs two blocks: one block never draws (the draws of n >= 2 stand).
                 let reset =
@@ -441,6 +442,11 @@ impl Trainer {
                         ResetKind::Stacked {
                             height: 2 + rng.index(max_height - 1),
                         }
+                    } else if !self_eval && base_draw.redraws(layout.n_blocks) {
+                        // The original's table reset is a no-stack goal draw: its base (block
+                        // 0) is kept clear of the gripper as a goal's is. Self-evaluation
+                        // resets stay unbiased.
+                        ResetKind::SemanticClearOfStart
                     } else {
                         ResetKind::Semantic
                     };
@@ -767,13 +773,15 @@ impl Trainer {
             }
             GoalKind::Continuous => {
                 let [gx, gy, _] = self.world.gripper_start_m;
+                let base_draw = goals::BaseDraw::from_setting(self.config.base_clear_of_gripper);
                 for k in goals::continuous_classes_for(self.config.n_blocks) {
                     let mut rng =
                         Rng::derive(self.seed, "eval-goals", u64::from(epoch) * 64 + k as u64);
-                    let g = goals::sample_continuous_class(
+                    let g = goals::sample_continuous_class_with(
                         self.layout,
                         k,
                         [gx, gy],
+                        base_draw,
                         &mut rng,
                         per_class,
                     );
@@ -1348,6 +1356,68 @@ mod tests {
             assert!(v.verified(), "{:?}", v.divergence);
         }
         let _ = stacked;
+    }
+
+    #[test]
+    fn five_block_continuous_runs_keep_the_base_clear_of_the_gripper_and_replay() {
+        // The original's rule with more than 4 blocks: every goal's base and every training
+        // table reset's block 0 at least 0.09 m (xy) from the gripper start.
+        let config = |clear: bool| TrainConfig {
+            goal_kind: GoalKind::Continuous,
+            n_blocks: 5,
+            biased_reset_p: 0.0,
+            self_eval_p: 0.5,
+            cycles_per_epoch: 4,
+            trace_train_every: 1,
+            base_clear_of_gripper: clear,
+            ..tiny("gn")
+        };
+        let traced = |clear: bool| {
+            let mut trainer = Trainer::new(config(clear), 6).unwrap();
+            let mut writer = TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
+            writer.write_header(&trainer.header("test")).unwrap();
+            trainer.epoch(0, &mut writer, |_| {}).unwrap();
+            read_trace(&writer.finish().unwrap().into_inner()).unwrap()
+        };
+        let trace = traced(true);
+        let world = world_config(&trace.header).unwrap();
+        let [sx, sy, _] = world.gripper_start_m;
+        let from_start = |p: &[f32]| ((p[0] - sx).powi(2) + (p[1] - sy).powi(2)).sqrt();
+        let mut kinds = std::collections::BTreeSet::new();
+        for ep in &trace.episodes {
+            let phase = ep.start.phase;
+            kinds.insert((phase, ep.start.reset_kind.clone()));
+            assert!(
+                from_start(&ep.start.desired_goal[..3]) >= goals::BASE_CLEAR_OF_START_XY_M,
+                "the base of every goal is clear: {:?}",
+                &ep.start.desired_goal[..3]
+            );
+            if ep.start.reset_kind == "semantic:clear-of-start" {
+                let snapshot = World::restore(&ep.start.initial_snapshot).unwrap();
+                let block0 = snapshot.block_positions()[0];
+                assert!(from_start(&block0) >= goals::BASE_CLEAR_OF_START_XY_M);
+            }
+            let v = replay_episode(&world, ep);
+            assert!(v.verified(), "{:?}", v.divergence);
+        }
+        let train = pb::Phase::Train as i32;
+        assert!(
+            kinds.contains(&(train, "semantic:clear-of-start".to_string())),
+            "{kinds:?}"
+        );
+        assert!(
+            kinds
+                .iter()
+                .filter(|(phase, _)| *phase != train)
+                .all(|(_, kind)| kind == "semantic"),
+            "evaluation and self-evaluation resets stay unbiased: {kinds:?}"
+        );
+        // Without the setting: the single draw and the plain table reset (runs before it).
+        let before = traced(false);
+        assert!(before
+            .episodes
+            .iter()
+            .all(|ep| ["semantic", CONTINUED].contains(&ep.start.reset_kind.as_str())));
     }
 
     #[test]

@@ -22,6 +22,12 @@ pub const RESET_MIN_XY_M: f32 = std::f32::consts::SQRT_2 * 2.0 * BLOCK_HALF_M;
 /// How many candidate positions [`sample_table_xy`] draws before it gives up and returns the
 /// best one it saw.
 pub const MAX_PLACEMENT_TRIES: usize = 1000;
+/// With more than [`BASE_CLEAR_ABOVE_BLOCKS`] blocks and [`BaseDraw::ClearOfStart`], block
+/// 0's target (the base) is redrawn while it is within this xy distance of the gripper start,
+/// as the original does (metres).
+pub const BASE_CLEAR_OF_START_XY_M: f32 = 0.09;
+/// The rule of [`BASE_CLEAR_OF_START_XY_M`] applies with more than this many blocks.
+pub const BASE_CLEAR_ABOVE_BLOCKS: usize = 4;
 /// The largest continuous goal class (a stack of 5).
 pub const MAX_CONTINUOUS_CLASS: usize = 4;
 /// Names of the continuous classes `k = 0..=4`: no stack, then stacks of `k + 1`.
@@ -64,6 +70,56 @@ fn draw_xy(rng: &mut Rng, base_xy: [f32; 2]) -> [f32; 2] {
     let x = base_xy[0] + rng.range_f32(-PLACEMENT_HALF_RANGE_M, PLACEMENT_HALF_RANGE_M);
     let y = base_xy[1] + rng.range_f32(-PLACEMENT_HALF_RANGE_M, PLACEMENT_HALF_RANGE_M);
     [x, y]
+}
+
+/// Where a continuous goal's base (block 0's target) may fall.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BaseDraw {
+    /// Anywhere in the placement square: one draw.
+    Anywhere,
+    /// As the original: with more than [`BASE_CLEAR_ABOVE_BLOCKS`] blocks the base is redrawn
+    /// while within [`BASE_CLEAR_OF_START_XY_M`] (xy) of the gripper start; with fewer blocks
+    /// it is [`BaseDraw::Anywhere`] (the same single draw).
+    ClearOfStart,
+}
+
+impl BaseDraw {
+    /// The rule a training run uses: [`BaseDraw::ClearOfStart`] when `clear_of_start` (the
+    /// paper's), else [`BaseDraw::Anywhere`].
+    pub fn from_setting(clear_of_start: bool) -> BaseDraw {
+        if clear_of_start {
+            BaseDraw::ClearOfStart
+        } else {
+            BaseDraw::Anywhere
+        }
+    }
+
+    /// Whether the redraw applies with `n_blocks` blocks.
+    pub fn redraws(self, n_blocks: usize) -> bool {
+        self == BaseDraw::ClearOfStart && n_blocks > BASE_CLEAR_ABOVE_BLOCKS
+    }
+}
+
+/// The base of a stack: [`draw_xy`] once, or (when `redraw`) drawn again while within
+/// [`BASE_CLEAR_OF_START_XY_M`] of `base_xy`, at most [`MAX_PLACEMENT_TRIES`] times (then the
+/// farthest candidate seen, the first on ties; the clear area is most of the square, so that
+/// fallback is never needed in practice).
+fn draw_base(rng: &mut Rng, base_xy: [f32; 2], redraw: bool) -> [f32; 2] {
+    if !redraw {
+        return draw_xy(rng, base_xy);
+    }
+    let mut best = None::<([f32; 2], f32)>;
+    for _ in 0..MAX_PLACEMENT_TRIES {
+        let candidate = draw_xy(rng, base_xy);
+        let d = xy_distance(candidate, base_xy);
+        if d >= BASE_CLEAR_OF_START_XY_M {
+            return candidate;
+        }
+        if best.is_none_or(|(_, b)| d > b) {
+            best = Some((candidate, d));
+        }
+    }
+    best.map(|(p, _)| p).unwrap_or(base_xy)
 }
 
 /// A table position `base_xy + U(-0.15, 0.15)^2` at least `min_dist` (xy) from every point of
@@ -115,6 +171,29 @@ pub fn stack_positions(
     min_table_dist: f32,
     rng: &mut Rng,
 ) -> Result<Vec<[f32; 3]>, GoalError> {
+    stack_positions_with(
+        layout,
+        height,
+        slots,
+        base_xy,
+        min_table_dist,
+        BaseDraw::Anywhere,
+        rng,
+    )
+}
+
+/// [`stack_positions`] with the base drawn by `base_draw` (slot 0's xy; with
+/// [`BaseDraw::ClearOfStart`] and more than 4 blocks it is kept at least 0.09 m from
+/// `base_xy`, the gripper start).
+pub fn stack_positions_with(
+    layout: GoalLayout,
+    height: usize,
+    slots: &[usize],
+    base_xy: [f32; 2],
+    min_table_dist: f32,
+    base_draw: BaseDraw,
+    rng: &mut Rng,
+) -> Result<Vec<[f32; 3]>, GoalError> {
     let n = layout.n_blocks;
     if !(1..=n).contains(&height) {
         return Err(GoalError::StackHeight {
@@ -134,7 +213,7 @@ pub fn stack_positions(
         });
     }
     let mut positions = vec![[0.0f32; 3]; n];
-    let base = draw_xy(rng, base_xy);
+    let base = draw_base(rng, base_xy, base_draw.redraws(n));
     for (s, &block) in slots[..height].iter().enumerate() {
         positions[block] = [base[0], base[1], TABLE_BLOCK_Z_M + STACK_STEP_M * s as f32];
     }
@@ -176,6 +255,17 @@ pub fn try_sample_continuous_goal(
     base_xy: [f32; 2],
     rng: &mut Rng,
 ) -> Result<Vec<f32>, GoalError> {
+    try_sample_continuous_goal_with(layout, class_k, base_xy, BaseDraw::Anywhere, rng)
+}
+
+/// [`try_sample_continuous_goal`] with the base drawn by `base_draw`.
+pub fn try_sample_continuous_goal_with(
+    layout: GoalLayout,
+    class_k: usize,
+    base_xy: [f32; 2],
+    base_draw: BaseDraw,
+    rng: &mut Rng,
+) -> Result<Vec<f32>, GoalError> {
     let count = continuous_class_count(layout);
     if class_k >= count {
         return Err(GoalError::ContinuousClass {
@@ -185,7 +275,15 @@ pub fn try_sample_continuous_goal(
         });
     }
     let slots: Vec<usize> = (0..layout.n_blocks).collect();
-    let positions = stack_positions(layout, class_k + 1, &slots, base_xy, TARGET_MIN_XY_M, rng)?;
+    let positions = stack_positions_with(
+        layout,
+        class_k + 1,
+        &slots,
+        base_xy,
+        TARGET_MIN_XY_M,
+        base_draw,
+        rng,
+    )?;
     Ok(super::continuous_achieved(&positions))
 }
 
@@ -198,8 +296,20 @@ pub fn sample_continuous_class(
     rng: &mut Rng,
     count: usize,
 ) -> Vec<Vec<f32>> {
+    sample_continuous_class_with(layout, class_k, base_xy, BaseDraw::Anywhere, rng, count)
+}
+
+/// [`sample_continuous_class`] with the base drawn by `base_draw`.
+pub fn sample_continuous_class_with(
+    layout: GoalLayout,
+    class_k: usize,
+    base_xy: [f32; 2],
+    base_draw: BaseDraw,
+    rng: &mut Rng,
+    count: usize,
+) -> Vec<Vec<f32>> {
     (0..count)
-        .map(|_| sample_continuous_goal(layout, class_k, base_xy, rng))
+        .map(|_| sample_continuous_goal_with(layout, class_k, base_xy, base_draw, rng))
         .collect()
 }
 
@@ -219,7 +329,19 @@ pub fn sample_continuous_goal(
     base_xy: [f32; 2],
     rng: &mut Rng,
 ) -> Vec<f32> {
-    match try_sample_continuous_goal(layout, class_k, base_xy, rng) {
+    sample_continuous_goal_with(layout, class_k, base_xy, BaseDraw::Anywhere, rng)
+}
+
+/// [`sample_continuous_goal`] with the base drawn by `base_draw` (the training run's rule:
+/// [`BaseDraw::from_setting`]). Panics as [`sample_continuous_goal`] does.
+pub fn sample_continuous_goal_with(
+    layout: GoalLayout,
+    class_k: usize,
+    base_xy: [f32; 2],
+    base_draw: BaseDraw,
+    rng: &mut Rng,
+) -> Vec<f32> {
+    match try_sample_continuous_goal_with(layout, class_k, base_xy, base_draw, rng) {
         Ok(goal) => goal,
         Err(e) => panic!("{e}"),
     }

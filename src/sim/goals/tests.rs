@@ -862,6 +862,54 @@ fn continuous_goals_follow_the_stack_recipe() {
 }
 
 #[test]
+fn with_more_than_four_blocks_the_base_is_drawn_clear_of_the_gripper_start() {
+    let start = [1.34, 0.75];
+    let from_start = |g: &[f32]| ((g[0] - start[0]).powi(2) + (g[1] - start[1]).powi(2)).sqrt();
+    let draw = |l, base_draw, seed| {
+        let mut rng = Rng::new(seed);
+        (0..500)
+            .map(|i| sample_continuous_goal_with(l, i % 5, start, base_draw, &mut rng))
+            .collect::<Vec<_>>()
+    };
+    let clear = draw(five(), BaseDraw::ClearOfStart, 3);
+    assert!(clear
+        .iter()
+        .all(|g| from_start(g) >= BASE_CLEAR_OF_START_XY_M));
+    // The rest of the recipe holds: the base stays in the square.
+    assert!(clear
+        .iter()
+        .all(|g| (g[0] - start[0]).abs() <= R && (g[1] - start[1]).abs() <= R));
+    // Drawn anywhere, about 28% of bases (pi 0.09^2 / 0.3^2) fall within 0.09 m.
+    let anywhere = draw(five(), BaseDraw::Anywhere, 3);
+    let near = anywhere
+        .iter()
+        .filter(|g| from_start(g) < BASE_CLEAR_OF_START_XY_M)
+        .count();
+    assert!((90..200).contains(&near), "{near} of 500 near the start");
+    // The single draw is the draw of the plain sampler, byte for byte.
+    let mut rng = Rng::new(3);
+    let plain: Vec<Vec<f32>> = (0..500)
+        .map(|i| sample_continuous_goal(five(), i % 5, start, &mut rng))
+        .collect();
+    assert_eq!(plain, anywhere);
+    // With 4 blocks or fewer the rule does not apply: the same draws.
+    for n in [2, 3, 4] {
+        let l = layout(n);
+        let k = |i: usize| i % n;
+        let mut a = Rng::new(9);
+        let mut b = Rng::new(9);
+        for i in 0..100 {
+            assert_eq!(
+                sample_continuous_goal_with(l, k(i), start, BaseDraw::ClearOfStart, &mut a),
+                sample_continuous_goal_with(l, k(i), start, BaseDraw::Anywhere, &mut b)
+            );
+        }
+    }
+    assert!(BaseDraw::ClearOfStart.redraws(5) && !BaseDraw::ClearOfStart.redraws(4));
+    assert!(!BaseDraw::Anywhere.redraws(6));
+}
+
+#[test]
 fn continuous_class_ranges() {
     assert_eq!(continuous_classes_for(5), vec![0, 1, 2, 3, 4]);
     assert_eq!(continuous_classes_for(6), vec![0, 1, 2, 3, 4]);
