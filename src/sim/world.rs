@@ -775,10 +775,22 @@ impl World {
     }
 
     /// A 32-byte blake3 hash of [`World::snapshot`].
+    ///
+    /// The snapshot is encoded into a buffer kept per thread and hashed in one call: blake3
+    /// then hashes its 1 KiB chunks in parallel lanes (SIMD), where feeding it the encoder's
+    /// many small writes one at a time cost more than the step itself. Same bytes, same hash.
     pub fn state_hash(&self) -> [u8; 32] {
-        let mut hasher = HashWriter(blake3::Hasher::new());
-        self.encode_snapshot(&mut hasher);
-        *hasher.0.finalize().as_bytes()
+        thread_local! {
+            static SNAPSHOT_SCRATCH: std::cell::RefCell<Vec<u8>> = const {
+                std::cell::RefCell::new(Vec::new())
+            };
+        }
+        SNAPSHOT_SCRATCH.with(|scratch| {
+            let mut bytes = scratch.borrow_mut();
+            bytes.clear();
+            self.encode_snapshot(&mut *bytes);
+            *blake3::hash(&bytes).as_bytes()
+        })
     }
 
     /// The snapshot layout this world is written in: 1 for the accumulated hand command (its
@@ -868,18 +880,6 @@ impl World {
             });
         }
         Ok(World { config, state })
-    }
-}
-
-struct HashWriter(blake3::Hasher);
-
-impl std::io::Write for HashWriter {
-    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        self.0.update(buf);
-        Ok(buf.len())
-    }
-    fn flush(&mut self) -> std::io::Result<()> {
-        Ok(())
     }
 }
 
