@@ -90,6 +90,10 @@ pub struct Comparison {
     pub last: Vec<LastRow>,
     /// How many of each seed's last evaluations [`Comparison::window`] averages.
     pub window_evals: usize,
+    /// The window's last epoch: each seed's last evaluations at or before it (equal epochs
+    /// for every run that reached it); `None`: each seed's own last evaluations (equal time,
+    /// for runs stopped by a time budget).
+    pub window_end_epoch: Option<u32>,
     /// Per agent and class (and "global"): each seed's mean success over its own last
     /// `window_evals` evaluated epochs, mean +- std over seeds, and the test against the
     /// reference's seeds on the same class. Steadier than one final evaluation.
@@ -157,18 +161,24 @@ pub fn class_rates(run: &RunOutcomes) -> BTreeMap<(u32, String), f64> {
 /// match of the part before any '/', e.g. "gn" matches "S-GN"); the window rows average each
 /// seed's last [`DEFAULT_WINDOW_EVALS`] evaluations.
 pub fn compare(runs: &[RunOutcomes], reference: &str) -> Comparison {
-    compare_with_window(runs, reference, DEFAULT_WINDOW_EVALS)
+    compare_with_window(runs, reference, DEFAULT_WINDOW_EVALS, None)
 }
 
 /// Per seed and class ("global" too): the mean success over the seed's last `window`
-/// evaluated epochs, with that window's first and last epoch. A class is averaged over the
-/// window's epochs that evaluated it; "global" over the window's per-epoch means of the
-/// classes. Empty for a seed with no evaluation.
+/// evaluated epochs (at least 1; all of them when the seed has fewer), with that window's
+/// first and last epoch. A class is averaged over the window's epochs that evaluated it;
+/// "global" over the window's per-epoch means of the classes. Empty for a seed with no
+/// evaluation.
 fn window_means(
     rates: &BTreeMap<(u32, String), f64>,
     window: usize,
+    end_epoch: Option<u32>,
 ) -> BTreeMap<String, (u32, u32, f64)> {
-    let epochs: BTreeSet<u32> = rates.keys().map(|(e, _)| *e).collect();
+    let epochs: BTreeSet<u32> = rates
+        .keys()
+        .map(|(e, _)| *e)
+        .filter(|&e| end_epoch.is_none_or(|end| e <= end))
+        .collect();
     let kept: Vec<u32> = epochs
         .iter()
         .rev()
@@ -201,11 +211,13 @@ fn window_means(
     out
 }
 
-/// [`compare`] with the window rows over each seed's last `window_evals` evaluations.
+/// [`compare`] with the window rows over each seed's last `window_evals` evaluations, at or
+/// before `window_end_epoch` when given.
 pub fn compare_with_window(
     runs: &[RunOutcomes],
     reference: &str,
     window_evals: usize,
+    window_end_epoch: Option<u32>,
 ) -> Comparison {
     // agent -> seed -> (epoch, class) -> rate; BTreeMaps keep every output ordered.
     let mut by_agent: BTreeMap<String, BTreeMap<u64, BTreeMap<(u32, String), f64>>> =
@@ -334,7 +346,8 @@ pub fn compare_with_window(
         .map(|(agent, seeds)| {
             let mut by_class: BTreeMap<String, Vec<(u64, u32, u32, f64)>> = BTreeMap::new();
             for (&seed, rates) in seeds {
-                for (class, (first, last, m)) in window_means(rates, window_evals) {
+                for (class, (first, last, m)) in window_means(rates, window_evals, window_end_epoch)
+                {
                     by_class
                         .entry(class)
                         .or_default()
@@ -383,7 +396,8 @@ pub fn compare_with_window(
         classes,
         global,
         last,
-        window_evals,
+        window_evals: window_evals.max(1),
+        window_end_epoch,
         window,
     }
 }
@@ -395,9 +409,13 @@ pub fn render_window(c: &Comparison) -> String {
     if c.window.is_empty() {
         return out;
     }
+    let until = c
+        .window_end_epoch
+        .map(|e| format!(" up to epoch {e}"))
+        .unwrap_or_default();
     let _ = writeln!(
         out,
-        "agents over each seed's last {} evaluations (success, mean +- std over seeds; * p < {ALPHA} against {})",
+        "agents over each seed's last {} evaluations{until} (success, mean +- std over seeds; * p < {ALPHA} against {})",
         c.window_evals,
         if c.reference.is_empty() { "no reference" } else { &c.reference }
     );
@@ -720,7 +738,7 @@ mod tests {
             run_over("S-RN before", 0, &[0, 1, 2, 3, 4, 5], |_| 0),
             run_over("S-RN before", 1, &[0, 1], |_| 1),
         ];
-        let c = compare_with_window(&runs, "S-RN paper", 2);
+        let c = compare_with_window(&runs, "S-RN paper", 2, None);
         assert_eq!(c.window_evals, 2);
         let row = |agent: &str, class: &str| {
             c.window
@@ -752,6 +770,22 @@ mod tests {
         assert_eq!(first.class, "global");
         let text = render_comparison(&c);
         assert!(text.contains("last 2 evaluations"), "{text}");
+        // At equal epochs: the last 2 evaluations up to epoch 2 (seed 1 of "before" stopped
+        // at epoch 1 and averages what it has).
+        let c = compare_with_window(&runs, "S-RN paper", 2, Some(2));
+        let paper_c1 = c
+            .window
+            .iter()
+            .find(|r| r.agent == "S-RN paper" && r.class == "C1")
+            .unwrap();
+        assert_eq!(paper_c1.per_seed, vec![(0, 1, 2, 0.375), (1, 1, 2, 0.625)]);
+        let before_c1 = c
+            .window
+            .iter()
+            .find(|r| r.agent == "S-RN before" && r.class == "C1")
+            .unwrap();
+        assert_eq!(before_c1.per_seed, vec![(0, 1, 2, 0.0), (1, 0, 1, 0.25)]);
+        assert!(render_comparison(&c).contains("up to epoch 2"));
         // The default window is ten evaluations.
         assert_eq!(
             compare(&runs, "S-RN paper").window_evals,

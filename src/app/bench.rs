@@ -219,7 +219,9 @@ pub fn replay_steps_per_sec(path: &Path) -> Result<(f64, u64), Error> {
 ///
 /// `kind` picks the classes: the semantic evaluation classes (C1 ... S5), or the continuous
 /// classes 0..=min(n - 1, 4) (no stack, S~2 ...) with their targets drawn around the gripper
-/// start as in training's evaluation. Goals, resets and actions come from streams of `seed`.
+/// start as in training's evaluation (the base kept 0.09 m clear of the gripper start with
+/// more than 4 blocks, the default of `base_clear_of_gripper`). Goals, resets and actions come
+/// from streams of `seed`.
 pub fn random_policy_success(
     config: &WorldConfig,
     kind: GoalKind,
@@ -242,10 +244,11 @@ pub fn random_policy_success(
                 .into_iter()
                 .map(|k| {
                     let mut rng = Rng::derive(seed, "goals", k as u64);
-                    let g = goals::sample_continuous_class(
+                    let g = goals::sample_continuous_class_with(
                         layout,
                         k,
                         [gx, gy],
+                        goals::BaseDraw::ClearOfStart,
                         &mut rng,
                         goals_per_class,
                     );

@@ -29,6 +29,8 @@ pub struct ReportOptions {
     pub reference: String,
     /// How many of each seed's last evaluations the comparison's window rows average.
     pub window_evals: usize,
+    /// The window's last epoch (equal epochs); `None`: each seed's own last evaluations.
+    pub window_end_epoch: Option<u32>,
     /// Replay threads (default: all cores). The result does not depend on it.
     pub jobs: Option<usize>,
     /// Where the failure cases go (default `<report>/failures.rrd`).
@@ -43,6 +45,7 @@ impl Default for ReportOptions {
             out: None,
             reference: "gn".into(),
             window_evals: crate::analysis::compare::DEFAULT_WINDOW_EVALS,
+            window_end_epoch: None,
             jobs: None,
             rerun: RerunTarget::default(),
             rerun_cases: 4,
@@ -74,7 +77,13 @@ pub fn report(
             .out
             .clone()
             .unwrap_or_else(|| PathBuf::from("reports").join("comparison"));
-        for e in write_comparison(&runs, &opts.reference, opts.window_evals, &dir, progress) {
+        for e in write_comparison(
+            &runs,
+            &opts.reference,
+            (opts.window_evals, opts.window_end_epoch),
+            &dir,
+            progress,
+        ) {
             completion.fail(e, progress);
         }
     }
@@ -110,12 +119,12 @@ pub fn verify_traces(
 pub fn write_comparison(
     runs: &[RunOutcomes],
     reference: &str,
-    window_evals: usize,
+    (window_evals, window_end_epoch): (usize, Option<u32>),
     dir: &Path,
     progress: &dyn Progress,
 ) -> Vec<Error> {
     let mut errors = Vec::new();
-    let comparison = compare_with_window(runs, reference, window_evals);
+    let comparison = compare_with_window(runs, reference, window_evals, window_end_epoch);
     progress.say(render_comparison(&comparison).trim_end());
     let transfer = transfer_rows(runs);
     let mut charts = plots::success_charts(&comparison);

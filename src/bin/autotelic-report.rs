@@ -66,6 +66,11 @@ struct Cli {
     /// (window.csv; steadier than one final evaluation).
     #[arg(long, value_name = "N", default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
     window_evals: u32,
+    /// End the window at this epoch: each seed's last --window-evals evaluations at or before
+    /// it, so runs that reached different epochs in their time budget compare at equal
+    /// epochs (default: each seed's own last evaluations, equal time).
+    #[arg(long, value_name = "EPOCH")]
+    window_end_epoch: Option<u32>,
     #[command(flatten)]
     shared: Shared,
     /// Failure cases sent to rerun per failure kind: evaluation episodes first, then the
@@ -140,6 +145,7 @@ fn report(mut cli: Cli) -> Result<Completion, Error> {
         out: cli.out,
         reference: cli.reference,
         window_evals: cli.window_evals as usize,
+        window_end_epoch: cli.window_end_epoch,
         jobs: cli.shared.jobs,
         rerun,
         rerun_cases: cli.rerun_cases,

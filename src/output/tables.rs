@@ -175,6 +175,7 @@ pub fn window_frame(c: &Comparison) -> Result<DataFrame, TableError> {
             col("first_epoch", first),
             col("last_epoch", last),
             col("window_evals", vec![c.window_evals as u64; n]),
+            col("window_end_epoch", vec![c.window_end_epoch; n]),
             col("success", success),
             col("agent_mean", mean),
             col("agent_std", std),

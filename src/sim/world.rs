@@ -1122,10 +1122,16 @@ mod determinism_tests {
 
     #[test]
     fn state_hash_is_blake3_of_snapshot() {
-        let mut w = world(5, 8);
+        // Worlds of different sizes in turn on one thread: the reused encoding buffer must
+        // hold exactly the current snapshot (a longer one before must not leave bytes behind).
+        let mut big = world(5, 8);
+        let mut small = world(2, 9);
         for a in actions(8, 20) {
-            w.step(a);
-            assert_eq!(w.state_hash(), *blake3::hash(&w.snapshot()).as_bytes());
+            big.step(a);
+            small.step(a);
+            for w in [&big, &small, &big] {
+                assert_eq!(w.state_hash(), *blake3::hash(&w.snapshot()).as_bytes());
+            }
         }
     }
 

@@ -1405,6 +1405,12 @@ mod tests {
             kinds.contains(&(train, "semantic:clear-of-start".to_string())),
             "{kinds:?}"
         );
+        for phase in [pb::Phase::SelfEval, pb::Phase::Eval] {
+            assert!(
+                kinds.iter().any(|(p, _)| *p == phase as i32),
+                "a {phase:?} episode is traced: {kinds:?}"
+            );
+        }
         assert!(
             kinds
                 .iter()
