@@ -402,6 +402,13 @@ pub fn compare_with_window(
     }
 }
 
+/// Welch's p as a table cell: "p = 0.0123", or "-" without a test.
+fn p_text(welch: Option<Welch>) -> String {
+    welch
+        .map(|w| format!("p = {:.4}", w.p))
+        .unwrap_or_else(|| "-".into())
+}
+
 /// The window rows as text: per agent, global then each class, mean +- std over seeds and
 /// Welch's p against the reference.
 pub fn render_window(c: &Comparison) -> String {
@@ -425,10 +432,7 @@ pub fn render_window(c: &Comparison) -> String {
             agent = &row.agent;
             let _ = writeln!(out, "  {agent}");
         }
-        let p = row
-            .welch_vs_reference
-            .map(|w| format!("p = {:.4}", w.p))
-            .unwrap_or_else(|| "-".into());
+        let p = p_text(row.welch_vs_reference);
         let _ = writeln!(
             out,
             "    {:10} {:.3} +- {:.3}  ({} seeds)  {}{}",
@@ -474,10 +478,7 @@ pub fn render_comparison(c: &Comparison) -> String {
         last.insert(&row.agent, row);
     }
     for row in last.values() {
-        let p = row
-            .welch_vs_reference
-            .map(|w| format!("p = {:.4}", w.p))
-            .unwrap_or_else(|| "-".into());
+        let p = p_text(row.welch_vs_reference);
         let _ = writeln!(
             out,
             "  {:24} epoch {:>4}  {:.3} +- {:.3}  ({} seeds)  {}{}",
