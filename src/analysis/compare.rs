@@ -5,7 +5,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::analysis::eval::EpisodeOutcome;
 use crate::analysis::stats::{mean_std, welch_t_test, Welch};
@@ -131,36 +131,92 @@ pub struct LastRow {
     pub star: bool,
 }
 
+/// One run reduced to what a comparison reads: per evaluated epoch and class, how many
+/// verified evaluation (or demo) episodes there were and how many succeeded at their last step,
+/// from the replayed states. Each trace's report writes it (`run.json`), so runs verified apart
+/// (in other sessions, by other cluster jobs) are compared later without re-simulating them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunRates {
+    /// The trace as it was given to the report.
+    pub trace: String,
+    pub agent: String,
+    pub seed: u64,
+    /// Ordered by epoch, then class.
+    pub evaluations: Vec<EvalTally>,
+}
+
+/// The evaluation episodes of one class at one epoch.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalTally {
+    pub epoch: u32,
+    pub goal_class: String,
+    pub episodes: u32,
+    pub successes: u32,
+}
+
+impl RunRates {
+    /// Tallies the verified evaluation (or demo) episodes of `run`, counting only its complete
+    /// epochs when it has epochs.
+    pub fn of(run: &RunOutcomes) -> RunRates {
+        let mut tally: BTreeMap<(u32, String), (u32, u32)> = BTreeMap::new();
+        for o in &run.outcomes {
+            let v = &o.verdict;
+            if !v.counts_as_evaluation() {
+                continue;
+            }
+            if run
+                .complete_epochs
+                .as_ref()
+                .is_some_and(|done| !done.contains(&v.epoch))
+            {
+                continue;
+            }
+            let e = tally.entry((v.epoch, v.goal_class.clone())).or_default();
+            e.0 += 1;
+            e.1 += v.success_last_step as u32;
+        }
+        RunRates {
+            trace: run.trace.clone(),
+            agent: run.agent.clone(),
+            seed: run.seed,
+            evaluations: tally
+                .into_iter()
+                .map(|((epoch, goal_class), (episodes, successes))| EvalTally {
+                    epoch,
+                    goal_class,
+                    episodes,
+                    successes,
+                })
+                .collect(),
+        }
+    }
+
+    /// (epoch, class) -> last-step success rate. A tally without episodes (possible only in
+    /// a hand-edited file) is left out rather than read as 0/0.
+    pub fn rates(&self) -> BTreeMap<(u32, String), f64> {
+        self.evaluations
+            .iter()
+            .filter(|t| t.episodes > 0)
+            .map(|t| {
+                (
+                    (t.epoch, t.goal_class.clone()),
+                    t.successes as f64 / t.episodes as f64,
+                )
+            })
+            .collect()
+    }
+}
+
 /// Per seed: (epoch, class) -> last-step success rate of the run's verified evaluation (or
 /// demo) episodes, from the replayed states.
 pub fn class_rates(run: &RunOutcomes) -> BTreeMap<(u32, String), f64> {
-    let mut tally: BTreeMap<(u32, String), (usize, usize)> = BTreeMap::new();
-    for o in &run.outcomes {
-        let v = &o.verdict;
-        if !v.counts_as_evaluation() {
-            continue;
-        }
-        if run
-            .complete_epochs
-            .as_ref()
-            .is_some_and(|done| !done.contains(&v.epoch))
-        {
-            continue;
-        }
-        let e = tally.entry((v.epoch, v.goal_class.clone())).or_default();
-        e.0 += v.success_last_step as usize;
-        e.1 += 1;
-    }
-    tally
-        .into_iter()
-        .map(|(k, (s, n))| (k, s as f64 / n as f64))
-        .collect()
+    RunRates::of(run).rates()
 }
 
 /// Groups runs by agent and compares them. `reference` names an agent (case-insensitive
 /// match of the part before any '/', e.g. "gn" matches "S-GN"); the window rows average each
 /// seed's last [`DEFAULT_WINDOW_EVALS`] evaluations.
-pub fn compare(runs: &[RunOutcomes], reference: &str) -> Comparison {
+pub fn compare(runs: &[RunRates], reference: &str) -> Comparison {
     compare_with_window(runs, reference, DEFAULT_WINDOW_EVALS, None)
 }
 
@@ -214,7 +270,7 @@ fn window_means(
 /// [`compare`] with the window rows over each seed's last `window_evals` evaluations, at or
 /// before `window_end_epoch` when given.
 pub fn compare_with_window(
-    runs: &[RunOutcomes],
+    runs: &[RunRates],
     reference: &str,
     window_evals: usize,
     window_end_epoch: Option<u32>,
@@ -226,7 +282,7 @@ pub fn compare_with_window(
         by_agent
             .entry(run.agent.clone())
             .or_default()
-            .insert(run.seed, class_rates(run));
+            .insert(run.seed, run.rates());
     }
     let mut classes = Vec::new();
     // agent -> epoch -> per-seed global rates
@@ -515,11 +571,11 @@ pub struct TransferRow {
 /// The transfer tables (the paper's Tables 2 and 3) of every transfer agent in `runs`: agents
 /// named "<agent>/combinations" give scenario 1, "<agent>/pyramids-and-stacks" scenarios 2
 /// and 3 (the same runs).
-pub fn transfer_rows(runs: &[RunOutcomes]) -> Vec<TransferRow> {
+pub fn transfer_rows(runs: &[RunRates]) -> Vec<TransferRow> {
     use crate::sim::goals::paper_test_classes;
     use crate::sim::goals::TransferScenario;
     let mut out = Vec::new();
-    let mut by_agent: BTreeMap<&str, Vec<&RunOutcomes>> = BTreeMap::new();
+    let mut by_agent: BTreeMap<&str, Vec<&RunRates>> = BTreeMap::new();
     for r in runs {
         by_agent.entry(&r.agent).or_default().push(r);
     }
@@ -541,7 +597,7 @@ pub fn transfer_rows(runs: &[RunOutcomes]) -> Vec<TransferRow> {
             _ => continue,
         };
         let rates: Vec<BTreeMap<(u32, String), f64>> =
-            group.iter().map(|r| class_rates(r)).collect();
+            group.iter().map(|r| r.rates()).collect();
         let Some(epoch) = rates
             .iter()
             .filter_map(|r| r.keys().map(|(e, _)| *e).max())
@@ -671,6 +727,10 @@ mod tests {
     use super::*;
     use crate::analysis::replay::EpisodeVerdict;
 
+    fn tallied(runs: &[RunOutcomes]) -> Vec<RunRates> {
+        runs.iter().map(RunRates::of).collect()
+    }
+
     fn outcome(epoch: u32, class: &str, success: bool) -> EpisodeOutcome {
         EpisodeOutcome {
             verdict: EpisodeVerdict {
@@ -739,7 +799,7 @@ mod tests {
             run_over("S-RN before", 0, &[0, 1, 2, 3, 4, 5], |_| 0),
             run_over("S-RN before", 1, &[0, 1], |_| 1),
         ];
-        let c = compare_with_window(&runs, "S-RN paper", 2, None);
+        let c = compare_with_window(&tallied(&runs), "S-RN paper", 2, None);
         assert_eq!(c.window_evals, 2);
         let row = |agent: &str, class: &str| {
             c.window
@@ -773,7 +833,7 @@ mod tests {
         assert!(text.contains("last 2 evaluations"), "{text}");
         // At equal epochs: the last 2 evaluations up to epoch 2 (seed 1 of "before" stopped
         // at epoch 1 and averages what it has).
-        let c = compare_with_window(&runs, "S-RN paper", 2, Some(2));
+        let c = compare_with_window(&tallied(&runs), "S-RN paper", 2, Some(2));
         let paper_c1 = c
             .window
             .iter()
@@ -789,7 +849,7 @@ mod tests {
         assert!(render_comparison(&c).contains("up to epoch 2"));
         // The default window is ten evaluations.
         assert_eq!(
-            compare(&runs, "S-RN paper").window_evals,
+            compare(&tallied(&runs), "S-RN paper").window_evals,
             DEFAULT_WINDOW_EVALS
         );
     }
@@ -804,7 +864,7 @@ mod tests {
             run("S-DS", 1, 2, 0),
             run("S-DS", 2, 1, 1),
         ];
-        let c = compare(&runs, "gn");
+        let c = compare(&tallied(&runs), "gn");
         assert_eq!(c.reference, "S-GN");
         let gn_c1 = c
             .classes
@@ -845,12 +905,12 @@ mod tests {
             run("S-RN fresh", 0, 1, 0),
             run("S-RN fresh", 1, 2, 0),
         ];
-        let c = compare(&runs, "s-rn paper");
+        let c = compare(&tallied(&runs), "s-rn paper");
         assert_eq!(c.reference, "S-RN paper");
         let fresh = c.global.iter().find(|g| g.agent == "S-RN fresh").unwrap();
         assert!(fresh.welch_vs_reference.is_some());
         // The architecture alone still finds an agent of it.
-        assert!(compare(&runs, "rn").reference.starts_with("S-RN"));
+        assert!(compare(&tallied(&runs), "rn").reference.starts_with("S-RN"));
     }
 
     #[test]
@@ -891,7 +951,7 @@ mod tests {
             at("S-FLAT", 1, 110, 1),
             at("S-FLAT", 2, 99, 0),
         ];
-        let c = compare(&runs, "rn");
+        let c = compare(&tallied(&runs), "rn");
         let flat = c.last.iter().find(|r| r.agent == "S-FLAT").unwrap();
         assert_eq!(
             flat.per_seed,
@@ -924,7 +984,7 @@ mod tests {
             held("S-GN/pyramids-and-stacks", 1, [2, 2, 3]),
             held("S-GN", 0, [4, 4, 4]),
         ];
-        let rows = transfer_rows(&runs);
+        let rows = transfer_rows(&tallied(&runs));
         assert_eq!(rows.len(), 2, "scenarios 2 and 3 from one run: {rows:?}");
         let s2 = &rows[0];
         assert_eq!(

@@ -41,6 +41,12 @@ pub enum Error {
     /// Reading or decoding a trace; damaged bytes ([`Error::is_damage`]) are data loss.
     #[error("{}: {source}", path.display())]
     Trace { path: PathBuf, source: TraceError },
+    /// A run file (`run.json`) that cannot be compared.
+    #[error("{}: {source}", path.display())]
+    RunFile {
+        path: PathBuf,
+        source: crate::output::run_file::RunFileError,
+    },
     /// A trace whose run header does not describe a world this build can rebuild.
     #[error("{}: {source}", path.display())]
     Header { path: PathBuf, source: ReplayError },

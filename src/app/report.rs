@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use super::{write_files, Completion, Error, Progress};
 use crate::analysis::compare::{
     agent_name, compare, compare_with_window, render_comparison, render_transfer, transfer_rows,
-    RunOutcomes,
+    RunOutcomes, RunRates,
 };
 use crate::analysis::eval::cases::CaseSelection;
 use crate::analysis::replay::{replay_episode_with, world_config};
@@ -15,6 +15,7 @@ use crate::analysis::stream::{batch_len, replay_in_batches};
 use crate::output::report::{epoch_table, render_text, summarise, write_report, RerunCases};
 use crate::output::viz::rrd::{self, RerunSink, RerunTarget};
 use crate::output::viz::scene;
+use crate::output::run_file::{self, RunFile};
 use crate::output::{document, plots, tables};
 use crate::sim::world::WorldConfig;
 use crate::trace::TraceReader;
@@ -77,6 +78,7 @@ pub fn report(
             .out
             .clone()
             .unwrap_or_else(|| PathBuf::from("reports").join("comparison"));
+        let runs: Vec<RunRates> = runs.iter().map(RunRates::of).collect();
         for e in write_comparison(
             &runs,
             &opts.reference,
@@ -117,7 +119,7 @@ pub fn verify_traces(
 /// classes, global, final and transfer tables, and plots. Returns the errors (each part is
 /// written even when another failed).
 pub fn write_comparison(
-    runs: &[RunOutcomes],
+    runs: &[RunRates],
     reference: &str,
     (window_evals, window_end_epoch): (usize, Option<u32>),
     dir: &Path,
@@ -156,6 +158,115 @@ pub fn write_comparison(
         errors.push(e.into());
     }
     errors
+}
+
+/// How `autotelic-report compare` compares runs already verified.
+#[derive(Clone, Debug)]
+pub struct CompareOptions {
+    /// The comparison's directory.
+    pub out: PathBuf,
+    /// The reference agent of the t-tests.
+    pub reference: String,
+    /// How many of each seed's last evaluations the window rows average.
+    pub window_evals: usize,
+    /// The window's last epoch (equal epochs); `None`: each seed's own last evaluations.
+    pub window_end_epoch: Option<u32>,
+}
+
+/// Compares runs that earlier reports verified, from their run files (`run.json`, or a report
+/// directory holding one), without re-simulating them. A run file that says not every
+/// episode verified is compared on its verified episodes and counts as loss (exit 3), as its
+/// trace would; two files of one agent and seed are refused (a seed would silently replace
+/// the other).
+pub fn compare_reports(
+    inputs: &[PathBuf],
+    opts: &CompareOptions,
+    progress: &dyn Progress,
+) -> Result<Completion, Error> {
+    let mut completion = Completion::clean();
+    let mut files: Vec<(PathBuf, RunFile)> = Vec::new();
+    for input in inputs {
+        let path = if input.is_dir() {
+            input.join("run.json")
+        } else {
+            input.clone()
+        };
+        if let Err(e) = check_input(&path) {
+            completion.fail(e, progress);
+            continue;
+        }
+        match run_file::read(&path) {
+            Ok(file) => files.push((path, file)),
+            Err(source) => completion.fail(Error::RunFile { path, source }, progress),
+        }
+    }
+    for (k, (path, file)) in files.iter().enumerate() {
+        if let Some((earlier, _)) = files[..k]
+            .iter()
+            .find(|(_, f)| f.run.agent == file.run.agent && f.run.seed == file.run.seed)
+        {
+            return Err(Error::Usage(format!(
+                "{} and {} are both {} seed {}: give each seed of an agent once",
+                earlier.display(),
+                path.display(),
+                file.run.agent,
+                file.run.seed
+            )));
+        }
+    }
+    if files.is_empty() {
+        if completion.errors.is_empty() {
+            return Err(Error::Usage("no run files to compare".into()));
+        }
+        return Ok(completion);
+    }
+    for (path, file) in &files {
+        progress.say(&format!(
+            "{}: {} seed {}, {} ({} bytes, blake3 {}), {} of {} episodes verified by {}",
+            path.display(),
+            file.run.agent,
+            file.run.seed,
+            file.trace_name,
+            file.trace_bytes,
+            file.trace_blake3.chars().take(16).collect::<String>(),
+            file.verified_episodes,
+            file.episodes,
+            file.written_by
+        ));
+        if !file.all_verified {
+            let mut what = Vec::new();
+            if file.divergences > 0 {
+                what.push(format!("{} episodes diverged", file.divergences));
+            }
+            if let Some(loss) = &file.data_loss {
+                what.push(loss.clone());
+            }
+            if file.verified_episodes < file.episodes {
+                what.push(format!(
+                    "{} of {} episodes verified",
+                    file.verified_episodes, file.episodes
+                ));
+            }
+            progress.warn(&format!(
+                "{}: not every episode of {} verified ({}); its verified episodes are compared",
+                path.display(),
+                file.run.trace,
+                what.join("; ")
+            ));
+            completion.loss = true;
+        }
+    }
+    let runs: Vec<RunRates> = files.into_iter().map(|(_, f)| f.run).collect();
+    for e in write_comparison(
+        &runs,
+        &opts.reference,
+        (opts.window_evals, opts.window_end_epoch),
+        &opts.out,
+        progress,
+    ) {
+        completion.fail(e, progress);
+    }
+    Ok(completion)
 }
 
 /// The report directory's name for the trace at `path`: its stem, or for a training run's
@@ -255,8 +366,6 @@ pub fn verify_trace(
             progress,
         ),
     }
-    write_report(&out, &summary, &outcomes).map_err(|e| Error::write(&out, e))?;
-    progress.say(&format!("wrote {}", out.join("summary.json").display()));
     let run = RunOutcomes {
         // The path as given: run directories often all hold a trace.mcap.
         trace: path.display().to_string(),
@@ -267,8 +376,31 @@ pub fn verify_trace(
             .then(|| metrics.iter().map(|m| m.epoch).collect()),
         outcomes,
     };
+    let rates = RunRates::of(&run);
+    write_report(&out, &summary, &run.outcomes).map_err(|e| Error::write(&out, e))?;
+    progress.say(&format!("wrote {}", out.join("summary.json").display()));
+    // What a later `autotelic-report compare` reads; the trace named by its bytes.
+    let trace_blake3 = run_file::file_blake3(path).map_err(|source| Error::Read {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let file = RunFile {
+        format: run_file::FORMAT.into(),
+        version: run_file::VERSION,
+        written_by: format!("autotelic-report {}", env!("CARGO_PKG_VERSION")),
+        trace_name: name.clone(),
+        trace_bytes: file_bytes,
+        trace_blake3,
+        episodes: summary.episodes,
+        verified_episodes: summary.verified_episodes,
+        divergences: summary.divergences.len(),
+        data_loss: summary.data_loss.clone(),
+        all_verified: summary.all_verified,
+        run: rates.clone(),
+    };
+    run_file::write(&out, &file).map_err(|e| Error::write(&out.join("run.json"), e))?;
     // Plots of this run: success per epoch and class, the curriculum, the failures.
-    let mut charts = plots::success_charts(&compare(std::slice::from_ref(&run), ""));
+    let mut charts = plots::success_charts(&compare(std::slice::from_ref(&rates), ""));
     charts.extend(plots::curriculum_charts(&metrics));
     charts.extend(plots::failure_chart(&summary));
     let epochs = epoch_table(&run.outcomes);

@@ -1,5 +1,6 @@
 //! `autotelic-report`: verifies traces by re-simulating every episode bit for bit, and
-//! `autotelic-report diagnose` finds the seeds that part from the others. Each is a small
+//! `autotelic-report diagnose` finds the seeds that part from the others, and
+//! `autotelic-report compare` compares runs already verified, from their run files. Each is a small
 //! function over a library call in `autotelic::app`; `main` alone turns the result into the
 //! exit code (0 all verified, 1 error, 2 usage, 3 divergence or data loss) through
 //! `app::exit_code`.
@@ -9,7 +10,7 @@ use std::process::ExitCode;
 
 use autotelic::app::console::{self, Console};
 use autotelic::app::diagnose::DiagnoseOptions;
-use autotelic::app::report::ReportOptions;
+use autotelic::app::report::{CompareOptions, ReportOptions};
 use autotelic::app::{self, Completion, Error};
 use autotelic::output::viz::rrd::RerunTarget;
 use clap::{Args, Parser, Subcommand};
@@ -17,6 +18,7 @@ use clap::{Args, Parser, Subcommand};
 /// The names every error line starts with.
 const REPORT: &str = "autotelic-report";
 const DIAGNOSE: &str = "autotelic-report diagnose";
+const COMPARE: &str = "autotelic-report compare";
 
 #[derive(Parser)]
 #[command(
@@ -34,7 +36,7 @@ const DIAGNOSE: &str = "autotelic-report diagnose";
     reached-then-undone, one-predicate-short, other) by rules on the replayed states, which the\n\
     summary prints.\n\n\
     Writes to OUT (default reports/<trace stem>): index.html (self-contained) and report.md, summary.json,\n\
-    episodes.csv, the per-epoch table epochs.csv and epochs.parquet, and plots/ (success per epoch and\n\
+    run.json (what a comparison needs, for `autotelic-report compare`), episodes.csv, the per-epoch table epochs.csv and epochs.parquet, and plots/ (success per epoch and\n\
     class, the curriculum, failure counts; SVG and PNG), and failures.rrd: up to --rerun-cases failed\n\
     episodes per kind for the rerun viewer (`rerun OUT/failures.rrd`), one tab each with the 3-D world,\n\
     the goal's target configuration, the goal predicates and reward over the steps and the classification\n\
@@ -42,8 +44,10 @@ const DIAGNOSE: &str = "autotelic-report diagnose";
     (reports/comparison/ by default): comparison.json, the classes, global, final, window and transfer\n\
     tables (CSV and Parquet) and plots/ with mean +- std bands over seeds and a star where an agent differs from\n\
     --reference (p < 0.05).\n\n\
-    `autotelic-report diagnose TRACE...` finds the seeds that part from the others (see its --help).\n\n\
-    Exit codes:\n  0  every episode verified bit-exact, nothing lost\n  1  error: the file is missing, unreadable, not an autotelic trace, or of an unknown format version\n  2  usage error\n  3  divergence or data loss: a replay parted from the recording, the file was cut short\n     (the episodes before the cut are still verified and reported), a CRC failed, or a chunk\n     does not decompress (damaged bytes)"
+    `autotelic-report diagnose TRACE...` finds the seeds that part from the others, and\n\
+    `autotelic-report compare REPORT...` compares runs already verified, from their run.json files,\n\
+    without re-simulating them (see their --help).\n\n\
+    Exit codes:\n  0  every episode verified bit-exact, nothing lost\n  1  error: the file is missing, unreadable, not an autotelic trace (or run file), or of an unknown format version\n  2  usage error\n  3  divergence or data loss: a replay parted from the recording, the file was cut short\n     (the episodes before the cut are still verified and reported), a CRC failed, or a chunk\n     does not decompress (damaged bytes)"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -113,6 +117,41 @@ enum Command {
     goal predicates and reward, text log; see --rerun). Exit codes as autotelic-report."
     )]
     Diagnose(DiagnoseArgs),
+    /// Compare runs already verified, from their reports' run.json files (no re-simulation).
+    #[command(
+        long_about = "Compare runs already verified, from their reports' run.json files (no re-simulation).\n\n\
+    Every report of a trace (`autotelic-report TRACE`) writes OUT/run.json: the run's agent and seed, per\n\
+    evaluated epoch and class the verified evaluation episodes and their last-step successes, and the\n\
+    trace it came from by name, length and BLAKE3, with whether every episode verified. This compares\n\
+    such runs as `autotelic-report TRACE...` compares traces, writing the same files to OUT\n\
+    (comparison.json, the classes, global, final, window and transfer tables, plots/): for runs verified\n\
+    apart, one cluster job or one session per run, whose traces need not be kept together. Each REPORT\n\
+    is a report directory or a run.json file. Two files of one agent and seed are refused.\n\n\
+    Exit codes: 0 every run verified, 1 a run file missing or unreadable (the others are compared),\n\
+    2 usage, 3 a run file that says not every episode of its trace verified (its verified episodes\n\
+    are compared)."
+    )]
+    Compare(CompareArgs),
+}
+
+#[derive(Args)]
+struct CompareArgs {
+    /// Report directories (holding run.json) or run.json files.
+    #[arg(required = true, value_name = "REPORT")]
+    reports: Vec<PathBuf>,
+    /// Directory for the comparison.
+    #[arg(long, default_value = "reports/comparison")]
+    out: PathBuf,
+    /// Reference agent of the t-tests: a whole agent name ("S-RN paper", a labelled run), or
+    /// an architecture ("gn": the first agent of it).
+    #[arg(long, default_value = "gn")]
+    reference: String,
+    /// The window: each seed's success averaged over its own last N evaluated epochs.
+    #[arg(long, value_name = "N", default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
+    window_evals: u32,
+    /// End the window at this epoch (equal epochs; default: each seed's own last evaluations).
+    #[arg(long, value_name = "EPOCH")]
+    window_end_epoch: Option<u32>,
 }
 
 #[derive(Args)]
@@ -167,6 +206,21 @@ fn diagnose(mut args: DiagnoseArgs) -> Result<Completion, Error> {
     )
 }
 
+fn compare(args: CompareArgs) -> Result<Completion, Error> {
+    let opts = CompareOptions {
+        out: args.out,
+        reference: args.reference,
+        window_evals: args.window_evals as usize,
+        window_end_epoch: args.window_end_epoch,
+    };
+    app::report::compare_reports(
+        &args.reports,
+        &opts,
+        // Nothing is replayed: no progress bar.
+        &Console::new(COMPARE, true),
+    )
+}
+
 fn main() -> ExitCode {
     let mut cli = match Cli::try_parse() {
         Ok(c) => c,
@@ -177,6 +231,7 @@ fn main() -> ExitCode {
     };
     let (program, result) = match cli.command.take() {
         Some(Command::Diagnose(args)) => (DIAGNOSE, diagnose(args)),
+        Some(Command::Compare(args)) => (COMPARE, compare(args)),
         None => (REPORT, report(cli)),
     };
     console::print_error(program, &result);

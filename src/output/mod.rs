@@ -7,5 +7,6 @@
 pub mod document;
 pub mod plots;
 pub mod report;
+pub mod run_file;
 pub mod tables;
 pub mod viz;

@@ -7,6 +7,7 @@
 //! the rule that a stage of the library uses only the stages before it.
 
 mod bad_input;
+mod compare;
 mod document;
 mod failure;
 mod golden;
