@@ -5,6 +5,7 @@
 #
 #   bash reports/learning/ablation-s3/run.sh train [OUT [SEED...]]   (default: runs/ablation-s3, seeds 0 1 2)
 #   bash reports/learning/ablation-s3/run.sh verify [OUT]
+#   bash reports/learning/ablation-s3/run.sh one OUT CONDITION SEED CORE   (one run, pinned to CORE)
 #   autotelic-report compare reports/learning/ablation-s3/runs/*.json --reference "S-RN paper" \
 #       --out reports/learning/ablation-s3/comparison
 #
@@ -41,6 +42,7 @@ conditions=(paper accumulated-hand fresh-cycles single-mlp before)
 command="${1:-}"
 out="${2:-runs/ablation-s3}"
 shift $(($# < 2 ? $# : 2))
+args=("$@")
 seeds=("$@")
 [ ${#seeds[@]} -eq 0 ] && seeds=(0 1 2)
 need() {
@@ -105,6 +107,14 @@ train)
         i=$((i + 2))
     done
     ;;
+one)
+    need "$bin"
+    if [ ${#args[@]} -ne 3 ]; then
+        echo "usage: run.sh one OUT CONDITION SEED CORE" >&2
+        exit 2
+    fi
+    train_one "${args[@]}"
+    ;;
 verify)
     need "$report"
     for done in "$out"/*/done; do
@@ -113,7 +123,7 @@ verify)
     done
     ;;
 *)
-    echo "usage: run.sh train [OUT [SEED...]] | run.sh verify [OUT]" >&2
+    echo "usage: run.sh train [OUT [SEED...]] | run.sh verify [OUT] | run.sh one OUT CONDITION SEED CORE" >&2
     exit 2
     ;;
 esac
