@@ -134,7 +134,7 @@ pub struct LastRow {
 /// One run reduced to what a comparison reads: per evaluated epoch and class, how many
 /// verified evaluation (or demo) episodes there were and how many succeeded at their last step,
 /// from the replayed states. Each trace's report writes it (`run.json`), so runs verified apart
-/// (in other sessions, by other cluster jobs) are compared later without re-simulating them.
+/// (on other machines, by other cluster jobs) are compared later without re-simulating them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunRates {
     /// The trace as it was given to the report.
@@ -596,8 +596,7 @@ pub fn transfer_rows(runs: &[RunRates]) -> Vec<TransferRow> {
             "pyramids-and-stacks" => TransferScenario::PyramidsAndStacks,
             _ => continue,
         };
-        let rates: Vec<BTreeMap<(u32, String), f64>> =
-            group.iter().map(|r| r.rates()).collect();
+        let rates: Vec<BTreeMap<(u32, String), f64>> = group.iter().map(|r| r.rates()).collect();
         let Some(epoch) = rates
             .iter()
             .filter_map(|r| r.keys().map(|(e, _)| *e).max())

@@ -13,9 +13,9 @@ use crate::analysis::eval::cases::CaseSelection;
 use crate::analysis::replay::{replay_episode_with, world_config};
 use crate::analysis::stream::{batch_len, replay_in_batches};
 use crate::output::report::{epoch_table, render_text, summarise, write_report, RerunCases};
+use crate::output::run_file::{self, RunFile};
 use crate::output::viz::rrd::{self, RerunSink, RerunTarget};
 use crate::output::viz::scene;
-use crate::output::run_file::{self, RunFile};
 use crate::output::{document, plots, tables};
 use crate::sim::world::WorldConfig;
 use crate::trace::TraceReader;
@@ -247,12 +247,23 @@ pub fn compare_reports(
                     file.verified_episodes, file.episodes
                 ));
             }
-            progress.warn(&format!(
-                "{}: not every episode of {} verified ({}); its verified episodes are compared",
-                path.display(),
-                file.run.trace,
-                what.join("; ")
-            ));
+            if file.divergences == 0 && file.verified_episodes == file.episodes {
+                // A cut file whose every episode verified: a run stopped by a time budget.
+                progress.warn(&format!(
+                    "{}: all {} episodes of {} verified, but {}",
+                    path.display(),
+                    file.episodes,
+                    file.run.trace,
+                    file.data_loss.as_deref().unwrap_or("data was lost")
+                ));
+            } else {
+                progress.warn(&format!(
+                    "{}: not every episode of {} verified ({}); its verified episodes are compared",
+                    path.display(),
+                    file.run.trace,
+                    what.join("; ")
+                ));
+            }
             completion.loss = true;
         }
     }

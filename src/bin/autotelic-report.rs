@@ -61,20 +61,8 @@ struct Cli {
     /// report goes to reports/<trace stem> and the comparison to this directory).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Reference agent of the comparison's t-tests: a whole agent name ("S-RN paper", a
-    /// labelled run), or an architecture ("gn": the first agent of it).
-    #[arg(long, default_value = "gn")]
-    reference: String,
-    /// The comparison's window: each seed's success averaged over its own last N evaluated
-    /// epochs, per class and global, mean +- std over seeds, tested against --reference
-    /// (window.csv; steadier than one final evaluation).
-    #[arg(long, value_name = "N", default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
-    window_evals: u32,
-    /// End the window at this epoch: each seed's last --window-evals evaluations at or before
-    /// it, so runs that reached different epochs in their time budget compare at equal
-    /// epochs (default: each seed's own last evaluations, equal time).
-    #[arg(long, value_name = "EPOCH")]
-    window_end_epoch: Option<u32>,
+    #[command(flatten)]
+    comparison: ComparisonArgs,
     #[command(flatten)]
     shared: Shared,
     /// Failure cases sent to rerun per failure kind: evaluation episodes first, then the
@@ -125,7 +113,7 @@ enum Command {
     trace it came from by name, length and BLAKE3, with whether every episode verified. This compares\n\
     such runs as `autotelic-report TRACE...` compares traces, writing the same files to OUT\n\
     (comparison.json, the classes, global, final, window and transfer tables, plots/): for runs verified\n\
-    apart, one cluster job or one session per run, whose traces need not be kept together. Each REPORT\n\
+    apart, one cluster job or one machine per run, whose traces need not be kept together. Each REPORT\n\
     is a report directory or a run.json file. Two files of one agent and seed are refused.\n\n\
     Exit codes: 0 every run verified, 1 a run file missing or unreadable (the others are compared),\n\
     2 usage, 3 a run file that says not every episode of its trace verified (its verified episodes\n\
@@ -142,14 +130,25 @@ struct CompareArgs {
     /// Directory for the comparison.
     #[arg(long, default_value = "reports/comparison")]
     out: PathBuf,
-    /// Reference agent of the t-tests: a whole agent name ("S-RN paper", a labelled run), or
-    /// an architecture ("gn": the first agent of it).
+    #[command(flatten)]
+    comparison: ComparisonArgs,
+}
+
+/// How runs are compared: the report of several traces and `compare` share these.
+#[derive(Args)]
+struct ComparisonArgs {
+    /// Reference agent of the comparison's t-tests: a whole agent name ("S-RN paper", a
+    /// labelled run), or an architecture ("gn": the first agent of it).
     #[arg(long, default_value = "gn")]
     reference: String,
-    /// The window: each seed's success averaged over its own last N evaluated epochs.
+    /// The comparison's window: each seed's success averaged over its own last N evaluated
+    /// epochs, per class and global, mean +- std over seeds, tested against --reference
+    /// (window.csv; steadier than one final evaluation).
     #[arg(long, value_name = "N", default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..))]
     window_evals: u32,
-    /// End the window at this epoch (equal epochs; default: each seed's own last evaluations).
+    /// End the window at this epoch: each seed's last --window-evals evaluations at or before
+    /// it, so runs that reached different epochs in their time budget compare at equal
+    /// epochs (default: each seed's own last evaluations, equal time).
     #[arg(long, value_name = "EPOCH")]
     window_end_epoch: Option<u32>,
 }
@@ -182,9 +181,9 @@ fn report(mut cli: Cli) -> Result<Completion, Error> {
     let rerun = cli.shared.rerun_target(&mut cli.traces)?;
     let opts = ReportOptions {
         out: cli.out,
-        reference: cli.reference,
-        window_evals: cli.window_evals as usize,
-        window_end_epoch: cli.window_end_epoch,
+        reference: cli.comparison.reference,
+        window_evals: cli.comparison.window_evals as usize,
+        window_end_epoch: cli.comparison.window_end_epoch,
         jobs: cli.shared.jobs,
         rerun,
         rerun_cases: cli.rerun_cases,
@@ -209,9 +208,9 @@ fn diagnose(mut args: DiagnoseArgs) -> Result<Completion, Error> {
 fn compare(args: CompareArgs) -> Result<Completion, Error> {
     let opts = CompareOptions {
         out: args.out,
-        reference: args.reference,
-        window_evals: args.window_evals as usize,
-        window_end_epoch: args.window_end_epoch,
+        reference: args.comparison.reference,
+        window_evals: args.comparison.window_evals as usize,
+        window_end_epoch: args.comparison.window_end_epoch,
     };
     app::report::compare_reports(
         &args.reports,

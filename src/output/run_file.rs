@@ -1,5 +1,5 @@
 //! `run.json`: what a comparison needs of one verified trace, written beside its report, so
-//! that runs verified apart (one cluster job per run, one session per seed) are compared later
+//! that runs verified apart (one cluster job or one machine per run) are compared later
 //! by `autotelic-report compare` without re-simulating them. It names the trace by its bytes
 //! (length and BLAKE3) and says whether every episode verified, so a comparison made from
 //! these files says exactly which traces it stands on and that they replayed bit for bit.
@@ -95,7 +95,12 @@ pub fn decode(bytes: &[u8]) -> Result<RunFile, RunFileError> {
         });
     }
     let file: RunFile = serde_json::from_slice(bytes)?;
-    if let Some(t) = file.run.evaluations.iter().find(|t| t.successes > t.episodes) {
+    if let Some(t) = file
+        .run
+        .evaluations
+        .iter()
+        .find(|t| t.successes > t.episodes)
+    {
         return Err(RunFileError::Inconsistent {
             epoch: t.epoch,
             class: t.goal_class.clone(),
@@ -174,7 +179,13 @@ mod tests {
         f.version = 2;
         let e = decode(encode(&f).as_bytes()).unwrap_err();
         assert!(
-            matches!(e, RunFileError::Version { found: 2, supported: 1 }),
+            matches!(
+                e,
+                RunFileError::Version {
+                    found: 2,
+                    supported: 1
+                }
+            ),
             "{e}"
         );
         let mut f = sample();
