@@ -116,8 +116,8 @@ enum Command {
     apart, one cluster job or one machine per run, whose traces need not be kept together. Each REPORT\n\
     is a report directory or a run.json file. Two files of one agent and seed are refused.\n\n\
     Exit codes: 0 every run verified, 1 a run file missing or unreadable (the others are compared),\n\
-    2 usage, 3 a run file that says not every episode of its trace verified (its verified episodes\n\
-    are compared)."
+    2 usage, 3 a run file that says its trace diverged or lost data, such as a trace cut by a time\n\
+    budget (its verified episodes are compared)."
     )]
     Compare(CompareArgs),
 }
