@@ -79,6 +79,11 @@ pub fn report(
             .clone()
             .unwrap_or_else(|| PathBuf::from("reports").join("comparison"));
         let runs: Vec<RunRates> = runs.iter().map(RunRates::of).collect();
+        if let Some(e) = duplicate_seed(runs.iter().map(|r| (Path::new(&r.trace), r))) {
+            // Each trace's report stands; the comparison would let one seed replace the other.
+            completion.fail(e, progress);
+            return Ok(completion);
+        }
         for e in write_comparison(
             &runs,
             &opts.reference,
@@ -200,19 +205,8 @@ pub fn compare_reports(
             Err(source) => completion.fail(Error::RunFile { path, source }, progress),
         }
     }
-    for (k, (path, file)) in files.iter().enumerate() {
-        if let Some((earlier, _)) = files[..k]
-            .iter()
-            .find(|(_, f)| f.run.agent == file.run.agent && f.run.seed == file.run.seed)
-        {
-            return Err(Error::Usage(format!(
-                "{} and {} are both {} seed {}: give each seed of an agent once",
-                earlier.display(),
-                path.display(),
-                file.run.agent,
-                file.run.seed
-            )));
-        }
+    if let Some(e) = duplicate_seed(files.iter().map(|(p, f)| (p.as_path(), &f.run))) {
+        return Err(e);
     }
     if files.is_empty() {
         if completion.errors.is_empty() {
@@ -278,6 +272,26 @@ pub fn compare_reports(
         completion.fail(e, progress);
     }
     Ok(completion)
+}
+
+/// A usage error naming the first two inputs of one agent and seed, if any: a comparison
+/// keys seeds by number, so one would silently replace the other.
+fn duplicate_seed<'a>(runs: impl Iterator<Item = (&'a Path, &'a RunRates)>) -> Option<Error> {
+    let runs: Vec<(&Path, &RunRates)> = runs.collect();
+    runs.iter().enumerate().find_map(|(k, (path, run))| {
+        runs[..k]
+            .iter()
+            .find(|(_, r)| r.agent == run.agent && r.seed == run.seed)
+            .map(|(earlier, _)| {
+                Error::Usage(format!(
+                    "{} and {} are both {} seed {}: give each seed of an agent once",
+                    earlier.display(),
+                    path.display(),
+                    run.agent,
+                    run.seed
+                ))
+            })
+    })
 }
 
 /// The report directory's name for the trace at `path`: its stem, or for a training run's

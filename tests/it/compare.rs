@@ -136,3 +136,37 @@ fn compare_refuses_a_missing_or_foreign_run_file_and_a_seed_given_twice() {
     assert_one_line_error_of(COMPARE, &run, 2, "copy/run.json", "seed 1");
     assert!(!dir.join("cmp").exists(), "nothing written");
 }
+
+#[test]
+fn two_traces_of_one_agent_and_seed_are_verified_but_not_compared() {
+    let dir = TempDir::new("compare_same_seed_traces");
+    dir.write("a.mcap", demo_trace());
+    dir.write("copy.mcap", demo_trace());
+    let run = report(
+        dir.path(),
+        &[
+            "a.mcap",
+            "copy.mcap",
+            "--out",
+            "cmp",
+            "--rerun",
+            "off",
+            "--quiet",
+        ],
+    );
+    assert_eq!(
+        run.code, 2,
+        "stdout:\n{}\nstderr:\n{}",
+        run.stdout, run.stderr
+    );
+    assert!(
+        run.stderr.contains("copy.mcap") && run.stderr.contains("seed 1"),
+        "{}",
+        run.stderr
+    );
+    assert!(
+        dir.join("reports/copy/run.json").is_file(),
+        "each trace's report stands"
+    );
+    assert!(!dir.join("cmp").exists(), "no comparison");
+}
