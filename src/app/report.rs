@@ -228,36 +228,7 @@ pub fn compare_reports(
             file.written_by
         ));
         if !file.all_verified {
-            let mut what = Vec::new();
-            if file.divergences > 0 {
-                what.push(format!("{} episodes diverged", file.divergences));
-            }
-            if let Some(loss) = &file.data_loss {
-                what.push(loss.clone());
-            }
-            if file.verified_episodes < file.episodes {
-                what.push(format!(
-                    "{} of {} episodes verified",
-                    file.verified_episodes, file.episodes
-                ));
-            }
-            if file.divergences == 0 && file.verified_episodes == file.episodes {
-                // A cut file whose every episode verified: a run stopped by a time budget.
-                progress.warn(&format!(
-                    "{}: all {} episodes of {} verified, but {}",
-                    path.display(),
-                    file.episodes,
-                    file.run.trace,
-                    file.data_loss.as_deref().unwrap_or("data was lost")
-                ));
-            } else {
-                progress.warn(&format!(
-                    "{}: not every episode of {} verified ({}); its verified episodes are compared",
-                    path.display(),
-                    file.run.trace,
-                    what.join("; ")
-                ));
-            }
+            progress.warn(&format!("{}: {}", path.display(), loss_line(file)));
             completion.loss = true;
         }
     }
@@ -272,6 +243,34 @@ pub fn compare_reports(
         completion.fail(e, progress);
     }
     Ok(completion)
+}
+
+/// What a run file says its trace lost: a cut file whose every episode verified (a run
+/// stopped by a time budget) says just that.
+fn loss_line(file: &RunFile) -> String {
+    let loss = file.data_loss.as_deref().unwrap_or("data was lost");
+    if file.divergences == 0 && file.verified_episodes == file.episodes {
+        return format!(
+            "all {} episodes of {} verified, but {loss}",
+            file.episodes, file.run.trace
+        );
+    }
+    let mut what = Vec::new();
+    if file.divergences > 0 {
+        what.push(format!("{} episodes diverged", file.divergences));
+    }
+    what.extend(file.data_loss.clone());
+    if file.verified_episodes < file.episodes {
+        what.push(format!(
+            "{} of {} episodes verified",
+            file.verified_episodes, file.episodes
+        ));
+    }
+    format!(
+        "not every episode of {} verified ({}); its verified episodes are compared",
+        file.run.trace,
+        what.join("; ")
+    )
 }
 
 /// A usage error naming the first two inputs of one agent and seed, if any: a comparison
@@ -401,7 +400,6 @@ pub fn verify_trace(
             .then(|| metrics.iter().map(|m| m.epoch).collect()),
         outcomes,
     };
-    let rates = RunRates::of(&run);
     write_report(&out, &summary, &run.outcomes).map_err(|e| Error::write(&out, e))?;
     progress.say(&format!("wrote {}", out.join("summary.json").display()));
     // What a later `autotelic-report compare` reads; the trace named by its bytes.
@@ -421,11 +419,11 @@ pub fn verify_trace(
         divergences: summary.divergences.len(),
         data_loss: summary.data_loss.clone(),
         all_verified: summary.all_verified,
-        run: rates.clone(),
+        run: RunRates::of(&run),
     };
     run_file::write(&out, &file).map_err(|e| Error::write(&out.join("run.json"), e))?;
     // Plots of this run: success per epoch and class, the curriculum, the failures.
-    let mut charts = plots::success_charts(&compare(std::slice::from_ref(&rates), ""));
+    let mut charts = plots::success_charts(&compare(std::slice::from_ref(&file.run), ""));
     charts.extend(plots::curriculum_charts(&metrics));
     charts.extend(plots::failure_chart(&summary));
     let epochs = epoch_table(&run.outcomes);
