@@ -11,9 +11,10 @@ What it measures
   actor_fwd_b1_<tag>_t<threads> fwd/s: deterministic actor forward (tanh of the mean) on one
                                 observation, what a rollout pays per control step.
   <tag> is `gn_vec`, `rn_vec`, `in_vec`, `ds_vec` or `flat`; with non-default widths it gets
-  `_all` (all 15 block features on the edges) and/or `_x3` (node width 3x) where the network
-  depends on that setting. Each figure is the median of --repeats runs; '#' lines give the
-  runs, the versions and the parameter counts, checked against the Rust networks' counts.
+  `_all` (all 15 block features on the edges), `_x3` (node width 3x) and `_stacked` (RN's and
+  DS's second MLP) where the network depends on that setting. Each figure is the median of
+  --repeats runs; '#' lines give the runs, the versions and the parameter counts, checked
+  against the Rust networks' counts.
 
 The networks (5 blocks; observation 85 = body 10 + 5 blocks x 15, the block's position first;
 goal 30 = 10 `close` entries for unordered pairs, then 20 `above` entries for ordered pairs;
@@ -35,6 +36,9 @@ the networks see d = g - ag; action 4; every hidden layer 256 wide)
       read the same pooled vector).
   DS  no edges: node input [act (critic), body, blk_i, d[the 12 entries involving block i]],
       phi, node_att, rho as GN.
+  --stacked (the paper's RN and DS): RN's mp is followed by mp_stack = Mlp2(eout, eout) on
+      every edge (one for both critics), DS's phi by phi_stack (phi1_stack, phi2_stack in the
+      critic), Linear-ReLU-Linear-ReLU of the same width.
   Flat actor l1 Linear(115, 256)-ReLU-l2 Linear(256, 256)-ReLU, mean / log_std heads;
       critic q1, q2: Sequential Linear(119, 256)-ReLU-Linear(256, 256)-ReLU-Linear(256, 1).
   Attention: q, k, v, dense = Linear(h, h); dense(softmax(q k^T / sqrt(h)) v), summed over the
@@ -49,8 +53,8 @@ the networks see d = g - ag; action 4; every hidden layer 256 wide)
 
 Command line
   python peers/sac_update.py [--archs gn,rn,flat] [--edge-features positions|all]
-      [--node-factor 2|3] [--threads 1] [--batch 256] [--updates 100] [--warmup 10]
-      [--repeats 3] [--act-fwd 2000] [--counts-only]
+      [--node-factor 2|3] [--stacked] [--threads 1] [--batch 256] [--updates 100]
+      [--warmup 10] [--repeats 3] [--act-fwd 2000] [--counts-only]
 """
 import argparse
 import math
@@ -94,6 +98,10 @@ RUST_COUNTS = {
     ("rn", "all"): (141_966, 173_960),
     ("ds", 2): (72_202, 133_886),
     ("ds", 3): (118_711, 209_736),
+    ("rn", "positions", "stacked"): (74_716, 88_278),
+    ("rn", "all", "stacked"): (206_860, 238_854),
+    ("ds", 2, "stacked"): (110_420, 218_530),
+    ("ds", 3, "stacked"): (175_910, 336_446),
     ("flat",): (97_544, 193_538),
 }
 
@@ -219,13 +227,15 @@ class QHead(nn.Module):
 
 # ------------------------------------------------------------------ the networks
 class Widths:
-    """What the edges see of each block (3 or 15 values) and the node MLP's width factor."""
+    """What the edges see of each block (3 or 15 values), the node MLP's width factor, and
+    whether RN and DS stack a second edge or node MLP (the paper's agents)."""
 
-    def __init__(self, edge_features="positions", node_factor=2):
+    def __init__(self, edge_features="positions", node_factor=2, stacked=False):
         assert edge_features in ("positions", "all"), edge_features
         self.edge_features = edge_features
         self.per_block = 3 if edge_features == "positions" else DIM_BLOCK
         self.node_factor = node_factor
+        self.stacked = stacked
 
     def edge_local(self):
         """Edge values besides the globals: 2 goal entries and both blocks."""
@@ -290,11 +300,13 @@ class RelationActor(nn.Module):
         self.w = w
         eout = w.gn_edge_out()
         self.mp = Mlp2(DIM_BODY + w.edge_local(), eout)
+        self.mp_stack = Mlp2(eout, eout) if w.stacked else None
         self.edge_att = AttentionSum(eout)
         self.rho = PolicyHead(eout)
 
     def forward(self, obs, ag, g):
-        return self.rho(self.edge_att(self.mp(edge_inputs(obs, ag, g, self.w.per_block))))
+        e = stacked(self.mp, self.mp_stack, edge_inputs(obs, ag, g, self.w.per_block))
+        return self.rho(self.edge_att(e))
 
 
 class RelationCritic(nn.Module):
@@ -305,13 +317,21 @@ class RelationCritic(nn.Module):
         self.w = w
         eout = w.gn_edge_out()
         self.mp = Mlp2(DIM_BODY + DIM_ACT + w.edge_local(), eout)
+        self.mp_stack = Mlp2(eout, eout) if w.stacked else None
         self.edge_att = AttentionSum(eout)
         self.rho1 = QHead(eout)
         self.rho2 = QHead(eout)
 
     def forward(self, obs, act, ag, g):
-        x = self.edge_att(self.mp(edge_inputs(obs, ag, g, self.w.per_block, act)))
+        e = stacked(self.mp, self.mp_stack, edge_inputs(obs, ag, g, self.w.per_block, act))
+        x = self.edge_att(e)
         return self.rho1(x), self.rho2(x)
+
+
+def stacked(first, second, x):
+    """`first`, then `second` when the network stacks one (RN's mp_stack, DS's phi_stack)."""
+    y = first(x)
+    return y if second is None else second(y)
 
 
 def set_goal_part(ag, g):
@@ -325,12 +345,15 @@ class SetActor(nn.Module):
     def __init__(self, w):
         super().__init__()
         nin = DIM_BODY + DIM_BLOCK + BLOCK_GOAL.shape[1]  # 37
-        self.phi = Mlp2(nin, w.node_factor * nin)
-        self.node_att = AttentionSum(w.node_factor * nin)
-        self.rho = PolicyHead(w.node_factor * nin)
+        nout = w.node_factor * nin
+        self.phi = Mlp2(nin, nout)
+        self.phi_stack = Mlp2(nout, nout) if w.stacked else None
+        self.node_att = AttentionSum(nout)
+        self.rho = PolicyHead(nout)
 
     def forward(self, obs, ag, g):
-        return self.rho(self.node_att(self.phi(node_inputs(obs, set_goal_part(ag, g)))))
+        x = node_inputs(obs, set_goal_part(ag, g))
+        return self.rho(self.node_att(stacked(self.phi, self.phi_stack, x)))
 
 
 class SetCritic(nn.Module):
@@ -339,16 +362,19 @@ class SetCritic(nn.Module):
     def __init__(self, w):
         super().__init__()
         nin = DIM_ACT + DIM_BODY + DIM_BLOCK + BLOCK_GOAL.shape[1]  # 41
-        self.phi1 = Mlp2(nin, w.node_factor * nin)
-        self.phi2 = Mlp2(nin, w.node_factor * nin)
-        self.node_att = AttentionSum(w.node_factor * nin)
-        self.rho1 = QHead(w.node_factor * nin)
-        self.rho2 = QHead(w.node_factor * nin)
+        nout = w.node_factor * nin
+        self.phi1 = Mlp2(nin, nout)
+        self.phi2 = Mlp2(nin, nout)
+        self.phi1_stack = Mlp2(nout, nout) if w.stacked else None
+        self.phi2_stack = Mlp2(nout, nout) if w.stacked else None
+        self.node_att = AttentionSum(nout)
+        self.rho1 = QHead(nout)
+        self.rho2 = QHead(nout)
 
     def forward(self, obs, act, ag, g):
         x = node_inputs(obs, set_goal_part(ag, g), act)
-        return (self.rho1(self.node_att(self.phi1(x))),
-                self.rho2(self.node_att(self.phi2(x))))
+        return (self.rho1(self.node_att(stacked(self.phi1, self.phi1_stack, x))),
+                self.rho2(self.node_att(stacked(self.phi2, self.phi2_stack, x))))
 
 
 class FlatActor(nn.Module):
@@ -476,10 +502,11 @@ def rust_key(arch, w):
     """The settings `arch` depends on, as in RUST_COUNTS."""
     if arch in ("gn", "in"):
         return (arch, w.edge_features, w.node_factor)
+    stack = ("stacked",) if w.stacked else ()
     if arch == "rn":
-        return (arch, w.edge_features)
+        return (arch, w.edge_features) + stack
     if arch == "ds":
-        return (arch, w.node_factor)
+        return (arch, w.node_factor) + stack
     return (arch,)
 
 
@@ -491,6 +518,8 @@ def tag(arch, w):
         name += "_all"
     if 3 in key:
         name += "_x3"
+    if "stacked" in key:
+        name += "_stacked"
     return name
 
 
@@ -542,6 +571,8 @@ def main():
     ap.add_argument("--archs", default="gn,rn,flat", help="comma-separated: gn,rn,in,ds,flat")
     ap.add_argument("--edge-features", default="positions", choices=["positions", "all"])
     ap.add_argument("--node-factor", type=int, default=2, choices=[2, 3])
+    ap.add_argument("--stacked", action="store_true",
+                    help="RN and DS stack a second edge or node MLP (the paper's agents)")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--batch", type=int, default=BATCH)
     ap.add_argument("--updates", type=int, default=100, help="timed updates per run")
@@ -554,7 +585,7 @@ def main():
     torch.set_num_threads(args.threads)
     print(f"# torch={torch.__version__} threads={torch.get_num_threads()} "
           f"interop={torch.get_num_interop_threads()} python={sys.version.split()[0]}")
-    w = Widths(args.edge_features, args.node_factor)
+    w = Widths(args.edge_features, args.node_factor, args.stacked)
     all_ok = True
     for arch in args.archs.split(","):
         torch.manual_seed(0)

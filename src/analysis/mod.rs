@@ -13,3 +13,6 @@ pub mod eval;
 pub mod replay;
 pub mod stats;
 pub mod stream;
+
+#[cfg(test)]
+mod replay_tests;

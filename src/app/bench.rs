@@ -2,17 +2,18 @@
 //! random policy's success (the floor of a learning curve). Each command says its figures as
 //! `NAME VALUE UNIT` lines (the last one the headline), details as `#` lines.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use super::{world_for, Error, Progress};
 use crate::analysis::replay::{replay_episode, world_config};
 use crate::learn::agent::{self, AnySac, Arch, Dims, EdgeFeatures, Pooling, SacConfig};
+use crate::learn::train::run::Trainer;
 use crate::sim::goals::{self, GoalKind, GoalLayout};
 use crate::sim::rng::Rng;
 use crate::sim::world::{ResetKind, World, WorldConfig};
 use crate::trace::rollout::{run_episode, EpisodeSpec, EPISODE_STEPS};
-use crate::trace::{self, pb};
+use crate::trace::{self, pb, TraceWriter};
 
 /// `bench world`: the median over `repeat` runs of [`world_steps_per_sec`].
 pub fn world(
@@ -54,6 +55,10 @@ pub struct SacBench {
     /// NN_node output width as a multiple of its input (2 or 3).
     #[arg(long, default_value_t = 2)]
     pub node_factor: usize,
+    /// RN and DS stack a second edge or node MLP (the paper's agents; the PyTorch peer's
+    /// `--stacked`). Without it, the peer's default single MLPs.
+    #[arg(long)]
+    pub stacked_mlp: bool,
     /// semantic or continuous goals.
     #[arg(long, default_value = "semantic")]
     pub goal_kind: GoalKind,
@@ -78,6 +83,7 @@ pub fn sac(opts: &SacBench, progress: &dyn Progress) -> Result<(), Error> {
         goal_kind: opts.goal_kind,
         edge_features: opts.edge_features,
         node_factor: opts.node_factor,
+        stacked_mlp: opts.stacked_mlp,
         ..Dims::semantic(5)
     };
     progress.say(&format!(
@@ -102,6 +108,117 @@ pub fn sac(opts: &SacBench, progress: &dyn Progress) -> Result<(), Error> {
         ));
     }
     Ok(())
+}
+
+/// The settings of `bench train` (its command-line options).
+#[derive(Clone, Debug, clap::Args)]
+pub struct TrainBench {
+    /// TOML training configuration (see configs/); defaults to the paper's schedule for RN.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Override: architecture (flat, rn, gn, in, ds).
+    #[arg(long)]
+    pub arch: Option<Arch>,
+    /// Worker counts, comma-separated, each timed with the same configuration.
+    #[arg(long, default_value = "1,2", value_delimiter = ',')]
+    pub workers: Vec<usize>,
+    /// Training cycles per worker count; the first fills the buffers and is not timed.
+    #[arg(long, default_value_t = 11)]
+    pub cycles: u32,
+}
+
+/// Episodes and gradient batches per second of one worker count's training cycles.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrainThroughput {
+    pub workers: usize,
+    pub episodes_per_sec: f64,
+    /// Gradients of a batch per second, summed over the workers: each synchronous update
+    /// computes one per worker.
+    pub batches_per_sec: f64,
+    /// Share of the timed cycles' wall time spent collecting (rollouts, storage, trace
+    /// records); the rest is the updates.
+    pub collect_share: f64,
+}
+
+/// `bench train`: training throughput of one configuration with each worker count (no
+/// evaluation; the trace is written to memory), with the ratio of each count to the first.
+pub fn train(opts: &TrainBench, progress: &dyn Progress) -> Result<Vec<TrainThroughput>, Error> {
+    if opts.cycles < 2 {
+        return Err(Error::Usage(format!(
+            "--cycles {}: at least 2 (the first is not timed)",
+            opts.cycles
+        )));
+    }
+    let base = super::train::load_config(opts.config.as_deref())?;
+    let mut out = Vec::new();
+    for &workers in &opts.workers {
+        let mut config = base.clone();
+        if let Some(arch) = opts.arch {
+            config.arch = arch;
+        }
+        config.workers = workers;
+        config.epochs = 1;
+        config.cycles_per_epoch = opts.cycles;
+        config.eval_every_epochs = 0;
+        config
+            .validate("bench train")
+            .map_err(|e| Error::Usage(e.to_string()))?;
+        let failed = |e: &dyn std::fmt::Display| Error::Failed(format!("bench train: {e}"));
+        let mut trainer = Trainer::new(config.clone(), 0).map_err(|e| failed(&e))?;
+        let mut writer =
+            TraceWriter::new(std::io::Cursor::new(Vec::new())).map_err(|e| failed(&e))?;
+        writer
+            .write_header(&trainer.header("autotelic bench train"))
+            .map_err(|e| failed(&e))?;
+        let mut after_first = None;
+        let report = trainer
+            .epoch(0, &mut writer, |cycle| {
+                if cycle == 1 {
+                    after_first = Some(Instant::now());
+                }
+            })
+            .map_err(|e| failed(&e))?;
+        let secs = after_first
+            .expect("at least two cycles ran")
+            .elapsed()
+            .as_secs_f64();
+        let timed = f64::from(opts.cycles - 1);
+        let episodes = timed * f64::from(config.episodes_per_cycle) * workers as f64;
+        let batches = timed * f64::from(config.updates_per_cycle) * workers as f64;
+        let t = TrainThroughput {
+            workers,
+            episodes_per_sec: episodes / secs,
+            batches_per_sec: batches / secs,
+            collect_share: report.collect_secs / (report.collect_secs + report.update_secs),
+        };
+        progress.say(&format!(
+            "# {} with {workers} worker(s): {} timed cycles in {secs:.2} s, {:.0}% of the cycles collecting",
+            config.arch.name(),
+            opts.cycles - 1,
+            100.0 * t.collect_share
+        ));
+        progress.say(&format!(
+            "train_episodes_per_sec_w{workers} {:.2} episodes/s",
+            t.episodes_per_sec
+        ));
+        progress.say(&format!(
+            "train_batches_per_sec_w{workers} {:.2} batches/s",
+            t.batches_per_sec
+        ));
+        out.push(t);
+    }
+    if let Some(first) = out.first().copied() {
+        for t in &out[1..] {
+            progress.say(&format!(
+                "# {} workers against {}: episodes/s x{:.2}, batches/s x{:.2}",
+                t.workers,
+                first.workers,
+                t.episodes_per_sec / first.episodes_per_sec,
+                t.batches_per_sec / first.batches_per_sec
+            ));
+        }
+    }
+    Ok(out)
 }
 
 /// `bench rollout`: control steps per second of policy rollouts for each architecture.

@@ -151,6 +151,13 @@ enum BenchCommand {
     /// node width 2x, the defaults here; `--edge-features all --node-factor 3` gives the
     /// paper's semantic networks.
     Sac(bench::SacBench),
+    /// Training throughput with each worker count: episodes and gradient batches per second
+    /// of the same configuration's training cycles (no evaluation, the trace in memory).
+    ///
+    /// Each worker runs its episodes and computes one batch's gradients per synchronous update
+    /// on a thread of its own, so W workers on W idle cores should give W times the figures of
+    /// one. Example: autotelic bench train --config configs/s-rn.toml --workers 1,2
+    Train(bench::TrainBench),
     /// Control steps per second of policy rollouts (the world and a batch-1 actor forward
     /// each step, deterministic policy), 5 blocks, for each architecture.
     Rollout {
@@ -248,6 +255,7 @@ fn bench(what: BenchCommand) -> Result<Completion, Error> {
         } => bench::world(n_blocks, steps, repeat, &out).map(drop),
         BenchCommand::Replay { trace } => bench::replay(&trace, &out).map(drop),
         BenchCommand::Sac(opts) => bench::sac(&opts, &out),
+        BenchCommand::Train(opts) => bench::train(&opts, &out).map(drop),
         BenchCommand::Rollout { arch, episodes } => bench::rollout(&arch, episodes, &out),
         BenchCommand::RandomPolicy {
             goals,

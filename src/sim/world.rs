@@ -793,6 +793,24 @@ impl World {
         })
     }
 
+    /// The physics state, for the tests that tamper with one field of it.
+    #[cfg(test)]
+    pub(crate) fn physics_mut(&mut self) -> &mut PhysicsWorld {
+        &mut self.state.physics
+    }
+
+    /// Block `i`'s body, for the tests that tamper with it.
+    #[cfg(test)]
+    pub(crate) fn block_body(&self, i: usize) -> RigidBodyHandle {
+        self.state.blocks[i]
+    }
+
+    /// Finger `k`'s joint, for the tests that tamper with its motor.
+    #[cfg(test)]
+    pub(crate) fn finger_joint(&self, k: usize) -> ImpulseJointHandle {
+        self.state.finger_joints[k]
+    }
+
     /// The snapshot layout this world is written in: 1 for the accumulated hand command (its
     /// bytes as before the setting existed), else the newest.
     pub fn snapshot_version(&self) -> u32 {

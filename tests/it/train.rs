@@ -253,3 +253,42 @@ fn random_policy_bench_measures_continuous_classes_deterministically() {
     assert_eq!(one.code, 0, "{}", one.stderr);
     assert!(one.stdout.contains("no stack"), "{}", one.stdout);
 }
+
+/// `bench train` times the same configuration with each worker count and prints the ratio.
+#[test]
+fn train_bench_times_each_worker_count_of_one_config() {
+    let dir = TempDir::new("train_bench");
+    dir.write(
+        "tiny.toml",
+        b"arch = \"flat\"\nn_blocks = 2\nupdates_per_cycle = 2\nbatch_size = 16\n",
+    );
+    let run = autotelic(
+        dir.path(),
+        &[
+            "bench",
+            "train",
+            "--config",
+            "tiny.toml",
+            "--workers",
+            "1,2",
+            "--cycles",
+            "3",
+        ],
+    );
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    for name in [
+        "train_episodes_per_sec_w1 ",
+        "train_batches_per_sec_w1 ",
+        "train_episodes_per_sec_w2 ",
+        "train_batches_per_sec_w2 ",
+        "# 2 workers against 1: episodes/s x",
+    ] {
+        assert!(run.stdout.contains(name), "{name} missing: {}", run.stdout);
+    }
+    let too_few = autotelic(
+        dir.path(),
+        &["bench", "train", "--config", "tiny.toml", "--cycles", "1"],
+    );
+    assert_eq!(too_few.code, 2, "{}", too_few.stderr);
+    assert!(too_few.stderr.contains("--cycles 1"), "{}", too_few.stderr);
+}

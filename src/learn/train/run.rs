@@ -66,6 +66,10 @@ pub struct EpochReport {
     pub curriculum: Vec<(String, f64, f64, f64)>,
     pub env_steps_per_sec: f64,
     pub updates_per_sec: f64,
+    /// Wall seconds of the epoch's cycles spent collecting (rollouts, storage, trace records)
+    /// and updating; the rest of the epoch is its evaluation.
+    pub collect_secs: f64,
+    pub update_secs: f64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -880,6 +884,8 @@ impl Trainer {
             curriculum,
             env_steps_per_sec: acc.env_steps as f64 / acc.env_secs.max(1e-9),
             updates_per_sec: acc.updates as f64 / acc.update_secs.max(1e-9),
+            collect_secs: acc.env_secs,
+            update_secs: acc.update_secs,
             class_rates,
         };
         writer.write_metrics(&metrics_record(&report, self.config.eval_goals_per_class))?;

@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# Parallel work on this machine's cores: training with 1 and 2 workers, and autotelic-report
+# with --jobs 1 and 2, each pair in one run, one after the other (nothing else running).
+# Usage (from the repository root): bash reports/bench/parallel.sh [CONFIG]
+#   CONFIG: the training configuration of `bench train` (default configs/s-rn.toml).
+# Prints `name value unit` lines; '#' lines are details.
+set -euo pipefail
+BIN="${CARGO_TARGET_DIR:-target}/release"
+CONFIG="${1:-configs/s-rn.toml}"
+cargo build --release --quiet
+echo "# host: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), loadavg $(cut -d' ' -f1-3 /proc/loadavg)"
+for repeat in 1 2; do
+  "$BIN/autotelic" bench train --config "$CONFIG" --workers 1,2 --cycles 11
+done
+work="$(mktemp -d)"
+trap 'rm -rf "$work"' EXIT
+# 11 classes x 91 goals = 1,001 scripted episodes of 200 steps.
+"$BIN/autotelic" demo --class all --episodes 91 --seed 5 --out "$work/demo.mcap" --quiet > /dev/null
+for repeat in 1 2; do
+  for jobs in 1 2; do
+    start=$(date +%s.%N)
+    "$BIN/autotelic-report" "$work/demo.mcap" --out "$work/report-$jobs" --rerun off --quiet --jobs "$jobs" > /dev/null
+    end=$(date +%s.%N)
+    awk -v a="$start" -v b="$end" -v j="$jobs" 'BEGIN { printf "report_secs_jobs%s %.2f s\n", j, b - a }'
+  done
+done
