@@ -247,8 +247,17 @@ fn replay_into(
         if let Some(trajectory) = trajectory.as_deref_mut() {
             trajectory.start = Some(score(&world, kind, layout, desired).kept(&world));
         }
+        // The replayed observation, rebuilt into one buffer every step.
+        let mut observation = vec![0.0; config.obs_len()];
         for (t, step) in episode.steps.iter().enumerate() {
-            let scored = replay_step(&mut world, kind, layout, start, step, t as u32)?;
+            let scored = replay_step(
+                &mut world,
+                kind,
+                layout,
+                start,
+                (step, t as u32),
+                &mut observation,
+            )?;
             verdict.success_last_step = scored.success;
             verdict.success_ever |= scored.success;
             verdict.final_reward = scored.reward;
@@ -400,8 +409,8 @@ fn replay_step(
     kind: GoalKind,
     layout: GoalLayout,
     start: &pb::EpisodeStart,
-    step: &pb::Step,
-    t: u32,
+    (step, t): (&pb::Step, u32),
+    observation: &mut [f32],
 ) -> Result<Scored, Divergence> {
     let at = |quantity: &str, recorded: String, replayed: String| {
         diverge(start, Some(t), quantity, recorded, replayed)
@@ -430,7 +439,8 @@ fn replay_step(
     let float_difference = |name: &str, recorded: &[f32], replayed: &[f32]| {
         first_float_difference(name, recorded, replayed).map(|(q, a, b)| at(&q, a, b))
     };
-    if let Some(d) = float_difference("observation", &step.observation, &world.observation()) {
+    world.observation_into(observation);
+    if let Some(d) = float_difference("observation", &step.observation, observation) {
         return Err(d);
     }
     let scored = score(world, kind, layout, &start.desired_goal);

@@ -35,12 +35,144 @@ pub fn world(
     Ok(median)
 }
 
-/// `bench replay`: verified steps per second over the trace at `path`, one thread.
-pub fn replay(path: &Path, progress: &dyn Progress) -> Result<f64, Error> {
-    let (v, steps) = replay_steps_per_sec(path)?;
-    progress.say(&format!("# {steps} verified steps"));
-    progress.say(&format!("replay_steps_per_sec {v:.0} verified_steps/s"));
-    Ok(v)
+/// The figures of `bench replay`, medians of the runs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReplaySpeed {
+    /// Control steps per second stepping the episodes' actions (restore, step, observe).
+    pub stepping_steps_per_sec: f64,
+    /// Verified steps per second replaying the same episodes (every step's world hash,
+    /// observation, achieved goal and reward checked).
+    pub replay_steps_per_sec: f64,
+    pub steps: u64,
+}
+
+/// `bench replay`: verified steps per second replaying the episodes of `trace` on one thread,
+/// or without one `random_episodes` 200-step episodes of uniform random actions from seeded
+/// resets (`bench world`'s workload) recorded in memory; against stepping the same actions
+/// without checking anything, the two timed in turn `repeat` times (medians). The ratio is
+/// what verification costs.
+pub fn replay(
+    trace: Option<&Path>,
+    random_episodes: u32,
+    repeat: usize,
+    progress: &dyn Progress,
+) -> Result<ReplaySpeed, Error> {
+    let (config, episodes, source) = match trace {
+        Some(path) => {
+            // A trace it cannot read is an error here (exit 1), never data loss.
+            let failed =
+                |e: &dyn std::fmt::Display| Error::Failed(format!("{}: {e}", path.display()));
+            let trace = trace::read_trace_file(path).map_err(|e| failed(&e))?;
+            let config = world_config(&trace.header).map_err(|e| failed(&e))?;
+            (config, trace.episodes, path.display().to_string())
+        }
+        None => {
+            let config = WorldConfig::default();
+            let episodes = random_action_episodes(&config, random_episodes.max(1), 11)?;
+            let source = format!("{} episodes of random actions", episodes.len());
+            (config, episodes, source)
+        }
+    };
+    if let Some(v) = episodes
+        .iter()
+        .map(|ep| replay_episode(&config, ep))
+        .find(|v| v.divergence.is_some())
+    {
+        return Err(Error::Failed(format!(
+            "bench replay: {source}: episode {} does not replay ({}); a benchmark needs a trace that does",
+            v.episode_id,
+            v.divergence.expect("found by it")
+        )));
+    }
+    let steps: u64 = episodes.iter().map(|ep| ep.steps.len() as u64).sum();
+    progress.say(&format!("# {source}: {steps} steps, {repeat} runs of each"));
+    let (mut stepping, mut replaying) = (Vec::new(), Vec::new());
+    for _ in 0..repeat.max(1) {
+        let start = Instant::now();
+        step_recorded_actions(&config, &episodes)?;
+        stepping.push(steps as f64 / start.elapsed().as_secs_f64());
+        let start = Instant::now();
+        for ep in &episodes {
+            std::hint::black_box(replay_episode(&config, ep));
+        }
+        replaying.push(steps as f64 / start.elapsed().as_secs_f64());
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let speed = ReplaySpeed {
+        stepping_steps_per_sec: median(&mut stepping),
+        replay_steps_per_sec: median(&mut replaying),
+        steps,
+    };
+    progress.say(&format!(
+        "stepping_steps_per_sec {:.0} control_steps/s",
+        speed.stepping_steps_per_sec
+    ));
+    progress.say(&format!(
+        "replay_over_stepping {:.3} ratio",
+        speed.replay_steps_per_sec / speed.stepping_steps_per_sec
+    ));
+    progress.say(&format!(
+        "replay_steps_per_sec {:.0} verified_steps/s",
+        speed.replay_steps_per_sec
+    ));
+    Ok(speed)
+}
+
+/// Every episode's recorded actions applied to its initial snapshot, with the observation
+/// after each step (as `bench world` and rollouts compute it) and nothing checked.
+fn step_recorded_actions(config: &WorldConfig, episodes: &[trace::Episode]) -> Result<(), Error> {
+    let mut obs = vec![0.0; config.obs_len()];
+    for ep in episodes {
+        let mut world = World::restore(&ep.start.initial_snapshot)?;
+        for step in &ep.steps {
+            let mut a = [0.0f32; 4];
+            a.copy_from_slice(&step.action[..4]);
+            world.step(a);
+            world.observation_into(&mut obs);
+            std::hint::black_box(&obs);
+        }
+    }
+    Ok(())
+}
+
+/// `n` episodes of uniform random actions, each from a semantic reset and towards a random
+/// semantic goal, recorded as training records them (world hashes included).
+fn random_action_episodes(
+    config: &WorldConfig,
+    n: u32,
+    seed: u64,
+) -> Result<Vec<trace::Episode>, Error> {
+    let layout = GoalLayout::new(config.n_blocks)?;
+    let mut goal_rng = Rng::derive(seed, "goals", 0);
+    let mut out = Vec::new();
+    for episode_id in 0..u64::from(n) {
+        let spec = EpisodeSpec {
+            episode_id,
+            phase: pb::Phase::Eval,
+            goal_kind: GoalKind::Semantic,
+            goal_class: String::new(),
+            desired_goal: goals::random_semantic_goal(layout, &mut goal_rng),
+            reset_kind: ResetKind::Semantic,
+            reset_seed: Rng::derive_seed(seed, "reset", episode_id),
+            continues: None,
+            policy: "random".into(),
+            epoch: 0,
+            steps: EPISODE_STEPS,
+        };
+        let mut actions = Rng::derive(seed, "actions", episode_id);
+        let mut policy = |_: &World| [0; 4].map(|_: i32| actions.range_f32(-1.0, 1.0));
+        let mut sink = crate::trace::rollout::Recorded::default();
+        run_episode(config, &spec, &mut policy, &mut sink)?;
+        out.push(trace::Episode {
+            start: sink.start.expect("run_episode records a start"),
+            steps: sink.steps,
+            end: sink.end,
+        });
+    }
+    Ok(out)
 }
 
 /// The network settings of `bench sac` (its command-line options).
@@ -125,6 +257,11 @@ pub struct TrainBench {
     /// Training cycles per worker count; the first fills the buffers and is not timed.
     #[arg(long, default_value_t = 11)]
     pub cycles: u32,
+    /// Each update's step (the workers' gradients summed, Adam, the replicas' copies) on the
+    /// main thread, as before it ran on every worker's thread: the same bytes, for a
+    /// before-and-after in one run.
+    #[arg(long)]
+    pub serial_step: bool,
 }
 
 /// Episodes and gradient batches per second of one worker count's training cycles.
@@ -165,6 +302,7 @@ pub fn train(opts: &TrainBench, progress: &dyn Progress) -> Result<Vec<TrainThro
             .map_err(|e| Error::Usage(e.to_string()))?;
         let failed = |e: &dyn std::fmt::Display| Error::Failed(format!("bench train: {e}"));
         let mut trainer = Trainer::new(config.clone(), 0).map_err(|e| failed(&e))?;
+        trainer.parallel_step = !opts.serial_step;
         let mut writer =
             TraceWriter::new(std::io::Cursor::new(Vec::new())).map_err(|e| failed(&e))?;
         writer
@@ -192,8 +330,9 @@ pub fn train(opts: &TrainBench, progress: &dyn Progress) -> Result<Vec<TrainThro
             collect_share: report.collect_secs / (report.collect_secs + report.update_secs),
         };
         progress.say(&format!(
-            "# {} with {workers} worker(s): {} timed cycles in {secs:.2} s, {:.0}% of the cycles collecting",
+            "# {} with {workers} worker(s){}: {} timed cycles in {secs:.2} s, {:.0}% of the cycles collecting",
             config.arch.name(),
+            if opts.serial_step { ", serial step" } else { "" },
             opts.cycles - 1,
             100.0 * t.collect_share
         ));
@@ -313,21 +452,6 @@ pub fn rollout_steps_per_sec(arch: Arch, episodes: u32) -> Result<f64, Error> {
         }
     }
     Ok(steps as f64 / start.elapsed().as_secs_f64())
-}
-
-/// Replay throughput: verified steps per second over a whole trace, on the calling thread.
-pub fn replay_steps_per_sec(path: &Path) -> Result<(f64, u64), Error> {
-    // `autotelic` exits 0, 1 or 2: a trace it cannot read is an error here, never data loss.
-    let failed = |e: &dyn std::fmt::Display| Error::Failed(format!("{}: {e}", path.display()));
-    let trace = trace::read_trace_file(path).map_err(|e| failed(&e))?;
-    let config = world_config(&trace.header).map_err(|e| failed(&e))?;
-    let start = Instant::now();
-    let mut steps = 0u64;
-    for ep in &trace.episodes {
-        let v = replay_episode(&config, ep);
-        steps += v.steps_verified as u64;
-    }
-    Ok((steps as f64 / start.elapsed().as_secs_f64(), steps))
 }
 
 /// Last-step success rate per evaluation class of a policy drawing uniform random actions: the

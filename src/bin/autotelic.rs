@@ -142,8 +142,20 @@ enum BenchCommand {
         #[arg(long, default_value_t = 3)]
         repeat: usize,
     },
-    /// Verified steps per second replaying a trace on one thread.
-    Replay { trace: PathBuf },
+    /// Verified steps per second replaying a trace on one thread, against stepping the same
+    /// actions without checks (the ratio is what verification costs).
+    ///
+    /// Without TRACE: episodes of uniform random actions from seeded resets, `bench world`'s
+    /// workload, recorded in memory first. The trace must replay (exit 1 otherwise).
+    Replay {
+        trace: Option<PathBuf>,
+        /// Episodes of random actions, without TRACE.
+        #[arg(long, default_value_t = 50)]
+        random_episodes: u32,
+        /// Runs of each; the medians are reported.
+        #[arg(long, default_value_t = 3)]
+        repeat: usize,
+    },
     /// SAC updates per second (batch 256: actor, twin critics, targets, Adam; one thread) and
     /// batch-1 actor forward passes per second, 5 blocks, for each architecture.
     ///
@@ -253,7 +265,11 @@ fn bench(what: BenchCommand) -> Result<Completion, Error> {
             n_blocks,
             repeat,
         } => bench::world(n_blocks, steps, repeat, &out).map(drop),
-        BenchCommand::Replay { trace } => bench::replay(&trace, &out).map(drop),
+        BenchCommand::Replay {
+            trace,
+            random_episodes,
+            repeat,
+        } => bench::replay(trace.as_deref(), random_episodes, repeat, &out).map(drop),
         BenchCommand::Sac(opts) => bench::sac(&opts, &out),
         BenchCommand::Train(opts) => bench::train(&opts, &out).map(drop),
         BenchCommand::Rollout { arch, episodes } => bench::rollout(&arch, episodes, &out),

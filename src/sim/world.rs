@@ -325,6 +325,39 @@ impl WorldConfig {
     }
 }
 
+/// A `Vec<u8>` writer whose every write is inlined. The encoder writes a world as tens of
+/// thousands of 1- to 8-byte values; through `Vec`'s own `Write` each became a call to
+/// `memmove` with a run-time length, which cost about as much as the rest of the encoding.
+/// Inlined, the length is a constant at each call and the copy a single store. The bytes are
+/// the same (`state_hash_is_blake3_of_snapshot`).
+struct InlineWriter<'a>(&'a mut Vec<u8>);
+
+impl std::io::Write for InlineWriter<'_> {
+    #[inline(always)]
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.write_all(buf)?;
+        Ok(buf.len())
+    }
+
+    #[inline(always)]
+    fn write_all(&mut self, buf: &[u8]) -> std::io::Result<()> {
+        let v = &mut *self.0;
+        v.reserve(buf.len());
+        let len = v.len();
+        // SAFETY: `reserve` made room for `buf.len()` more bytes past `len`, which the copy
+        // initialises before `set_len` counts them; `buf` cannot alias `v`'s spare capacity.
+        unsafe {
+            std::ptr::copy_nonoverlapping(buf.as_ptr(), v.as_mut_ptr().add(len), buf.len());
+            v.set_len(len + buf.len());
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
 /// The evolving state. Serialised whole by [`World::snapshot`]; field order is the byte layout.
 #[derive(Serialize, Deserialize)]
 struct WorldState {
@@ -788,7 +821,7 @@ impl World {
         SNAPSHOT_SCRATCH.with(|scratch| {
             let mut bytes = scratch.borrow_mut();
             bytes.clear();
-            self.encode_snapshot(&mut *bytes);
+            self.encode_snapshot(&mut InlineWriter(&mut bytes));
             *blake3::hash(&bytes).as_bytes()
         })
     }

@@ -7,9 +7,92 @@ use super::{
 };
 use crate::learn::nn::{
     ensure_len, mse, mse_backward, polyak, tanh_gaussian_backward, tanh_gaussian_sample, Adam,
-    AdamConfig, SampleTape,
+    AdamConfig, AdamStep, SampleTape,
 };
 use crate::sim::rng::Rng;
+
+/// `n` contiguous ranges covering `0..len`, the first `len % n` one value longer.
+pub fn part_ranges(len: usize, n: usize) -> Vec<std::ops::Range<usize>> {
+    let n = n.max(1);
+    let (base, extra) = (len / n, len % n);
+    let mut start = 0;
+    (0..n)
+        .map(|i| {
+            let end = start + base + usize::from(i < extra);
+            let r = start..end;
+            start = end;
+            r
+        })
+        .collect()
+}
+
+/// `v` cut at the ends of `ranges` (contiguous from 0, covering `v`).
+pub fn split_parts<'a, T>(
+    mut v: &'a mut [T],
+    ranges: &[std::ops::Range<usize>],
+) -> Vec<&'a mut [T]> {
+    let mut out = Vec::with_capacity(ranges.len());
+    for r in ranges {
+        let (part, rest) = std::mem::take(&mut v).split_at_mut(r.len());
+        out.push(part);
+        v = rest;
+    }
+    out
+}
+
+/// The next part of each of `K` vectors cut into parts.
+fn next_parts<'a, const K: usize>(
+    parts: &mut [std::vec::IntoIter<&'a mut [f32]>; K],
+) -> [&'a mut [f32]; K] {
+    std::array::from_fn(|i| parts[i].next().expect("as many parts of each"))
+}
+
+/// One of the parts of [`Sac::step_parts`]: a range of the actor's values (parameters,
+/// gradient, Adam moments) and of the critic's (the same and the target's).
+pub struct StepPart<'a> {
+    actor_step: AdamStep<f32>,
+    critic_step: AdamStep<f32>,
+    /// Parameters, gradient, first and second moments.
+    actor: [&'a mut [f32]; 4],
+    critic: [&'a mut [f32]; 4],
+    target: &'a mut [f32],
+    /// Where the part's range of the critic starts.
+    critic_start: usize,
+    /// The Polyak weight when this step averages the target.
+    polyak: Option<f64>,
+    /// The critic's values the target copies (IN's shared edge stage).
+    shared: std::ops::Range<usize>,
+}
+
+impl StepPart<'_> {
+    /// The part's ranges of the actor's and the critic's gradients (to sum workers into).
+    pub fn grads_mut(&mut self) -> (&mut [f32], &mut [f32]) {
+        let [_, ag, _, _] = &mut self.actor;
+        let [_, cg, _, _] = &mut self.critic;
+        (ag, cg)
+    }
+
+    /// The part's ranges of the actor, critic and target parameters, after [`StepPart::apply`].
+    pub fn params(&self) -> (&[f32], &[f32], &[f32]) {
+        (self.actor[0], self.critic[0], self.target)
+    }
+
+    /// The step on the part's values, as [`Sac::step`] does it to each.
+    pub fn apply(&mut self) {
+        let [ap, ag, am, av] = &mut self.actor;
+        self.actor_step.apply(ap, ag, am, av);
+        let [cp, cg, cm, cv] = &mut self.critic;
+        self.critic_step.apply(cp, cg, cm, cv);
+        if let Some(p) = self.polyak {
+            polyak(self.target, cp, p);
+        }
+        let (start, end) = (self.critic_start, self.critic_start + cp.len());
+        let (from, to) = (self.shared.start.max(start), self.shared.end.min(end));
+        if from < to {
+            self.target[from - start..to - start].copy_from_slice(&cp[from - start..to - start]);
+        }
+    }
+}
 
 /// SAC's settings (docs/learning.md#sac).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -388,6 +471,60 @@ impl<A: Actor, C: Critic> Sac<A, C> {
         self.target_params[shared.clone()].copy_from_slice(&self.critic_params[shared]);
     }
 
+    /// [`Sac::step`] split into `n` parts over disjoint ranges of the parameters
+    /// ([`part_ranges`]), to apply on `n` threads: the step counts, the entropy weight's step
+    /// and the Adam coefficients happen here, once; each part's [`StepPart::apply`] then does
+    /// to every value of its range what `step` does to it, so the parts together give the
+    /// same bytes as `step`.
+    pub fn step_parts(&mut self, n: usize) -> Vec<StepPart<'_>> {
+        let actor_step = self.actor_opt.advance();
+        let critic_step = self.critic_opt.advance();
+        if self.config.tune_alpha {
+            let mut la = [self.log_alpha];
+            self.alpha_opt.step(&mut la, &[self.alpha_grad]);
+            self.log_alpha = la[0];
+        }
+        self.updates += 1;
+        let polyak_now =
+            (self.updates % self.config.target_every == 0).then_some(self.config.polyak);
+        let shared = self.actor.shared_critic_params();
+        let (na, nc) = (self.actor_params.len(), self.critic_params.len());
+        let (am, av) = self.actor_opt.moments_mut();
+        let (cm, cv) = self.critic_opt.moments_mut();
+        let (ar, cr) = (part_ranges(na, n), part_ranges(nc, n));
+        let mut actor = [
+            split_parts(&mut self.actor_params, &ar),
+            split_parts(&mut self.actor_grad, &ar),
+            split_parts(am, &ar),
+            split_parts(av, &ar),
+        ]
+        .map(Vec::into_iter);
+        let mut critic = [
+            split_parts(&mut self.critic_params, &cr),
+            split_parts(&mut self.critic_grad, &cr),
+            split_parts(cm, &cr),
+            split_parts(cv, &cr),
+            split_parts(&mut self.target_params, &cr),
+        ]
+        .map(Vec::into_iter);
+        cr.iter()
+            .map(|r| {
+                let [ap, ag, am, av] = next_parts(&mut actor);
+                let [cp, cg, cm, cv, tp] = next_parts(&mut critic);
+                StepPart {
+                    actor_step,
+                    critic_step,
+                    actor: [ap, ag, am, av],
+                    critic: [cp, cg, cm, cv],
+                    target: tp,
+                    critic_start: r.start,
+                    polyak: polyak_now,
+                    shared: shared.clone(),
+                }
+            })
+            .collect()
+    }
+
     /// The policy's action for each row of `x` (batch x 4): `tanh(mean)` when `eps` is `None`
     /// (deterministic evaluation), else the sample `tanh(mean + eps std)`.
     pub fn act(&mut self, x: &GoalObs, eps: Option<&[f32]>, out: &mut [f32]) {
@@ -548,6 +685,23 @@ impl AnySac {
 
     pub fn step(&mut self) {
         with_sac!(self, s => s.step())
+    }
+
+    /// [`Sac::step_parts`].
+    pub fn step_parts(&mut self, n: usize) -> Vec<StepPart<'_>> {
+        with_sac!(self, s => s.step_parts(n))
+    }
+
+    /// The (actor, critic) gradients to read and the (actor, critic, target) parameters to
+    /// write, at once (a replica's side of a parallel step).
+    #[allow(clippy::type_complexity)]
+    pub fn grads_and_params_mut(
+        &mut self,
+    ) -> ((&[f32], &[f32]), (&mut [f32], &mut [f32], &mut [f32])) {
+        with_sac!(self, s => (
+            (&s.actor_grad[..], &s.critic_grad[..]),
+            (&mut s.actor_params[..], &mut s.critic_params[..], &mut s.target_params[..]),
+        ))
     }
 
     /// (actor, critic) gradients of the last [`AnySac::gradients`].

@@ -479,3 +479,55 @@ fn tuned_entropy_moves_alpha_towards_the_target_entropy() {
     fixed.update(&b.view(), &eps, &eps);
     assert_eq!(fixed.alpha(), 0.2);
 }
+
+/// A step cut into parts (one per training thread) gives the bytes of the whole step, for
+/// any number of parts, with the target averaged and, for IN's shared wiring, the shared
+/// edge stage copied.
+#[test]
+fn a_step_in_parts_gives_the_bytes_of_the_whole_step() {
+    for (arch, wiring) in [(Arch::Rn, InWiring::Separate), (Arch::In, InWiring::Shared)] {
+        let dims = Dims {
+            in_wiring: wiring,
+            ..Dims::semantic(3)
+        };
+        let config = SacConfig {
+            tune_alpha: true,
+            target_every: 1,
+            ..SacConfig::default()
+        };
+        let fresh = || {
+            let mut sac = AnySac::new(arch, dims, config, 5);
+            let mut rng = Rng::new(9);
+            let (ga, gc) = sac.grads_mut();
+            for g in ga.iter_mut().chain(gc.iter_mut()) {
+                *g = rng.range_f32(-1.0, 1.0);
+            }
+            *sac.alpha_grad_mut() = 0.25;
+            sac
+        };
+        let mut whole = fresh();
+        whole.step();
+        whole.step();
+        for n in [1, 2, 3, 7] {
+            let mut parts = fresh();
+            for _ in 0..2 {
+                for mut part in parts.step_parts(n) {
+                    part.apply();
+                }
+            }
+            assert!(
+                parts.params() == whole.params() && parts.scalars() == whole.scalars(),
+                "{arch:?}: {n} parts"
+            );
+        }
+    }
+}
+
+#[test]
+fn part_ranges_cover_the_vector_in_order() {
+    assert_eq!(part_ranges(10, 3), vec![0..4, 4..7, 7..10]);
+    assert_eq!(part_ranges(2, 3), vec![0..1, 1..2, 2..2]);
+    let mut v = [1, 2, 3, 4, 5];
+    let parts = split_parts(&mut v, &part_ranges(5, 2));
+    assert_eq!(parts, vec![&mut [1, 2, 3][..], &mut [4, 5][..]]);
+}

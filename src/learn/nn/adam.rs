@@ -62,28 +62,72 @@ impl<T: Real> Adam<T> {
     pub fn step(&mut self, params: &mut [T], grads: &[T]) {
         assert_eq!(params.len(), self.m.len());
         assert_eq!(grads.len(), self.m.len());
+        let step = self.advance();
+        step.apply(params, grads, &mut self.m, &mut self.v);
+    }
+
+    /// The first half of [`Adam::step`]: counts the step and returns its coefficients, for
+    /// [`AdamStep::apply`] on every part of the parameters (in parallel, on disjoint parts,
+    /// with [`Adam::moments_mut`]); each value is updated exactly as `step` updates it.
+    pub fn advance(&mut self) -> AdamStep<T> {
         self.t += 1;
         let c = self.config;
         let t = self.t as i32;
         // Bias corrections in double precision, as PyTorch computes them in Python floats.
         let bc1 = 1.0 - c.beta1.powi(t);
         let bc2_sqrt = (1.0 - c.beta2.powi(t)).sqrt();
-        let step_size = T::from_f64(c.lr / bc1);
-        let inv_bc2_sqrt = T::from_f64(1.0 / bc2_sqrt);
-        let (w1, b2, w2, eps) = (
-            T::from_f64(1.0 - c.beta1),
-            T::from_f64(c.beta2),
-            T::from_f64(1.0 - c.beta2),
-            T::from_f64(c.eps),
+        AdamStep {
+            step_size: T::from_f64(c.lr / bc1),
+            inv_bc2_sqrt: T::from_f64(1.0 / bc2_sqrt),
+            w1: T::from_f64(1.0 - c.beta1),
+            b2: T::from_f64(c.beta2),
+            w2: T::from_f64(1.0 - c.beta2),
+            eps: T::from_f64(c.eps),
+        }
+    }
+
+    /// Both moments, to split with the parameters for [`AdamStep::apply`].
+    pub fn moments_mut(&mut self) -> (&mut [T], &mut [T]) {
+        (&mut self.m, &mut self.v)
+    }
+}
+
+/// The coefficients of one Adam step ([`Adam::advance`]).
+#[derive(Clone, Copy, Debug)]
+pub struct AdamStep<T> {
+    step_size: T,
+    inv_bc2_sqrt: T,
+    w1: T,
+    b2: T,
+    w2: T,
+    eps: T,
+}
+
+impl<T: Real> AdamStep<T> {
+    /// The step on `params` with their `grads` and moments `m`, `v` (all of one length): any
+    /// part of the vectors, the same values as the whole.
+    pub fn apply(&self, params: &mut [T], grads: &[T], m: &mut [T], v: &mut [T]) {
+        let n = params.len();
+        assert!(
+            grads.len() == n && m.len() == n && v.len() == n,
+            "adam part"
         );
-        for i in 0..params.len() {
+        let AdamStep {
+            step_size,
+            inv_bc2_sqrt,
+            w1,
+            b2,
+            w2,
+            eps,
+        } = *self;
+        for i in 0..n {
             let g = grads[i];
-            let m = self.m[i];
-            self.m[i] = m + w1 * (g - m);
-            self.v[i] = self.v[i] * b2 + w2 * g * g;
+            let mi = m[i];
+            m[i] = mi + w1 * (g - mi);
+            v[i] = v[i] * b2 + w2 * g * g;
             // eps is added *after* the bias correction of sqrt(v) (PyTorch's order).
-            let denom = self.v[i].sqrt() * inv_bc2_sqrt + eps;
-            params[i] -= step_size * self.m[i] / denom;
+            let denom = v[i].sqrt() * inv_bc2_sqrt + eps;
+            params[i] -= step_size * m[i] / denom;
         }
     }
 }

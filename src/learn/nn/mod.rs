@@ -28,7 +28,7 @@ mod params;
 mod policy;
 mod real;
 
-pub use adam::{polyak, Adam, AdamConfig};
+pub use adam::{polyak, Adam, AdamConfig, AdamStep};
 pub use attention::{sum_pool, sum_pool_backward, AttentionPool, AttentionTape};
 pub use linear::{relu_backward, relu_inplace, Linear, Mlp, MlpTape};
 pub use matmul::{matmul, matmul_kernel, Trans};

@@ -28,7 +28,7 @@
 use std::io::{Seek, Write};
 use std::time::Instant;
 
-use crate::learn::agent::{AnySac, UpdateStats};
+use crate::learn::agent::{part_ranges, split_parts, AnySac, UpdateStats};
 use crate::learn::nn::matmul_kernel;
 use crate::learn::train::buffer::{EpisodeShape, ReplayBuffer, StoredEpisode};
 use crate::learn::train::collective::{Collective, SingleProcess};
@@ -246,6 +246,10 @@ pub struct Trainer {
     pub held_out_dropped: u64,
     /// Epochs completed (the next epoch to run).
     pub epochs_done: u32,
+    /// With several workers in one process, whether the step after each update's gradients
+    /// runs on every worker's thread ([`sum_and_step_in_parallel`]) or on this one; the bytes
+    /// are the same either way (only `bench train --serial-step` and the tests turn it off).
+    pub parallel_step: bool,
 }
 
 impl Trainer {
@@ -324,6 +328,7 @@ impl Trainer {
             },
             cycle_rng: Rng::derive(seed, "cycles", 0),
             collective,
+            parallel_step: true,
             episodes_started: 0,
             held_out_dropped: 0,
             epochs_done: 0,
@@ -531,6 +536,22 @@ impl Trainer {
         if stats.iter().all(Option::is_none) && self.collective.size() == 1 {
             return None;
         }
+        if self.parallel_step && self.collective.size() == 1 && self.workers.len() > 1 {
+            sum_and_step_in_parallel(&mut self.workers, &stats);
+        } else {
+            self.sum_and_step(&stats);
+        }
+        let done: Vec<&UpdateStats> = stats.iter().flatten().collect();
+        let k = done.len().max(1) as f32;
+        Some(UpdateStats {
+            critic_loss: done.iter().map(|s| s.critic_loss).sum::<f32>() / k,
+            policy_loss: done.iter().map(|s| s.policy_loss).sum::<f32>() / k,
+        })
+    }
+
+    /// The gradients of every worker summed into worker 0's, the sum summed across
+    /// processes, one step of worker 0 and its parameters copied to the other workers.
+    fn sum_and_step(&mut self, stats: &[Option<UpdateStats>]) {
         // The easy-to-get-wrong part: the sum is over workers in index order, and a worker
         // without data contributes zeros (its buffers may hold a stale gradient).
         let (first, rest) = self.workers.split_at_mut(1);
@@ -566,12 +587,6 @@ impl Trainer {
         }
         lead.step();
         sync_replicas(&mut self.workers);
-        let done: Vec<&UpdateStats> = stats.iter().flatten().collect();
-        let k = done.len().max(1) as f32;
-        Some(UpdateStats {
-            critic_loss: done.iter().map(|s| s.critic_loss).sum::<f32>() / k,
-            policy_loss: done.iter().map(|s| s.policy_loss).sum::<f32>() / k,
-        })
     }
 
     /// Makes every worker's replica match worker 0's parameters and the run's normalisers
@@ -906,6 +921,95 @@ struct EpochAccumulator {
     policy_loss: f64,
     train_episodes: u64,
     self_eval_episodes: u64,
+}
+
+/// [`Trainer::sum_and_step`] in one process, on one thread per worker: the parameters are cut
+/// into as many ranges as there are workers and thread k sums range k of every worker's
+/// gradients (in worker order, as the serial sum), steps it (`StepPart::apply`) and copies
+/// it to every replica. Every value goes through the same operations in the same order as in
+/// the serial path, so the bytes are the same; only the entropy weight's step (one number) and
+/// the counters stay on this thread.
+fn sum_and_step_in_parallel(workers: &mut [Worker], stats: &[Option<UpdateStats>]) {
+    let n = workers.len();
+    let has_data: Vec<bool> = stats.iter().map(Option::is_some).collect();
+    let (first, rest) = workers.split_at_mut(1);
+    let lead = &mut first[0].learner.sac;
+    let mut alpha_grad = if has_data[0] {
+        *lead.alpha_grad_mut()
+    } else {
+        0.0
+    };
+    for (w, _) in rest.iter_mut().zip(&has_data[1..]).filter(|(_, &d)| d) {
+        alpha_grad += *w.learner.sac.alpha_grad_mut();
+    }
+    *lead.alpha_grad_mut() = alpha_grad;
+    // Each replica's gradients (to read) and parameters (to write), cut as the lead's.
+    struct ReplicaPart<'a> {
+        has_data: bool,
+        grads: (&'a [f32], &'a [f32]),
+        params: (&'a mut [f32], &'a mut [f32], &'a mut [f32]),
+    }
+    let mut replica_parts: Vec<std::vec::IntoIter<ReplicaPart<'_>>> = Vec::new();
+    for (w, &d) in rest.iter_mut().zip(&has_data[1..]) {
+        let ((ga, gc), (pa, pc, pt)) = w.learner.sac.grads_and_params_mut();
+        let (ar, cr) = (part_ranges(ga.len(), n), part_ranges(gc.len(), n));
+        let parts: Vec<ReplicaPart<'_>> = split_parts(pa, &ar)
+            .into_iter()
+            .zip(split_parts(pc, &cr))
+            .zip(split_parts(pt, &cr))
+            .zip(ar.iter().zip(&cr))
+            .map(|(((pa, pc), pt), (ra, rc))| ReplicaPart {
+                has_data: d,
+                grads: (&ga[ra.clone()], &gc[rc.clone()]),
+                params: (pa, pc, pt),
+            })
+            .collect();
+        replica_parts.push(parts.into_iter());
+    }
+    let lead_has_data = has_data[0];
+    {
+        let lead_parts = lead.step_parts(n);
+        std::thread::scope(|s| {
+            let handles: Vec<_> = lead_parts
+                .into_iter()
+                .map(|mut part| {
+                    let mut replicas: Vec<ReplicaPart<'_>> = replica_parts
+                        .iter_mut()
+                        .map(|r| r.next().expect("one part per worker"))
+                        .collect();
+                    s.spawn(move || {
+                        let (ga, gc) = part.grads_mut();
+                        if !lead_has_data {
+                            ga.fill(0.0);
+                            gc.fill(0.0);
+                        }
+                        for r in replicas.iter().filter(|r| r.has_data) {
+                            for (g, &v) in ga.iter_mut().zip(r.grads.0) {
+                                *g += v;
+                            }
+                            for (g, &v) in gc.iter_mut().zip(r.grads.1) {
+                                *g += v;
+                            }
+                        }
+                        part.apply();
+                        let (a, c, t) = part.params();
+                        for r in &mut replicas {
+                            r.params.0.copy_from_slice(a);
+                            r.params.1.copy_from_slice(c);
+                            r.params.2.copy_from_slice(t);
+                        }
+                    })
+                })
+                .collect();
+            for h in handles {
+                h.join().expect("a step thread panicked");
+            }
+        });
+    }
+    let (log_alpha, updates) = lead.scalars();
+    for w in rest {
+        w.learner.sac.set_scalars(log_alpha, updates);
+    }
 }
 
 /// Copies worker 0's parameters and entropy weight into every other worker.
@@ -1280,6 +1384,42 @@ mod tests {
             trainer.workers[0].buffer.len() as u64 + r.held_out_dropped,
             4
         );
+    }
+
+    /// The step on every worker's thread is the serial step, byte for byte: uneven parts
+    /// (3 workers), the target averaged, IN's shared edge stage copied.
+    #[test]
+    fn the_parallel_step_gives_the_bytes_of_the_serial_one() {
+        for arch in ["rn", "in", "flat"] {
+            let config = TrainConfig {
+                workers: 3,
+                cycles_per_epoch: 3,
+                updates_per_cycle: 3,
+                ..tiny(arch)
+            };
+            let run_with = |parallel: bool| {
+                let mut trainer = Trainer::new(config.clone(), 4).unwrap();
+                trainer.parallel_step = parallel;
+                let mut writer = TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
+                writer.write_header(&trainer.header("test")).unwrap();
+                trainer.epoch(0, &mut writer, |_| {}).unwrap();
+                let bytes = writer.finish().unwrap().into_inner();
+                let params: Vec<Vec<f32>> = trainer
+                    .workers
+                    .iter()
+                    .flat_map(|w| {
+                        let (a, c, t) = w.learner.sac.params();
+                        [a.to_vec(), c.to_vec(), t.to_vec()]
+                    })
+                    .collect();
+                (bytes, params, trainer.sac().scalars())
+            };
+            let (serial, parallel) = (run_with(false), run_with(true));
+            assert!(
+                serial == parallel,
+                "{arch}: the parallel step changed the run"
+            );
+        }
     }
 
     #[test]
