@@ -9,7 +9,10 @@ BIN="${CARGO_TARGET_DIR:-target}/release"
 CONFIG="${1:-configs/s-rn.toml}"
 cargo build --release --quiet
 echo "# host: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), loadavg $(cut -d' ' -f1-3 /proc/loadavg)"
+# --serial-step: each update's step on the main thread, as before it ran on the workers'
+# threads (the same bytes); the two alternate.
 for repeat in 1 2; do
+  "$BIN/autotelic" bench train --config "$CONFIG" --workers 1,2 --cycles 11 --serial-step
   "$BIN/autotelic" bench train --config "$CONFIG" --workers 1,2 --cycles 11
 done
 work="$(mktemp -d)"

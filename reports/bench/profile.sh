@@ -18,13 +18,13 @@ record() {
   taskset -c "$core" perf record -q -e cpu-clock -F 999 --call-graph dwarf,32768 \
     -o "$out/$name.data" -- "$@" > "$out/$name.out" 2>&1
   echo "## $name: $*"
-  grep -v '^#' "$out/$name.out" | tail -3
+  grep -v '^#' "$out/$name.out" | tail -n 3
   echo "### self"
   perf report -i "$out/$name.data" --no-children --sort symbol --percent-limit 1 --stdio \
-    -g none 2> /dev/null | grep -v '^#' | grep -v '^$' | head -40
+    -g none 2> /dev/null | grep -v '^#' | grep -v '^$' | sed -n 1,40p
   echo "### with callees"
   perf report -i "$out/$name.data" --children --sort symbol --percent-limit 3 --stdio \
-    -g none 2> /dev/null | grep -v '^#' | grep -v '^$' | head -40
+    -g none 2> /dev/null | grep -v '^#' | grep -E 'autotelic::|gemm|rapier|blake3' | sed -n 1,40p
 }
 record sac-gn "$BIN/autotelic" bench sac --arch gn --seconds 8
 record sac-rn "$BIN/autotelic" bench sac --arch rn --seconds 8
