@@ -149,23 +149,9 @@ fn random_action_episodes(
     let mut goal_rng = Rng::derive(seed, "goals", 0);
     let mut out = Vec::new();
     for episode_id in 0..u64::from(n) {
-        let spec = EpisodeSpec {
-            episode_id,
-            phase: pb::Phase::Eval,
-            goal_kind: GoalKind::Semantic,
-            goal_class: String::new(),
-            desired_goal: goals::random_semantic_goal(layout, &mut goal_rng),
-            reset_kind: ResetKind::Semantic,
-            reset_seed: Rng::derive_seed(seed, "reset", episode_id),
-            continues: None,
-            policy: "random".into(),
-            epoch: 0,
-            steps: EPISODE_STEPS,
-        };
-        let mut actions = Rng::derive(seed, "actions", episode_id);
-        let mut policy = |_: &World| [0; 4].map(|_: i32| actions.range_f32(-1.0, 1.0));
-        let mut sink = crate::trace::rollout::Recorded::default();
-        run_episode(config, &spec, &mut policy, &mut sink)?;
+        let goal = goals::random_semantic_goal(layout, &mut goal_rng);
+        let (sink, _) =
+            random_action_episode(config, seed, episode_id, GoalKind::Semantic, "", goal)?;
         out.push(trace::Episode {
             start: sink.start.expect("run_episode records a start"),
             steps: sink.steps,
@@ -454,6 +440,42 @@ pub fn rollout_steps_per_sec(arch: Arch, episodes: u32) -> Result<f64, Error> {
     Ok(steps as f64 / start.elapsed().as_secs_f64())
 }
 
+/// One 200-step evaluation episode of uniform random actions towards `goal`, from the
+/// semantic reset and with the actions of streams of `seed` for `episode_id`, recorded.
+fn random_action_episode(
+    config: &WorldConfig,
+    seed: u64,
+    episode_id: u64,
+    kind: GoalKind,
+    class: &str,
+    goal: Vec<f32>,
+) -> Result<
+    (
+        crate::trace::rollout::Recorded,
+        crate::trace::rollout::Outcome,
+    ),
+    Error,
+> {
+    let spec = EpisodeSpec {
+        episode_id,
+        phase: pb::Phase::Eval,
+        goal_kind: kind,
+        goal_class: class.to_string(),
+        desired_goal: goal,
+        reset_kind: ResetKind::Semantic,
+        reset_seed: Rng::derive_seed(seed, "reset", episode_id),
+        continues: None,
+        policy: "random".into(),
+        epoch: 0,
+        steps: EPISODE_STEPS,
+    };
+    let mut actions = Rng::derive(seed, "actions", episode_id);
+    let mut policy = |_: &World| [0; 4].map(|_: i32| actions.range_f32(-1.0, 1.0));
+    let mut sink = crate::trace::rollout::Recorded::default();
+    let outcome = run_episode(config, &spec, &mut policy, &mut sink)?;
+    Ok((sink, outcome))
+}
+
 /// Last-step success rate per evaluation class of a policy drawing uniform random actions: the
 /// floor a learning curve is read against; with the mean reward at the last step (blocks whose
 /// entries match, or blocks placed).
@@ -505,24 +527,9 @@ pub fn random_policy_success(
         let mut successes = 0usize;
         let mut reward = 0.0f64;
         for goal in class_goals {
-            let spec = EpisodeSpec {
-                episode_id,
-                phase: pb::Phase::Eval,
-                goal_kind: kind,
-                goal_class: class_name.clone(),
-                desired_goal: goal,
-                reset_kind: ResetKind::Semantic,
-                reset_seed: Rng::derive_seed(seed, "reset", episode_id),
-                continues: None,
-                policy: "random".into(),
-                epoch: 0,
-                steps: EPISODE_STEPS,
-            };
-            let mut actions = Rng::derive(seed, "actions", episode_id);
-            let mut policy = |_: &World| [0; 4].map(|_: i32| actions.range_f32(-1.0, 1.0));
-            let mut sink = crate::trace::rollout::Recorded::default();
-            successes +=
-                run_episode(config, &spec, &mut policy, &mut sink)?.success_last_step as usize;
+            let (sink, outcome) =
+                random_action_episode(config, seed, episode_id, kind, &class_name, goal)?;
+            successes += outcome.success_last_step as usize;
             reward += sink
                 .steps
                 .last()

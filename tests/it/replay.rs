@@ -164,3 +164,33 @@ fn default_out_dir_is_reports_slash_trace_stem() {
     assert!(dir.join("reports/my-run/summary.json").is_file());
     assert!(dir.join("reports/my-run/episodes.csv").is_file());
 }
+
+/// `bench replay` times verified replay against stepping the same actions, on a trace or on
+/// random-action episodes; a trace that does not replay is no benchmark (exit 1).
+#[test]
+fn replay_bench_gives_both_speeds_and_refuses_a_trace_that_diverges() {
+    let dir = TempDir::new("replay_bench");
+    dir.write("t.mcap", demo_trace());
+    dir.write("altered.mcap", &altered_trace());
+    for args in [
+        &["bench", "replay", "t.mcap", "--repeat", "1"][..],
+        &["bench", "replay", "--random-episodes", "2", "--repeat", "1"][..],
+    ] {
+        let run = crate::helpers::autotelic(dir.path(), args);
+        assert_eq!(run.code, 0, "{args:?}: {}", run.stderr);
+        for name in [
+            "stepping_steps_per_sec ",
+            "replay_over_stepping ",
+            "replay_steps_per_sec ",
+        ] {
+            assert!(run.stdout.contains(name), "{name} missing: {}", run.stdout);
+        }
+    }
+    let diverged = crate::helpers::autotelic(dir.path(), &["bench", "replay", "altered.mcap"]);
+    assert_eq!(diverged.code, 1, "{}", diverged.stderr);
+    assert!(
+        diverged.stderr.contains("does not replay"),
+        "{}",
+        diverged.stderr
+    );
+}
