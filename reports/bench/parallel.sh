@@ -12,8 +12,8 @@ echo "# host: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f
 # --serial-step: each update's step on the main thread, as before it ran on the workers'
 # threads (the same bytes); the two alternate.
 for repeat in 1 2; do
-  "$BIN/autotelic" bench train --config "$CONFIG" --workers 1,2 --cycles 11 --serial-step
-  "$BIN/autotelic" bench train --config "$CONFIG" --workers 1,2 --cycles 11
+  "$BIN/autotelic" bench train --config "$CONFIG" --workers 1,2 --cycles 4 --serial-step
+  "$BIN/autotelic" bench train --config "$CONFIG" --workers 1,2 --cycles 4
 done
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
