@@ -84,10 +84,11 @@ pub fn replay(
             v.divergence.expect("found by it")
         )));
     }
+    let repeat = repeat.max(1);
     let steps: u64 = episodes.iter().map(|ep| ep.steps.len() as u64).sum();
     progress.say(&format!("# {source}: {steps} steps, {repeat} runs of each"));
     let (mut stepping, mut replaying) = (Vec::new(), Vec::new());
-    for _ in 0..repeat.max(1) {
+    for _ in 0..repeat {
         let start = Instant::now();
         step_recorded_actions(&config, &episodes)?;
         stepping.push(steps as f64 / start.elapsed().as_secs_f64());
@@ -258,8 +259,8 @@ pub struct TrainThroughput {
     /// Gradients of a batch per second, summed over the workers: each synchronous update
     /// computes one per worker.
     pub batches_per_sec: f64,
-    /// Share of the timed cycles' wall time spent collecting (rollouts, storage, trace
-    /// records); the rest is the updates.
+    /// Share of the cycles' wall time (the untimed first one included) spent collecting
+    /// (rollouts, storage, trace records); the rest is the updates.
     pub collect_share: f64,
 }
 

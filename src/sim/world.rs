@@ -325,11 +325,11 @@ impl WorldConfig {
     }
 }
 
-/// A `Vec<u8>` writer whose every write is inlined. The encoder writes a world as tens of
-/// thousands of 1- to 8-byte values; through `Vec`'s own `Write` each became a call to
-/// `memmove` with a run-time length, which cost about as much as the rest of the encoding.
-/// Inlined, the length is a constant at each call and the copy a single store. The bytes are
-/// the same (`state_hash_is_blake3_of_snapshot`).
+/// A `Vec<u8>` writer whose every write is inlined. The encoder writes a world as thousands
+/// of 1- to 8-byte values; through `Vec`'s own `Write` they showed in a replay profile as
+/// calls to `memmove` with a run-time length. Inlined, the length is a constant at each call.
+/// The bytes are the same (`state_hash_is_blake3_of_snapshot` compares this path with
+/// [`World::snapshot`]'s plain `Vec`).
 struct InlineWriter<'a>(&'a mut Vec<u8>);
 
 impl std::io::Write for InlineWriter<'_> {

@@ -450,25 +450,10 @@ impl<A: Actor, C: Critic> Sac<A, C> {
     /// reads (IN's shared edge stage, [`Actor::shared_critic_params`]) are not averaged: the
     /// target takes the online ones after every step, so it reads the online edge features.
     pub fn step(&mut self) {
-        self.actor_opt
-            .step(&mut self.actor_params, &self.actor_grad);
-        self.critic_opt
-            .step(&mut self.critic_params, &self.critic_grad);
-        if self.config.tune_alpha {
-            let mut la = [self.log_alpha];
-            self.alpha_opt.step(&mut la, &[self.alpha_grad]);
-            self.log_alpha = la[0];
+        // One part over every value: the step is written once, in `step_parts`.
+        for mut part in self.step_parts(1) {
+            part.apply();
         }
-        self.updates += 1;
-        if self.updates % self.config.target_every == 0 {
-            polyak(
-                &mut self.target_params,
-                &self.critic_params,
-                self.config.polyak,
-            );
-        }
-        let shared = self.actor.shared_critic_params();
-        self.target_params[shared.clone()].copy_from_slice(&self.critic_params[shared]);
     }
 
     /// [`Sac::step`] split into `n` parts over disjoint ranges of the parameters
