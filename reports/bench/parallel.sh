@@ -3,6 +3,11 @@
 # with --jobs 1 and 2, each pair in one run, one after the other (nothing else running).
 # Usage (from the repository root): bash reports/bench/parallel.sh [CONFIG]
 #   CONFIG: the training configuration of `bench train` (default configs/s-rn.toml).
+#   BEFORE_BIN and BEFORE_REPORT (environment, optional): an older build's `autotelic` and
+#   `autotelic-report`; the report figures are then measured for both builds, alternating, on
+#   the same episodes as the older build records them (an older build may write another
+#   world hash, which it alone can read), and training is left out (SKIP_TRAIN=1 leaves it
+#   out too).
 # Prints `name value unit` lines; '#' lines are details.
 set -euo pipefail
 BIN="${CARGO_TARGET_DIR:-target}/release"
@@ -11,19 +16,29 @@ cargo build --release --quiet
 echo "# host: $(nproc) cores, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), loadavg $(cut -d' ' -f1-3 /proc/loadavg)"
 # --serial-step: each update's step on the main thread, as before it ran on the workers'
 # threads (the same bytes); the two alternate.
-for repeat in 1 2; do
-  "$BIN/autotelic" bench train --config "$CONFIG" --workers 1,2 --cycles 4 --serial-step
-  "$BIN/autotelic" bench train --config "$CONFIG" --workers 1,2 --cycles 4
-done
+if [ -z "${BEFORE_REPORT:-}" ] && [ -z "${SKIP_TRAIN:-}" ]; then
+  for repeat in 1 2; do
+    "$BIN/autotelic" bench train --config "$CONFIG" --workers 1,2 --cycles 4 --serial-step
+    "$BIN/autotelic" bench train --config "$CONFIG" --workers 1,2 --cycles 4
+  done
+fi
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT
 # 11 classes x 91 goals = 1,001 scripted episodes of 200 steps.
-"$BIN/autotelic" demo --class all --episodes 91 --seed 5 --out "$work/demo.mcap" --quiet > /dev/null
+"${BEFORE_BIN:-$BIN/autotelic}" demo --class all --episodes 91 --seed 5 --out "$work/demo.mcap" --quiet > /dev/null
+reports=("$BIN/autotelic-report")
+[ -n "${BEFORE_REPORT:-}" ] && reports=("$BEFORE_REPORT" "$BIN/autotelic-report")
 for repeat in 1 2; do
-  for jobs in 1 2; do
-    start=$(date +%s.%N)
-    "$BIN/autotelic-report" "$work/demo.mcap" --out "$work/report-$jobs" --rerun off --quiet --jobs "$jobs" > /dev/null
-    end=$(date +%s.%N)
-    awk -v a="$start" -v b="$end" -v j="$jobs" 'BEGIN { printf "report_secs_jobs%s %.2f s\n", j, b - a }'
+  for report in "${reports[@]}"; do
+    for jobs in 1 2; do
+      start=$(date +%s.%N)
+      "$report" "$work/demo.mcap" --out "$work/report-$jobs" --rerun off --quiet --jobs "$jobs" > /dev/null
+      end=$(date +%s.%N)
+      awk -v a="$start" -v b="$end" -v j="$jobs" -v r="$(basename "$report")" \
+        'BEGIN { printf "# %s --jobs %s: %.2f s\n", r, j, b - a }'
+      if [ "$report" = "${reports[-1]}" ]; then
+        awk -v a="$start" -v b="$end" -v j="$jobs" 'BEGIN { printf "report_secs_jobs%s %.2f s\n", j, b - a }'
+      fi
+    done
   done
 done

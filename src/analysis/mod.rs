@@ -1,7 +1,7 @@
 //! Stage 4, analysis: re-simulation of recorded episodes (`replay`), the failure taxonomy and
 //! the choice of cases to show (`eval`), many runs compared (`compare`), the seeds that part
-//! from the others (`diagnose`), the statistics they use (`stats`) and the double-buffered
-//! replay of a stream of episodes (`stream`). Pure functions of traces
+//! from the others (`diagnose`), the statistics they use (`stats`) and the replay of a
+//! stream of episodes on a thread pool (`stream`). Pure functions of traces
 //! and episode outcomes: nothing here writes a file.
 //!
 //! May use: `sim` and `trace`. Not `learn` (a trace is analysed without the learner that wrote

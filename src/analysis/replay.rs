@@ -303,7 +303,7 @@ fn rebuild_start(
     };
     let layout = GoalLayout::new(config.n_blocks)
         .map_err(|e| at_start("world", e.to_string(), String::new()))?;
-    if start.reset_kind == CONTINUED {
+    let world = if start.reset_kind == CONTINUED {
         // No reset to rebuild: the episode starts where an earlier one ended. Its snapshot
         // must restore to a world of the trace's own configuration; the steps then check it.
         if start.continues_episode.is_none() {
@@ -313,6 +313,16 @@ fn rebuild_start(
                 "the episode it continues".into(),
             ));
         }
+        let world = World::restore(&start.initial_snapshot)
+            .map_err(|e| at_start("initial snapshot", "a world".into(), e.to_string()))?;
+        if world.config() != config {
+            return Err(at_start(
+                "initial snapshot's world configuration",
+                format!("{:?}", world.config()),
+                format!("{config:?}"),
+            ));
+        }
+        world
     } else {
         if let Some(id) = start.continues_episode {
             return Err(at_start(
@@ -339,16 +349,11 @@ fn rebuild_start(
                 h(&fresh_snapshot),
             ));
         }
-    }
-    let world = World::restore(&start.initial_snapshot)
-        .map_err(|e| at_start("initial snapshot", "a world".into(), e.to_string()))?;
-    if world.config() != config {
-        return Err(at_start(
-            "initial snapshot's world configuration",
-            format!("{:?}", world.config()),
-            format!("{config:?}"),
-        ));
-    }
+        // The recorded snapshot is this world's, byte for byte (a snapshot holds the whole
+        // evolving state, the configuration included): it steps on as its restoration would,
+        // without decoding the snapshot again.
+        fresh
+    };
     let goal_len = layout.goal_len(kind);
     if start.desired_goal.len() != goal_len {
         return Err(at_start(
@@ -428,12 +433,17 @@ fn replay_step(
         .try_into()
         .map_err(|_| at("action length", step.action.len().to_string(), "4".into()))?;
     world.step(action);
-    let hash = world.state_hash();
-    if step.world_hash != hash {
+    // The hash the step was recorded with: XXH3 now, blake3 in traces written before it.
+    let recorded = WorldHash::of_step(step);
+    let matches = match recorded {
+        WorldHash::Xxh3(bytes) => bytes == world.state_xxh3(),
+        WorldHash::Blake3(bytes) => bytes == world.state_hash(),
+    };
+    if !matches {
         return Err(at(
             "world hash",
-            crate::hex(&step.world_hash, ""),
-            crate::hex(&hash, ""),
+            crate::hex(recorded.bytes(), ""),
+            crate::hex(&recorded.of_bytes(&world.snapshot()), ""),
         ));
     }
     let float_difference = |name: &str, recorded: &[f32], replayed: &[f32]| {
@@ -490,11 +500,49 @@ fn check_end(episode: &Episode, verdict: &EpisodeVerdict) -> Result<(), Divergen
     Ok(())
 }
 
-/// What a continued episode must find of the episode it continues: its last step's world hash,
-/// its reset seed and its goal.
+/// A step's recorded world hash; the field it came in says which hash of the world's
+/// snapshot it is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WorldHash<'a> {
+    /// `world_xxh3`: XXH3-128 of the snapshot, big-endian.
+    Xxh3(&'a [u8]),
+    /// `world_hash`: blake3 of the snapshot, in traces written before `world_xxh3` (and what
+    /// a step with neither field is compared as, so that it fails as a mismatch).
+    Blake3(&'a [u8]),
+}
+
+impl<'a> WorldHash<'a> {
+    pub fn of_step(step: &'a pb::Step) -> WorldHash<'a> {
+        if step.world_xxh3.is_empty() {
+            WorldHash::Blake3(&step.world_hash)
+        } else {
+            WorldHash::Xxh3(&step.world_xxh3)
+        }
+    }
+
+    /// The recorded bytes.
+    pub fn bytes(self) -> &'a [u8] {
+        match self {
+            WorldHash::Xxh3(b) | WorldHash::Blake3(b) => b,
+        }
+    }
+
+    /// The same hash of other snapshot bytes.
+    pub fn of_bytes(self, snapshot: &[u8]) -> Vec<u8> {
+        match self {
+            WorldHash::Xxh3(_) => xxhash_rust::xxh3::xxh3_128(snapshot).to_be_bytes().to_vec(),
+            WorldHash::Blake3(_) => blake3::hash(snapshot).as_bytes().to_vec(),
+        }
+    }
+}
+
+/// What a continued episode must find of the episode it continues: its last step's world hash
+/// (the field it came in: `world_xxh3`, or `world_hash` in older traces), its reset seed and its
+/// goal.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ChainLink {
     pub last_world_hash: Vec<u8>,
+    pub last_hash_is_xxh3: bool,
     pub reset_seed: u64,
     pub goal_key: u64,
 }
@@ -502,8 +550,10 @@ pub struct ChainLink {
 impl ChainLink {
     /// The link an episode offers to one that continues it (`None` without steps).
     pub fn of(episode: &Episode) -> Option<ChainLink> {
+        let last = WorldHash::of_step(episode.steps.last()?);
         Some(ChainLink {
-            last_world_hash: episode.steps.last()?.world_hash.clone(),
+            last_world_hash: last.bytes().to_vec(),
+            last_hash_is_xxh3: matches!(last, WorldHash::Xxh3(_)),
             reset_seed: episode.start.reset_seed,
             goal_key: goal_key(&episode.start.desired_goal),
         })
@@ -512,7 +562,7 @@ impl ChainLink {
 
 /// Checks a continued episode against the episode it continues, when the trace holds it: the
 /// start snapshot must be that episode's final state (its last recorded world hash is the
-/// blake3 of the snapshot), with the same reset seed and goal. `None` when it holds, when the
+/// same hash of the snapshot), with the same reset seed and goal. `None` when it holds, when the
 /// episode does not continue another, or when that one is not in the trace (training traces
 /// hold whole cycles, so it is there when the trace is whole).
 pub fn check_continuation(episode: &Episode, previous: Option<&ChainLink>) -> Option<Divergence> {
@@ -522,11 +572,16 @@ pub fn check_continuation(episode: &Episode, previous: Option<&ChainLink>) -> Op
     let at_start = |quantity: &str, recorded: String, replayed: String| {
         Some(diverge(start, None, quantity, recorded, replayed))
     };
-    let snapshot_hash = blake3::hash(&start.initial_snapshot);
-    if snapshot_hash.as_bytes()[..] != previous.last_world_hash[..] {
+    let recorded = if previous.last_hash_is_xxh3 {
+        WorldHash::Xxh3(&previous.last_world_hash)
+    } else {
+        WorldHash::Blake3(&previous.last_world_hash)
+    };
+    let snapshot_hash = recorded.of_bytes(&start.initial_snapshot);
+    if snapshot_hash != previous.last_world_hash {
         return at_start(
             "initial snapshot against the continued episode's end (hash)",
-            crate::hex(&snapshot_hash.as_bytes()[..8], ""),
+            crate::hex(&snapshot_hash[..8], ""),
             crate::hex(
                 &previous.last_world_hash[..previous.last_world_hash.len().min(8)],
                 "",

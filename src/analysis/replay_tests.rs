@@ -1,7 +1,8 @@
 //! The replay's guarantee, tested by tampering: one bit of one field of the world's evolving
 //! state changed right after a step's physics (a block's velocity, a contact's cached impulse,
 //! a finger motor's target) makes the recorded state of that step differ from the replayed
-//! one, and the replay names exactly that step.
+//! one, and the replay names exactly that step. Both world hashes a trace may carry are
+//! tested: XXH3 (`world_xxh3`, what traces carry now) and blake3 (`world_hash`, older traces).
 
 use rapier3d::prelude::JointAxis;
 
@@ -18,13 +19,32 @@ use crate::trace::Episode;
 /// with blocks resting on the table and on each other.
 const TAMPERED_STEP: usize = 60;
 
+/// The step field that carries the world hash.
+#[derive(Clone, Copy, Debug)]
+enum HashField {
+    Xxh3,
+    Blake3,
+}
+
+const HASH_FIELDS: [HashField; 2] = [HashField::Xxh3, HashField::Blake3];
+
+/// Records `world`'s hash in `step`'s `field`, the other field empty.
+fn set_hash(step: &mut pb::Step, world: &World, field: HashField) {
+    step.world_hash.clear();
+    step.world_xxh3.clear();
+    match field {
+        HashField::Xxh3 => step.world_xxh3 = world.state_xxh3().to_vec(),
+        HashField::Blake3 => step.world_hash = world.state_hash().to_vec(),
+    }
+}
+
 /// `x` with its lowest mantissa bit flipped.
 fn flip(x: f32) -> f32 {
     f32::from_bits(x.to_bits() ^ 1)
 }
 
 /// A scripted 2-stack episode recorded as training records it, with its actions.
-fn recorded() -> (WorldConfig, EpisodeSpec, Vec<[f32; 4]>, Recorded) {
+fn recorded_by_rollout() -> (WorldConfig, EpisodeSpec, Vec<[f32; 4]>, Recorded) {
     let config = WorldConfig::default();
     let layout = GoalLayout::new(config.n_blocks).unwrap();
     let goal = sample_class(layout, SemanticClass::S2, &mut Rng::new(11), 1).remove(0);
@@ -62,11 +82,22 @@ fn recorded() -> (WorldConfig, EpisodeSpec, Vec<[f32; 4]>, Recorded) {
     (config, spec, actions, records)
 }
 
+/// [`recorded_by_rollout`]'s episode with its world hashes in `field`.
+fn recorded(field: HashField) -> (WorldConfig, EpisodeSpec, Vec<[f32; 4]>, Recorded) {
+    let (config, spec, actions, mut records) = recorded_by_rollout();
+    let mut world = World::new(&config, spec.reset_kind, spec.reset_seed).unwrap();
+    for (a, step) in actions.iter().zip(&mut records.steps) {
+        world.step(*a);
+        set_hash(step, &world, field);
+    }
+    (config, spec, actions, records)
+}
+
 /// The recorded episode, but with [`TAMPERED_STEP`]'s recorded state taken from a world that
 /// `tamper` changed right after that step's physics. Also whether the tampering changed the
 /// state's bytes at all.
-fn tampered(tamper: impl Fn(&mut World)) -> (WorldConfig, Episode, bool) {
-    let (config, spec, actions, mut records) = recorded();
+fn tampered(field: HashField, tamper: impl Fn(&mut World)) -> (WorldConfig, Episode, bool) {
+    let (config, spec, actions, mut records) = recorded(field);
     let mut world = World::new(&config, spec.reset_kind, spec.reset_seed).unwrap();
     for a in &actions[..=TAMPERED_STEP] {
         world.step(*a);
@@ -74,7 +105,7 @@ fn tampered(tamper: impl Fn(&mut World)) -> (WorldConfig, Episode, bool) {
     let before = world.snapshot();
     tamper(&mut world);
     let changed = world.snapshot() != before;
-    records.steps[TAMPERED_STEP].world_hash = world.state_hash().to_vec();
+    set_hash(&mut records.steps[TAMPERED_STEP], &world, field);
     let episode = Episode {
         start: records.start.unwrap(),
         steps: records.steps,
@@ -96,20 +127,34 @@ fn assert_caught_at_the_tampered_step(what: &str, config: &WorldConfig, episode:
 
 #[test]
 fn untampered_scripted_episode_verifies_every_step() {
-    let (config, _, _, records) = recorded();
-    let episode = Episode {
-        start: records.start.unwrap(),
-        steps: records.steps,
-        end: records.end,
-    };
-    let verdict = replay_episode(&config, &episode);
-    assert_eq!(verdict.divergence, None);
-    assert_eq!(verdict.steps_verified, EPISODE_STEPS);
+    for field in HASH_FIELDS {
+        let (config, _, _, records) = recorded(field);
+        assert!(records.steps.iter().all(|s| match field {
+            HashField::Xxh3 => s.world_xxh3.len() == 16 && s.world_hash.is_empty(),
+            HashField::Blake3 => s.world_hash.len() == 32 && s.world_xxh3.is_empty(),
+        }));
+        let episode = Episode {
+            start: records.start.unwrap(),
+            steps: records.steps,
+            end: records.end,
+        };
+        let verdict = replay_episode(&config, &episode);
+        assert_eq!(verdict.divergence, None, "{field:?}");
+        assert_eq!(verdict.steps_verified, EPISODE_STEPS, "{field:?}");
+    }
+}
+
+#[test]
+fn a_rollout_records_the_xxh3_world_hash_alone() {
+    let (_, _, _, by_rollout) = recorded_by_rollout();
+    let (_, _, _, rehashed) = recorded(HashField::Xxh3);
+    assert_eq!(by_rollout.steps, rehashed.steps);
 }
 
 #[test]
 fn one_bit_of_a_block_velocity_is_caught_at_its_step() {
-    let (config, episode, changed) = tampered(|w| {
+    for field in HASH_FIELDS {
+    let (config, episode, changed) = tampered(field, |w| {
         let h = w.block_body(0);
         let body = &mut w.physics_mut().bodies[h];
         let mut v = body.linvel();
@@ -117,12 +162,14 @@ fn one_bit_of_a_block_velocity_is_caught_at_its_step() {
         body.set_linvel(v, false);
     });
     assert!(changed, "the velocity's bit is part of the state");
-    assert_caught_at_the_tampered_step("block velocity", &config, &episode);
+    assert_caught_at_the_tampered_step(&format!("block velocity, {field:?}"), &config, &episode);
+    }
 }
 
 #[test]
 fn one_bit_of_a_contact_cache_entry_is_caught_at_its_step() {
-    let (config, episode, changed) = tampered(|w| {
+    for field in HASH_FIELDS {
+    let (config, episode, changed) = tampered(field, |w| {
         // The narrow phase offers no mutable access to its contacts: read a cached impulse,
         // then flip that value's bit in the narrow phase's bytes, where its four bytes must
         // occur once.
@@ -151,17 +198,20 @@ fn one_bit_of_a_contact_cache_entry_is_caught_at_its_step() {
         *narrow_phase = bincode::deserialize(&bytes).unwrap();
     });
     assert!(changed, "the contact's cached impulse is part of the state");
-    assert_caught_at_the_tampered_step("contact cache", &config, &episode);
+    assert_caught_at_the_tampered_step(&format!("contact cache, {field:?}"), &config, &episode);
+    }
 }
 
 #[test]
 fn one_bit_of_a_finger_motor_is_caught_at_its_step() {
-    let (config, episode, changed) = tampered(|w| {
+    for field in HASH_FIELDS {
+    let (config, episode, changed) = tampered(field, |w| {
         let j = w.finger_joint(0);
         let joint = w.physics_mut().impulse_joints.get_mut(j, false).unwrap();
         let motor = &mut joint.data.motors[JointAxis::LinX as usize];
         motor.target_pos = flip(motor.target_pos);
     });
     assert!(changed, "the motor's target is part of the state");
-    assert_caught_at_the_tampered_step("finger motor", &config, &episode);
+    assert_caught_at_the_tampered_step(&format!("finger motor, {field:?}"), &config, &episode);
+    }
 }

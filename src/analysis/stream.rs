@@ -1,86 +1,134 @@
-//! Replaying a stream of episodes in double-buffered batches: the next batch is decoded on the
-//! calling thread while a thread pool replays the current one, so decompression and decoding
-//! overlap with replay, and memory holds at most two batches of decoded episodes whatever the
-//! file's size (ARCHITECTURE.md's memory invariant). Each episode is replayed once and a
-//! failure classified right away; its trajectory is then dropped.
-
-use rayon::prelude::*;
+//! Replaying a stream of episodes on a thread pool: the calling thread decodes episodes and
+//! hands them out one at a time while the pool's threads replay them, each taking the next as
+//! soon as it is done (no batch waits for its slowest episode), so decompression and decoding
+//! overlap with replay. At most `max_held` decoded episodes are in memory at once, whatever the
+//! file's size (ARCHITECTURE.md's memory invariant): the calling thread reads ahead only that
+//! far past the oldest episode not yet handed back. Each episode is replayed once and a failure
+//! classified right away; its trajectory is then dropped.
 
 use std::collections::BTreeMap;
+use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
+use std::sync::{mpsc, Mutex};
 
 use super::eval::{evaluate_episode, EpisodeOutcome};
 use super::replay::{check_continuation, ChainLink, Divergence};
 use crate::sim::world::WorldConfig;
 use crate::trace::Episode;
 
-/// Episodes per batch: four per replay thread.
-pub fn batch_len(threads: usize) -> usize {
-    4 * threads.max(1)
+/// Decoded episodes held at most: eight per replay thread (the memory of the two batches of
+/// four per thread that an earlier, batch-synchronous version held).
+pub fn episodes_held(threads: usize) -> usize {
+    8 * threads.max(1)
 }
 
-/// Replays every episode of `episodes` with `config` on `pool`, `batch_len` at a time, calling
-/// `on_replayed` with each episode and its outcome (in stream order, on the calling thread)
-/// before the episode is dropped, and `on_progress` once per replayed episode (from the pool's
-/// threads). Returns the outcomes in the order of the episode ids, or the stream's first error
-/// (the outcomes of the batches before it are then lost to the caller, as a cut stream says).
-pub fn replay_in_batches<E: Send>(
+/// What a replay thread sends back: the episode's place in the stream, the episode, and its
+/// outcome (or the panic that evaluating it raised, resumed on the calling thread).
+type Replayed = (usize, Episode, std::thread::Result<EpisodeOutcome>);
+
+/// Replays every episode of `episodes` with `config` on `pool`'s threads, holding at most
+/// `max_held` decoded episodes, calling `on_replayed` with each episode and its outcome (in
+/// stream order, on the calling thread) before the episode is dropped, and `on_progress` once
+/// per replayed episode (from the pool's threads). Returns the outcomes in the order of the
+/// episode ids, or the stream's first error (the episodes before it are replayed and handed
+/// to `on_replayed`, but their outcomes are then lost to the caller, as a cut stream says).
+pub fn replay_stream<E: Send>(
     config: &WorldConfig,
     episodes: &mut (dyn Iterator<Item = Result<Episode, E>> + Send),
     pool: &rayon::ThreadPool,
-    batch_len: usize,
+    max_held: usize,
     on_progress: &(dyn Fn() + Sync),
     on_replayed: &mut dyn FnMut(&Episode, &EpisodeOutcome),
 ) -> Result<Vec<EpisodeOutcome>, E> {
-    let batch_len = batch_len.max(1);
-    let read_batch = |stream: &mut (dyn Iterator<Item = Result<Episode, E>> + Send)| {
-        Iterator::take(&mut *stream, batch_len).collect::<Result<Vec<_>, E>>()
-    };
+    let max_held = max_held.max(1);
     let mut outcomes: Vec<(u64, EpisodeOutcome)> = Vec::new();
-    // What each episode offers one that continues it (training cycles), by id.
-    let mut links: BTreeMap<u64, ChainLink> = BTreeMap::new();
-    let mut batch = read_batch(episodes)?;
-    while !batch.is_empty() {
-        // A continued episode against the one it continues, which the stream yielded before
-        // it (in an earlier batch or earlier in this one).
-        let chain_breaks: Vec<Option<Divergence>> = batch
-            .iter()
-            .map(|ep| {
-                let link = ep.start.continues_episode.and_then(|id| links.get(&id));
-                let broken = check_continuation(ep, link);
-                if let Some(l) = ChainLink::of(ep) {
-                    links.insert(ep.start.episode_id, l);
+    let mut stream_error = None;
+    let (job_sender, job_receiver) = mpsc::channel::<(usize, Episode)>();
+    let job_receiver = Mutex::new(job_receiver);
+    let (done_sender, done_receiver) = mpsc::channel::<Replayed>();
+    pool.in_place_scope(|scope| {
+        // The job sender is owned by this closure: if it unwinds, dropping the sender ends the
+        // replay threads' loops, so the scope can finish and pass the panic on.
+        let job_sender = job_sender;
+        for _ in 0..pool.current_num_threads().max(1) {
+            let done_sender = done_sender.clone();
+            let job_receiver = &job_receiver;
+            scope.spawn(move |_| loop {
+                // The lock is held only while waiting for the next episode.
+                let job = job_receiver
+                    .lock()
+                    .unwrap_or_else(|poisoned| poisoned.into_inner())
+                    .recv();
+                let Ok((place, episode)) = job else {
+                    break; // the stream is done
+                };
+                let outcome = catch_unwind(AssertUnwindSafe(|| evaluate_episode(config, &episode)));
+                on_progress();
+                if done_sender.send((place, episode, outcome)).is_err() {
+                    break;
                 }
-                broken
-            })
-            .collect();
-        let mut done: Vec<(u64, EpisodeOutcome)> = Vec::new();
-        let mut next = Ok(Vec::new());
-        pool.in_place_scope(|scope| {
-            scope.spawn(|_| {
-                done = batch
-                    .par_iter()
-                    .map(|ep| {
-                        let o = evaluate_episode(config, ep);
-                        on_progress();
-                        (ep.start.episode_id, o)
-                    })
-                    .collect();
             });
-            // Decoded here while the pool replays: the second of the two batches in memory.
-            next = read_batch(&mut *episodes);
-        });
-        for ((_, outcome), broken) in done.iter_mut().zip(chain_breaks) {
-            if let (Some(d), None) = (broken, &outcome.verdict.divergence) {
-                outcome.verdict.divergence = Some(d);
-                outcome.verdict.steps_verified = 0;
-                outcome.failure = None;
+        }
+        drop(done_sender);
+        // What each episode offers one that continues it (training cycles), by id; and the
+        // chain breaks found when an episode was read, by its place in the stream.
+        let mut links: BTreeMap<u64, ChainLink> = BTreeMap::new();
+        let mut chain_breaks: BTreeMap<usize, Divergence> = BTreeMap::new();
+        // Episodes replayed but not yet handed back (an earlier one is still being replayed).
+        let mut waiting: BTreeMap<usize, (Episode, EpisodeOutcome)> = BTreeMap::new();
+        let (mut read, mut handed_back) = (0usize, 0usize);
+        let mut more = true;
+        loop {
+            while more && read - handed_back < max_held {
+                match episodes.next() {
+                    Some(Ok(episode)) => {
+                        // A continued episode against the one it continues, which the stream
+                        // yielded before it.
+                        let link = episode
+                            .start
+                            .continues_episode
+                            .and_then(|id| links.get(&id));
+                        if let Some(broken) = check_continuation(&episode, link) {
+                            chain_breaks.insert(read, broken);
+                        }
+                        if let Some(l) = ChainLink::of(&episode) {
+                            links.insert(episode.start.episode_id, l);
+                        }
+                        job_sender
+                            .send((read, episode))
+                            .expect("the replay threads wait for episodes until the stream ends");
+                        read += 1;
+                    }
+                    Some(Err(e)) => {
+                        stream_error = Some(e);
+                        more = false;
+                    }
+                    None => more = false,
+                }
+            }
+            if handed_back == read {
+                break;
+            }
+            let (place, episode, outcome) = done_receiver
+                .recv()
+                .expect("every episode handed out comes back");
+            let outcome = outcome.unwrap_or_else(|panic| resume_unwind(panic));
+            waiting.insert(place, (episode, outcome));
+            while let Some((episode, mut outcome)) = waiting.remove(&handed_back) {
+                if let Some(d) = chain_breaks.remove(&handed_back) {
+                    if outcome.verdict.divergence.is_none() {
+                        outcome.verdict.divergence = Some(d);
+                        outcome.verdict.steps_verified = 0;
+                        outcome.failure = None;
+                    }
+                }
+                on_replayed(&episode, &outcome);
+                outcomes.push((episode.start.episode_id, outcome));
+                handed_back += 1;
             }
         }
-        for (ep, (_, outcome)) in batch.iter().zip(&done) {
-            on_replayed(ep, outcome);
-        }
-        outcomes.extend(done);
-        batch = next?;
+    });
+    if let Some(e) = stream_error {
+        return Err(e);
     }
     // Episodes in the order of their ids (the stream yields them as they end).
     outcomes.sort_by_key(|(id, _)| *id);
@@ -121,11 +169,11 @@ mod tests {
     }
 
     #[test]
-    fn batches_give_the_outcomes_of_one_by_one_replay_and_hold_two_batches_at_most() {
+    fn the_stream_gives_the_outcomes_of_one_by_one_replay_and_holds_what_it_may() {
         let (world, eps) = episodes(5);
         let one_by_one: Vec<EpisodeOutcome> =
             eps.iter().map(|e| evaluate_episode(&world, e)).collect();
-        for (threads, batch) in [(1, 1), (1, 3), (2, 4), (2, 64)] {
+        for (threads, held) in [(1, 1), (1, 3), (2, 4), (2, 64)] {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
                 .build()
@@ -139,11 +187,11 @@ mod tests {
             let progressed = AtomicUsize::new(0);
             let mut handed_back = 0usize;
             let mut most_held = 0usize;
-            let outcomes = replay_in_batches(
+            let outcomes = replay_stream(
                 &world,
                 &mut stream,
                 &pool,
-                batch,
+                held,
                 &|| {
                     progressed.fetch_add(1, Ordering::SeqCst);
                 },
@@ -153,21 +201,15 @@ mod tests {
                 },
             )
             .unwrap();
-            assert_eq!(
-                outcomes, one_by_one,
-                "{threads} threads, batches of {batch}"
-            );
+            assert_eq!(outcomes, one_by_one, "{threads} threads, {held} held");
             assert_eq!(handed_back, eps.len());
             assert_eq!(progressed.load(Ordering::SeqCst), eps.len());
             assert!(
-                most_held <= 2 * batch,
-                "{most_held} episodes held with batches of {batch}"
+                most_held <= held,
+                "{most_held} episodes held with at most {held} allowed"
             );
-            if batch < eps.len() / 2 {
-                assert!(
-                    most_held > batch,
-                    "the next batch is decoded during the replay"
-                );
+            if held < eps.len() / 2 {
+                assert_eq!(most_held, held, "the stream is read ahead during the replay");
             }
         }
     }
@@ -185,7 +227,11 @@ mod tests {
             .map(Ok)
             .take(3)
             .chain(std::iter::once(Err("cut")));
-        let result = replay_in_batches(&world, &mut stream, &pool, 2, &|| {}, &mut |_, _| {});
+        let mut handed_back = 0;
+        let result = replay_stream(&world, &mut stream, &pool, 2, &|| {}, &mut |_, _| {
+            handed_back += 1;
+        });
         assert_eq!(result, Err("cut"));
+        assert_eq!(handed_back, 3, "the episodes before the error are replayed");
     }
 }

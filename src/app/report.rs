@@ -11,7 +11,7 @@ use crate::analysis::compare::{
 };
 use crate::analysis::eval::cases::CaseSelection;
 use crate::analysis::replay::{replay_episode_with, world_config};
-use crate::analysis::stream::{batch_len, replay_in_batches};
+use crate::analysis::stream::{episodes_held, replay_stream};
 use crate::output::report::{epoch_table, render_text, summarise, write_report, RerunCases};
 use crate::output::run_file::{self, RunFile};
 use crate::output::viz::rrd::{self, RerunSink, RerunTarget};
@@ -340,16 +340,16 @@ pub fn verify_trace(
         path: path.to_path_buf(),
         source,
     })?;
-    // The trace streams through in double-buffered batches (`analysis::stream`): memory holds
-    // two batches of decoded episodes and one small outcome per episode.
+    // The trace streams through the pool (`analysis::stream`): memory holds a bounded number
+    // of decoded episodes and one small outcome per episode.
     progress.begin("replaying", None);
     let mut stream = reader.episodes();
     let mut cases = CaseSelection::new(opts.rerun_cases);
-    let replayed = replay_in_batches(
+    let replayed = replay_stream(
         &config,
         &mut stream,
         pool,
-        batch_len(pool.current_num_threads()),
+        episodes_held(pool.current_num_threads()),
         &|| progress.advance(1),
         &mut |ep, outcome| cases.offer(outcome, ep),
     );

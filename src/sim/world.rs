@@ -328,7 +328,7 @@ impl WorldConfig {
 /// A `Vec<u8>` writer whose every write is inlined. The encoder writes a world as thousands
 /// of 1- to 8-byte values; through `Vec`'s own `Write` they showed in a replay profile as
 /// calls to `memmove` with a run-time length. Inlined, the length is a constant at each call.
-/// The bytes are the same (`state_hash_is_blake3_of_snapshot` compares this path with
+/// The bytes are the same (`state_hashes_are_of_the_snapshot` compares this path with
 /// [`World::snapshot`]'s plain `Vec`).
 struct InlineWriter<'a>(&'a mut Vec<u8>);
 
@@ -807,12 +807,26 @@ impl World {
         bytes
     }
 
-    /// A 32-byte blake3 hash of [`World::snapshot`].
-    ///
-    /// The snapshot is encoded into a buffer kept per thread and hashed in one call: blake3
-    /// then hashes its 1 KiB chunks in parallel lanes (SIMD), where feeding it the encoder's
-    /// many small writes one at a time cost more than the step itself. Same bytes, same hash.
+    /// A 32-byte blake3 hash of [`World::snapshot`]: the world hash of traces written before
+    /// [`World::state_xxh3`] (format v1 step field `world_hash`).
     pub fn state_hash(&self) -> [u8; 32] {
+        self.with_snapshot_bytes(|bytes| *blake3::hash(bytes).as_bytes())
+    }
+
+    /// The 128-bit XXH3 hash of [`World::snapshot`], big-endian (xxHash's canonical form, as
+    /// `xxhsum -H2` prints it): the world hash traces now carry (step field `world_xxh3`).
+    /// The same bytes as [`World::state_hash`] hashes, so the same state is compared; XXH3 is
+    /// not cryptographic, which a check of a simulation against its own recording does not
+    /// need, and is several times faster on these 14 KB (`reports/bench/README.md`).
+    pub fn state_xxh3(&self) -> [u8; 16] {
+        self.with_snapshot_bytes(|bytes| xxhash_rust::xxh3::xxh3_128(bytes).to_be_bytes())
+    }
+
+    /// Calls `f` with [`World::snapshot`]'s bytes, encoded into a buffer kept per thread and
+    /// then hashed in one call: one-shot hashing runs over long runs of bytes (blake3 hashes
+    /// its 1 KiB chunks in parallel SIMD lanes), where feeding a hasher the encoder's many
+    /// small writes one at a time cost more than the step itself.
+    fn with_snapshot_bytes<T>(&self, f: impl FnOnce(&[u8]) -> T) -> T {
         thread_local! {
             static SNAPSHOT_SCRATCH: std::cell::RefCell<Vec<u8>> = const {
                 std::cell::RefCell::new(Vec::new())
@@ -822,7 +836,7 @@ impl World {
             let mut bytes = scratch.borrow_mut();
             bytes.clear();
             self.encode_snapshot(&mut InlineWriter(&mut bytes));
-            *blake3::hash(&bytes).as_bytes()
+            f(&bytes)
         })
     }
 
@@ -1172,7 +1186,7 @@ mod determinism_tests {
     }
 
     #[test]
-    fn state_hash_is_blake3_of_snapshot() {
+    fn state_hashes_are_of_the_snapshot() {
         // Worlds of different sizes in turn on one thread: the reused encoding buffer must
         // hold exactly the current snapshot (a longer one before must not leave bytes behind).
         let mut big = world(5, 8);
@@ -1181,7 +1195,10 @@ mod determinism_tests {
             big.step(a);
             small.step(a);
             for w in [&big, &small, &big] {
-                assert_eq!(w.state_hash(), *blake3::hash(&w.snapshot()).as_bytes());
+                let snapshot = w.snapshot();
+                assert_eq!(w.state_hash(), *blake3::hash(&snapshot).as_bytes());
+                let xxh3 = xxhash_rust::xxh3::xxh3_128(&snapshot);
+                assert_eq!(w.state_xxh3(), xxh3.to_be_bytes());
             }
         }
     }

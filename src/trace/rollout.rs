@@ -39,7 +39,7 @@ pub trait RecordSink {
     fn start(&mut self, start: &pb::EpisodeStart);
     fn step(&mut self, step: &pb::Step);
     fn end(&mut self, end: &pb::EpisodeEnd);
-    /// Whether step records need the world hash (a serialisation and blake3 of the whole world
+    /// Whether step records need the world hash (a serialisation and hash of the whole world
     /// every step). A sink that only feeds the replay buffer does not.
     fn needs_world_hash(&self) -> bool {
         true
@@ -157,8 +157,9 @@ pub fn run_episode_in(
             observation: world.observation(),
             achieved_goal: achieved.clone(),
             reward: Some(reward),
-            world_hash: if hash_states {
-                world.state_hash().to_vec()
+            world_hash: Vec::new(),
+            world_xxh3: if hash_states {
+                world.state_xxh3().to_vec()
             } else {
                 Vec::new()
             },

@@ -112,7 +112,17 @@ fn step(id: u64, t: u32, g: &mut Gen) -> Step {
         observation,
         achieved_goal: vec![f32::from_bits(0x7fc0_0001), 0.0, 1.0],
         reward: Some(if t % 2 == 0 { -0.0 } else { -1.0 }),
-        world_hash: blake3::hash(&t.to_le_bytes()).as_bytes().to_vec(),
+        // Either hash: the older field on even steps, the newer on odd ones.
+        world_hash: if t % 2 == 0 {
+            blake3::hash(&t.to_le_bytes()).as_bytes().to_vec()
+        } else {
+            Vec::new()
+        },
+        world_xxh3: if t % 2 == 1 {
+            xxhash_rust::xxh3::xxh3_128(&t.to_le_bytes()).to_be_bytes().to_vec()
+        } else {
+            Vec::new()
+        },
     }
 }
 
@@ -1113,7 +1123,8 @@ fn representative_episode(id: u64, n_steps: u32, g: &mut Gen) -> Vec<TraceRecord
             observation,
             achieved_goal,
             reward: Some(-1.0),
-            world_hash: g.bytes(32),
+            world_hash: Vec::new(),
+            world_xxh3: g.bytes(16),
         }));
     }
     records.push(TraceRecord::EpisodeEnd(EpisodeEnd {
@@ -1169,7 +1180,7 @@ fn bytes_per_step() {
     let noisy_file = write_script(&noisy);
     println!(
         "trace size, {EPISODES} episodes x {STEPS} steps (85-float observation, 30-float goal, \
-         4-float action, 32-byte hash), per step including episode start/end and indexes: \
+         4-float action, 16-byte hash), per step including episode start/end and indexes: \
          zstd {:.1} B, uncompressed {:.1} B (protobuf Step alone {:.1} B); white-noise \
          observations, zstd: {:.1} B",
         per_step(&zstd),

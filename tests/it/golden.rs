@@ -13,19 +13,21 @@ use prost::Message as _;
 use crate::helpers::{autotelic, report, TempDir};
 
 /// blake3 of each fixture's records, as [`records_hash`] computes it. Re-mint with
-/// `bash fixtures/regenerate.sh`, then the hash the failing test prints.
+/// `bash fixtures/regenerate.sh`, then the hash the failing test prints. Last re-minted when
+/// step records gained `world_xxh3` (the world hash in XXH3 in place of blake3): the states
+/// are the same, the hash field is not; the earlier fixtures are kept in `fixtures/legacy/`.
 const GOLDEN: &[(&str, &str)] = &[
     (
         "s2-bottom-up",
-        "f7310d4eb3084d95f466a98e8a86b179a558cfe36e3c87908d028df18ec89626",
+        "e67daec2ac14309ad863223b345d0022f6d1fffe2a1317a4e97b7081e9a0c3d1",
     ),
     (
         "s5-bottom-up",
-        "5a15d562a659d05c5beab38951ee03a8277d9ffa85be24b308f3943aca6f7bf7",
+        "463c9e341a32588a443d44890e9ca0dd52191cb5d9e8bfdac67352c751d7a534",
     ),
     (
         "s4-top-first",
-        "de876307dec2ccddd7fb08d5c94b57980d596dcaa87b381489c2301655260279",
+        "673f79c9274fe218e9b25a9b0a6d80cd4658eea5eac53b5dfb2df6496d433123",
     ),
 ];
 
@@ -324,9 +326,9 @@ fn demo_is_byte_identical_across_processes() {
     );
 }
 
-/// Traces written by an earlier build of the world (snapshot layout 1: the hand command
-/// accumulated, before the setting existed) are never regenerated: they must verify with every
-/// later build. See `fixtures/legacy/README.md`.
+/// Traces written by earlier builds (snapshot layout 1: the hand command accumulated, before
+/// the setting existed; world hashes in blake3, before `world_xxh3`) are never regenerated:
+/// they must verify with every later build. See `fixtures/legacy/README.md`.
 fn legacy_trace_verifies(name: &str) {
     let path = repo_path(&format!("fixtures/legacy/{name}.mcap"));
     let dir = TempDir::new(&format!("legacy-{name}"));
@@ -350,4 +352,23 @@ fn legacy_world_v1_demo_trace_verifies() {
 #[test]
 fn legacy_world_v1_training_trace_verifies() {
     legacy_trace_verifies("world-v1-train-s-rn");
+}
+
+#[test]
+fn legacy_blake3_demo_trace_verifies() {
+    legacy_trace_verifies("blake3-demo-s2");
+}
+
+#[test]
+fn legacy_blake3_training_trace_verifies() {
+    // Its continued episodes are checked against the blake3 of their start snapshots.
+    let bytes = std::fs::read(repo_path("fixtures/legacy/blake3-train-s-rn.mcap")).unwrap();
+    let trace = read_trace(&bytes).unwrap();
+    assert!(trace.episodes.iter().any(|e| e.start.continues_episode.is_some()));
+    assert!(trace
+        .episodes
+        .iter()
+        .flat_map(|e| &e.steps)
+        .all(|s| s.world_hash.len() == 32 && s.world_xxh3.is_empty()));
+    legacy_trace_verifies("blake3-train-s-rn");
 }

@@ -1206,10 +1206,10 @@ mod tests {
                     // The true first observation, not the reset's: the last one recorded.
                     assert_eq!(second.start.initial_observation, last.observation);
                     assert_eq!(
-                        blake3::hash(&second.start.initial_snapshot)
-                            .as_bytes()
+                        xxhash_rust::xxh3::xxh3_128(&second.start.initial_snapshot)
+                            .to_be_bytes()
                             .to_vec(),
-                        last.world_hash,
+                        last.world_xxh3,
                         "{kind}: the second episode's snapshot is the first one's end state"
                     );
                 } else {
