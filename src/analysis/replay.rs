@@ -291,8 +291,10 @@ fn diverge(
 }
 
 /// Stage 1: the world the start record describes. Its snapshot must be the reset its seed
-/// gives (unless the episode continues from another one's end), it must restore to a world of
-/// the trace's configuration, and the goal and the first observation must match.
+/// gives, byte for byte, and the replay then steps that rebuilt reset (that a restored reset
+/// steps on identically is `sim::world`'s contract, tested there); an episode that continues
+/// from another one's end is restored from its snapshot, which must be a world of the trace's
+/// configuration. The goal and the first observation must match.
 fn rebuild_start(
     config: &WorldConfig,
     start: &pb::EpisodeStart,

@@ -154,64 +154,68 @@ fn a_rollout_records_the_xxh3_world_hash_alone() {
 #[test]
 fn one_bit_of_a_block_velocity_is_caught_at_its_step() {
     for field in HASH_FIELDS {
-    let (config, episode, changed) = tampered(field, |w| {
-        let h = w.block_body(0);
-        let body = &mut w.physics_mut().bodies[h];
-        let mut v = body.linvel();
-        v.x = flip(v.x);
-        body.set_linvel(v, false);
-    });
-    assert!(changed, "the velocity's bit is part of the state");
-    assert_caught_at_the_tampered_step(&format!("block velocity, {field:?}"), &config, &episode);
+        let (config, episode, changed) = tampered(field, |w| {
+            let h = w.block_body(0);
+            let body = &mut w.physics_mut().bodies[h];
+            let mut v = body.linvel();
+            v.x = flip(v.x);
+            body.set_linvel(v, false);
+        });
+        assert!(changed, "the velocity's bit is part of the state");
+        assert_caught_at_the_tampered_step(
+            &format!("block velocity, {field:?}"),
+            &config,
+            &episode,
+        );
     }
 }
 
 #[test]
 fn one_bit_of_a_contact_cache_entry_is_caught_at_its_step() {
     for field in HASH_FIELDS {
-    let (config, episode, changed) = tampered(field, |w| {
-        // The narrow phase offers no mutable access to its contacts: read a cached impulse,
-        // then flip that value's bit in the narrow phase's bytes, where its four bytes must
-        // occur once.
-        let narrow_phase = &mut w.physics_mut().narrow_phase;
-        let impulse = narrow_phase
-            .contact_pairs()
-            .flat_map(|pair| pair.manifolds())
-            .flat_map(|manifold| &manifold.points)
-            .map(|point| point.data.warmstart_impulse)
-            .find(|&x| x != 0.0)
-            .expect("a contact with a cached impulse at the tampered step");
-        let mut bytes = bincode::serialize(&*narrow_phase).unwrap();
-        let pattern = impulse.to_le_bytes();
-        let at: Vec<usize> = (0..bytes.len() - 3)
-            .filter(|&i| bytes[i..i + 4] == pattern)
-            .collect();
-        assert_eq!(
-            at.len(),
-            1,
-            "the impulse {impulse} occurs once in the bytes"
-        );
-        // The round trip alone changes nothing: what changes is the one bit.
-        let untouched: rapier3d::prelude::NarrowPhase = bincode::deserialize(&bytes).unwrap();
-        assert_eq!(bincode::serialize(&untouched).unwrap(), bytes);
-        bytes[at[0]] ^= 1;
-        *narrow_phase = bincode::deserialize(&bytes).unwrap();
-    });
-    assert!(changed, "the contact's cached impulse is part of the state");
-    assert_caught_at_the_tampered_step(&format!("contact cache, {field:?}"), &config, &episode);
+        let (config, episode, changed) = tampered(field, |w| {
+            // The narrow phase offers no mutable access to its contacts: read a cached impulse,
+            // then flip that value's bit in the narrow phase's bytes, where its four bytes must
+            // occur once.
+            let narrow_phase = &mut w.physics_mut().narrow_phase;
+            let impulse = narrow_phase
+                .contact_pairs()
+                .flat_map(|pair| pair.manifolds())
+                .flat_map(|manifold| &manifold.points)
+                .map(|point| point.data.warmstart_impulse)
+                .find(|&x| x != 0.0)
+                .expect("a contact with a cached impulse at the tampered step");
+            let mut bytes = bincode::serialize(&*narrow_phase).unwrap();
+            let pattern = impulse.to_le_bytes();
+            let at: Vec<usize> = (0..bytes.len() - 3)
+                .filter(|&i| bytes[i..i + 4] == pattern)
+                .collect();
+            assert_eq!(
+                at.len(),
+                1,
+                "the impulse {impulse} occurs once in the bytes"
+            );
+            // The round trip alone changes nothing: what changes is the one bit.
+            let untouched: rapier3d::prelude::NarrowPhase = bincode::deserialize(&bytes).unwrap();
+            assert_eq!(bincode::serialize(&untouched).unwrap(), bytes);
+            bytes[at[0]] ^= 1;
+            *narrow_phase = bincode::deserialize(&bytes).unwrap();
+        });
+        assert!(changed, "the contact's cached impulse is part of the state");
+        assert_caught_at_the_tampered_step(&format!("contact cache, {field:?}"), &config, &episode);
     }
 }
 
 #[test]
 fn one_bit_of_a_finger_motor_is_caught_at_its_step() {
     for field in HASH_FIELDS {
-    let (config, episode, changed) = tampered(field, |w| {
-        let j = w.finger_joint(0);
-        let joint = w.physics_mut().impulse_joints.get_mut(j, false).unwrap();
-        let motor = &mut joint.data.motors[JointAxis::LinX as usize];
-        motor.target_pos = flip(motor.target_pos);
-    });
-    assert!(changed, "the motor's target is part of the state");
-    assert_caught_at_the_tampered_step(&format!("finger motor, {field:?}"), &config, &episode);
+        let (config, episode, changed) = tampered(field, |w| {
+            let j = w.finger_joint(0);
+            let joint = w.physics_mut().impulse_joints.get_mut(j, false).unwrap();
+            let motor = &mut joint.data.motors[JointAxis::LinX as usize];
+            motor.target_pos = flip(motor.target_pos);
+        });
+        assert!(changed, "the motor's target is part of the state");
+        assert_caught_at_the_tampered_step(&format!("finger motor, {field:?}"), &config, &episode);
     }
 }

@@ -31,6 +31,9 @@ type Replayed = (usize, Episode, std::thread::Result<EpisodeOutcome>);
 /// per replayed episode (from the pool's threads). Returns the outcomes in the order of the
 /// episode ids, or the stream's first error (the episodes before it are replayed and handed
 /// to `on_replayed`, but their outcomes are then lost to the caller, as a cut stream says).
+///
+/// Panics when called from one of `pool`'s own threads (it waits for them, so one of them
+/// waiting could deadlock the pool).
 pub fn replay_stream<E: Send>(
     config: &WorldConfig,
     episodes: &mut (dyn Iterator<Item = Result<Episode, E>> + Send),
@@ -39,6 +42,10 @@ pub fn replay_stream<E: Send>(
     on_progress: &(dyn Fn() + Sync),
     on_replayed: &mut dyn FnMut(&Episode, &EpisodeOutcome),
 ) -> Result<Vec<EpisodeOutcome>, E> {
+    assert!(
+        pool.current_thread_index().is_none(),
+        "replay_stream waits for the pool's threads: call it from outside the pool"
+    );
     let max_held = max_held.max(1);
     let mut outcomes: Vec<(u64, EpisodeOutcome)> = Vec::new();
     let mut stream_error = None;
@@ -47,7 +54,8 @@ pub fn replay_stream<E: Send>(
     let (done_sender, done_receiver) = mpsc::channel::<Replayed>();
     pool.in_place_scope(|scope| {
         // The job sender is owned by this closure: if it unwinds, dropping the sender ends the
-        // replay threads' loops, so the scope can finish and pass the panic on.
+        // replay threads' loops once they have emptied the queue (at most `max_held`
+        // episodes), so the scope can finish and pass the panic on.
         let job_sender = job_sender;
         for _ in 0..pool.current_num_threads().max(1) {
             let done_sender = done_sender.clone();
@@ -61,8 +69,13 @@ pub fn replay_stream<E: Send>(
                 let Ok((place, episode)) = job else {
                     break; // the stream is done
                 };
-                let outcome = catch_unwind(AssertUnwindSafe(|| evaluate_episode(config, &episode)));
-                on_progress();
+                // Every episode handed out comes back, even when evaluating it or reporting it
+                // panics: the calling thread waits for each one and resumes the panic.
+                let outcome = catch_unwind(AssertUnwindSafe(|| {
+                    let outcome = evaluate_episode(config, &episode);
+                    on_progress();
+                    outcome
+                }));
                 if done_sender.send((place, episode, outcome)).is_err() {
                     break;
                 }
@@ -209,9 +222,43 @@ mod tests {
                 "{most_held} episodes held with at most {held} allowed"
             );
             if held < eps.len() / 2 {
-                assert_eq!(most_held, held, "the stream is read ahead during the replay");
+                assert_eq!(
+                    most_held, held,
+                    "the stream is read ahead during the replay"
+                );
             }
         }
+    }
+
+    /// A panic on a replay thread (here in the progress callback) reaches the caller instead
+    /// of leaving it waiting for an episode that never comes back; run on a watchdog thread so
+    /// that the bug fails the test instead of hanging it.
+    #[test]
+    fn a_panic_on_a_replay_thread_reaches_the_caller() {
+        let (sender, receiver) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let (world, eps) = episodes(2);
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(2)
+                .build()
+                .unwrap();
+            let mut stream = eps.iter().cloned().map(Ok::<_, ()>);
+            let replayed = std::panic::catch_unwind(AssertUnwindSafe(|| {
+                replay_stream(
+                    &world,
+                    &mut stream,
+                    &pool,
+                    4,
+                    &|| panic!("progress"),
+                    &mut |_, _| {},
+                )
+            }));
+            sender.send(replayed.is_err()).unwrap();
+        });
+        let panicked = receiver
+            .recv_timeout(std::time::Duration::from_secs(120))
+            .expect("replay_stream returned (it deadlocked otherwise)");
+        assert!(panicked, "the panic reached the caller");
     }
 
     #[test]

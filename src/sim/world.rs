@@ -1100,6 +1100,38 @@ mod determinism_tests {
         assert_eq!(original.state_hash(), restored.state_hash());
     }
 
+    /// Replay steps a rebuilt reset in place of restoring the start record's snapshot
+    /// (`analysis::replay::rebuild_start`); traces are also restored from that snapshot (the
+    /// rerun scenes, `bench replay`'s stepping). Both must give the same world: a reset holds
+    /// nothing outside its snapshot that changes how it steps (the joint set's pending events
+    /// from building the fingers, for one, are not serialised).
+    #[test]
+    fn restored_reset_steps_on_like_the_fresh_one() {
+        for command in [HandCommand::RelativeToHand, HandCommand::Accumulated] {
+            for kind in [
+                ResetKind::Semantic,
+                ResetKind::Stacked { height: 3 },
+                ResetKind::SemanticClearOfStart,
+            ] {
+                let config = WorldConfig {
+                    hand_command: command,
+                    ..WorldConfig::default()
+                };
+                let mut fresh = World::new(&config, kind, 21).expect("a valid world");
+                let mut restored = World::restore(&fresh.snapshot()).expect("a reset restores");
+                for (t, a) in actions(13, 120).into_iter().enumerate() {
+                    fresh.step(a);
+                    restored.step(a);
+                    assert!(
+                        fresh.snapshot() == restored.snapshot(),
+                        "{command}, {kind:?}: the restored reset parts from the fresh one at \
+                         step {t}"
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn restore_of_garbage_or_truncated_snapshot_is_an_error() {
         let mut w = world(3, 1);

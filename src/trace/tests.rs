@@ -119,7 +119,9 @@ fn step(id: u64, t: u32, g: &mut Gen) -> Step {
             Vec::new()
         },
         world_xxh3: if t % 2 == 1 {
-            xxhash_rust::xxh3::xxh3_128(&t.to_le_bytes()).to_be_bytes().to_vec()
+            xxhash_rust::xxh3::xxh3_128(&t.to_le_bytes())
+                .to_be_bytes()
+                .to_vec()
         } else {
             Vec::new()
         },

@@ -364,7 +364,10 @@ fn legacy_blake3_training_trace_verifies() {
     // Its continued episodes are checked against the blake3 of their start snapshots.
     let bytes = std::fs::read(repo_path("fixtures/legacy/blake3-train-s-rn.mcap")).unwrap();
     let trace = read_trace(&bytes).unwrap();
-    assert!(trace.episodes.iter().any(|e| e.start.continues_episode.is_some()));
+    assert!(trace
+        .episodes
+        .iter()
+        .any(|e| e.start.continues_episode.is_some()));
     assert!(trace
         .episodes
         .iter()
