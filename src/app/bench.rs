@@ -316,12 +316,22 @@ pub fn train(opts: &TrainBench, progress: &dyn Progress) -> Result<Vec<TrainThro
             batches_per_sec: batches / secs,
             collect_share: report.collect_secs / (report.collect_secs + report.update_secs),
         };
+        // Over every cycle, the first included: one update's gradient phase (each worker one
+        // batch, in parallel) and its step, in milliseconds.
+        let timing = trainer.update_timing;
+        let updates = f64::from(opts.cycles * config.updates_per_cycle).max(1.0);
         progress.say(&format!(
             "# {} with {workers} worker(s){}: {} timed cycles in {secs:.2} s, {:.0}% of the cycles collecting",
             config.arch.name(),
             if opts.serial_step { ", serial step" } else { "" },
             opts.cycles - 1,
             100.0 * t.collect_share
+        ));
+        progress.say(&format!(
+            "# {} with {workers} worker(s): per update {:.1} ms of gradients (one batch per worker, in parallel) and {:.2} ms of step",
+            config.arch.name(),
+            1e3 * timing.gradient_secs / updates,
+            1e3 * timing.step_secs / updates
         ));
         progress.say(&format!(
             "train_episodes_per_sec_w{workers} {:.2} episodes/s",

@@ -250,6 +250,17 @@ pub struct Trainer {
     /// runs on every worker's thread ([`sum_and_step_in_parallel`]) or on this one; the bytes
     /// are the same either way (only `bench train --serial-step` and the tests turn it off).
     pub parallel_step: bool,
+    /// Wall seconds of the updates so far, split in their two phases; shown by `bench train`,
+    /// never written to a trace.
+    pub update_timing: UpdateTiming,
+}
+
+/// Where an update's wall time goes: the workers' gradient computations (one batch each, in
+/// parallel) and the step after them (the gradients summed, Adam, the replicas' copies).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct UpdateTiming {
+    pub gradient_secs: f64,
+    pub step_secs: f64,
 }
 
 impl Trainer {
@@ -329,6 +340,7 @@ impl Trainer {
             cycle_rng: Rng::derive(seed, "cycles", 0),
             collective,
             parallel_step: true,
+            update_timing: UpdateTiming::default(),
             episodes_started: 0,
             held_out_dropped: 0,
             epochs_done: 0,
@@ -518,6 +530,7 @@ impl Trainer {
                     .gradients(&w.buffer, n, p, class_p, &mut w.batch_rng, &mut w.noise_rng)
             })
         };
+        let gradients_started = Instant::now();
         let stats: Vec<Option<UpdateStats>> = if self.workers.len() == 1 {
             vec![grad_one(&mut self.workers[0])]
         } else {
@@ -533,14 +546,17 @@ impl Trainer {
                     .collect()
             })
         };
+        self.update_timing.gradient_secs += gradients_started.elapsed().as_secs_f64();
         if stats.iter().all(Option::is_none) && self.collective.size() == 1 {
             return None;
         }
+        let step_started = Instant::now();
         if self.parallel_step && self.collective.size() == 1 && self.workers.len() > 1 {
             sum_and_step_in_parallel(&mut self.workers, &stats);
         } else {
             self.sum_and_step(&stats);
         }
+        self.update_timing.step_secs += step_started.elapsed().as_secs_f64();
         let done: Vec<&UpdateStats> = stats.iter().flatten().collect();
         let k = done.len().max(1) as f32;
         Some(UpdateStats {
