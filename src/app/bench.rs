@@ -209,16 +209,35 @@ pub fn sac(opts: &SacBench, progress: &dyn Progress) -> Result<(), Error> {
         "# matmul kernel {}",
         crate::learn::nn::matmul_kernel()
     ));
+    // The products' ceiling on this core, in the same run: a 1024 x 1024 x 1024 product.
+    let ceiling = crate::learn::nn::square_product_flops_per_sec(1024, opts.seconds.min(2.0));
+    progress.say(&format!(
+        "square_product_gflops_1024 {:.1} GFLOP/s",
+        ceiling / 1e9
+    ));
     for &a in &opts.archs {
         let (pa, pc) = agent::param_counts(a, dims, opts.pooling);
         progress.say(&format!(
             "# {}: actor {pa} / critic {pc} parameters",
             a.name()
         ));
-        let ups = agent::bench_sac_updates_with(a, dims, opts.pooling, opts.seconds);
+        let sac = agent::bench_sac_updates_with(a, dims, opts.pooling, opts.seconds);
+        let ups = sac.updates_per_sec;
         progress.say(&format!(
             "sac_updates_per_sec_{} {ups:.2} updates/s",
             a.name()
+        ));
+        // The products' work over the whole update's time: how near the update runs to the
+        // products' own ceiling on this core (below).
+        let gflop = sac.product_flops_per_update / 1e9;
+        progress.say(&format!(
+            "sac_product_gflop_per_update_{} {gflop:.3} GFLOP",
+            a.name()
+        ));
+        progress.say(&format!(
+            "sac_product_gflops_{} {:.1} GFLOP/s",
+            a.name(),
+            gflop * ups
         ));
         let fps = agent::bench_actor_forward(a, dims, opts.pooling, opts.seconds.min(2.0));
         progress.say(&format!(

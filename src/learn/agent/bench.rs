@@ -64,11 +64,24 @@ pub fn random_batch(dims: Dims, batch: usize, rng: &mut Rng) -> OwnedBatch {
 /// `seconds` after 3 warm-up updates. Like the peer, it cycles through 8 pre-made batches;
 /// the policy noise is drawn inside the timed loop.
 pub fn bench_sac_updates(arch: Arch, seconds: f64) -> f64 {
-    bench_sac_updates_with(arch, Dims::default(), Pooling::Attention, seconds)
+    bench_sac_updates_with(arch, Dims::default(), Pooling::Attention, seconds).updates_per_sec
 }
 
-/// [`bench_sac_updates`] for any network settings.
-pub fn bench_sac_updates_with(arch: Arch, dims: Dims, pooling: Pooling, seconds: f64) -> f64 {
+/// What [`bench_sac_updates_with`] measured.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SacThroughput {
+    pub updates_per_sec: f64,
+    /// Floating-point operations of the matrix products of one update (`2 m n k` each).
+    pub product_flops_per_update: f64,
+}
+
+/// [`bench_sac_updates`] for any network settings, with the products' work per update.
+pub fn bench_sac_updates_with(
+    arch: Arch,
+    dims: Dims,
+    pooling: Pooling,
+    seconds: f64,
+) -> SacThroughput {
     let batch = 256;
     let mut rng = Rng::new(1);
     let pool: Vec<OwnedBatch> = (0..8)
@@ -86,13 +99,19 @@ pub fn bench_sac_updates_with(arch: Arch, dims: Dims, pooling: Pooling, seconds:
     for i in 0..3 {
         step(i, &mut sac, &mut rng);
     }
+    let flops_before = crate::learn::nn::product_flops();
     let start = Instant::now();
     let mut done = 0usize;
     while done == 0 || start.elapsed().as_secs_f64() < seconds {
         step(done, &mut sac, &mut rng);
         done += 1;
     }
-    done as f64 / start.elapsed().as_secs_f64()
+    let secs = start.elapsed().as_secs_f64();
+    let flops = (crate::learn::nn::product_flops() - flops_before) as f64;
+    SacThroughput {
+        updates_per_sec: done as f64 / secs,
+        product_flops_per_update: flops / done as f64,
+    }
 }
 
 /// Deterministic actor forward passes of batch 1 per second (a rollout's cost per step), over

@@ -62,6 +62,7 @@ mod set_net;
 
 pub use bench::{
     bench_actor_forward, bench_sac_updates, bench_sac_updates_with, random_batch, OwnedBatch,
+    SacThroughput,
 };
 pub use ds::{DsActor, DsCritic};
 pub use flat::{FlatActor, FlatCritic};

@@ -477,3 +477,49 @@ fn every_setting_of_every_architecture_updates() {
     }
     assert_eq!(cases, 160);
 }
+
+/// Three SAC updates of `arch` on `dims` (batch 16, sum pooling when `sum`): the actor's,
+/// critic's and target's parameters after them, as bits.
+fn params_after_updates(arch: Arch, dims: Dims, sum: bool) -> Vec<u32> {
+    let pooling = if sum {
+        Pooling::Sum
+    } else {
+        Pooling::Attention
+    };
+    let mut sac = AnySac::with_pooling(arch, dims, pooling, SacConfig::default(), 3);
+    let mut rng = Rng::new(4);
+    for _ in 0..3 {
+        let b = random_batch(dims, 16, &mut rng);
+        let eps: Vec<f32> = (0..2 * 16 * DIM_ACT).map(|_| rng.normal_f32()).collect();
+        sac.update(&b.view(), &eps[..16 * DIM_ACT], &eps[16 * DIM_ACT..]);
+    }
+    let (a, c, t) = sac.params();
+    a.iter().chain(c).chain(t).map(|v| v.to_bits()).collect()
+}
+
+/// The AVX2 copies of the networks' loops (`nn::wide`) must give the baseline's bits: training
+/// on one machine may not depend on which copy ran.
+#[test]
+fn wide_loops_give_the_bits_of_the_narrow_ones() {
+    if !crate::learn::nn::wide::has_avx2() {
+        eprintln!("this CPU has no AVX2: both copies are the baseline one");
+    }
+    for dims in [
+        Dims::semantic(5),
+        papers_agents(paper(Dims::semantic(5))),
+        Dims::continuous(4),
+    ] {
+        for arch in Arch::ALL {
+            for sum in [false, true] {
+                let wide = params_after_updates(arch, dims, sum);
+                let narrow =
+                    crate::learn::nn::wide::narrow(|| params_after_updates(arch, dims, sum));
+                let first = wide.iter().zip(&narrow).position(|(a, b)| a != b);
+                assert_eq!(
+                    first, None,
+                    "{arch:?} {dims:?} sum={sum}: first differing parameter"
+                );
+            }
+        }
+    }
+}

@@ -36,6 +36,7 @@ pub fn matmul<T: Real>(
     if m == 0 || n == 0 {
         return;
     }
+    PRODUCT_FLOPS.with(|f| f.set(f.get() + 2 * (m * n * k) as u64));
     if k == 0 {
         if !accumulate {
             c[..m * n].fill(T::ZERO);
@@ -76,6 +77,38 @@ pub fn matmul<T: Real>(
             gemm::Parallelism::None,
         );
     }
+}
+
+thread_local! {
+    static PRODUCT_FLOPS: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+/// Floating-point operations (`2 m n k` a product) of every [`matmul`] this thread has run:
+/// the work that `bench sac` divides by the time of an update.
+pub fn product_flops() -> u64 {
+    PRODUCT_FLOPS.with(|f| f.get())
+}
+
+/// Operations per second of [`matmul`] on `n x n` matrices, the best of a few runs of at least
+/// `seconds / 5` each: the rate that `gemm` reaches on this core at a large square shape, the
+/// ceiling the networks' smaller products are measured against.
+pub fn square_product_flops_per_sec(n: usize, seconds: f64) -> f64 {
+    let a: Vec<f32> = (0..n * n)
+        .map(|i| ((i * 7919) % 1000) as f32 * 1e-3 - 0.5)
+        .collect();
+    let mut c = vec![0.0f32; n * n];
+    let flops = 2.0 * (n * n * n) as f64;
+    let mut best = 0.0f64;
+    for _ in 0..5 {
+        let start = std::time::Instant::now();
+        let mut runs = 0usize;
+        while runs == 0 || start.elapsed().as_secs_f64() < seconds / 5.0 {
+            matmul(&mut c, false, &a, Trans::N, &a, Trans::N, n, n, n);
+            runs += 1;
+        }
+        best = best.max(flops * runs as f64 / start.elapsed().as_secs_f64());
+    }
+    best
 }
 
 /// The `gemm` kernel family this CPU runs: `"avx512f"`, `"fma"` (AVX2 + FMA), `"neon"` or

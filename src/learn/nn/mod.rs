@@ -27,11 +27,12 @@ mod matmul;
 mod params;
 mod policy;
 mod real;
+pub(crate) mod wide;
 
 pub use adam::{polyak, Adam, AdamConfig, AdamStep};
 pub use attention::{sum_pool, sum_pool_backward, AttentionPool, AttentionTape};
 pub use linear::{relu_backward, relu_inplace, Linear, Mlp, MlpTape};
-pub use matmul::{matmul, matmul_kernel, Trans};
+pub use matmul::{matmul, matmul_kernel, product_flops, square_product_flops_per_sec, Trans};
 pub use params::{Init, Layout, ParamInfo};
 pub use policy::{
     mse, mse_backward, tanh_gaussian_backward, tanh_gaussian_sample, SampleTape, LOG_STD_MAX,
