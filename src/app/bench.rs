@@ -43,14 +43,17 @@ pub struct ReplaySpeed {
     /// Verified steps per second replaying the same episodes (every step's world hash,
     /// observation, achieved goal and reward checked).
     pub replay_steps_per_sec: f64,
+    /// The median over the runs of each run's stepping time over its replay time, the two
+    /// timed episode by episode in turn.
+    pub replay_over_stepping: f64,
     pub steps: u64,
 }
 
 /// `bench replay`: verified steps per second replaying the episodes of `trace` on one thread,
 /// or without one `random_episodes` 200-step episodes of uniform random actions from seeded
 /// resets (`bench world`'s workload) recorded in memory; against stepping the same actions
-/// without checking anything, the two timed in turn `repeat` times (medians). The ratio is
-/// what verification costs.
+/// without checking anything, the two timed in turn episode by episode, `repeat` times
+/// (medians). The ratio is what verification costs.
 pub fn replay(
     trace: Option<&Path>,
     random_episodes: u32,
@@ -87,16 +90,22 @@ pub fn replay(
     let repeat = repeat.max(1);
     let steps: u64 = episodes.iter().map(|ep| ep.steps.len() as u64).sum();
     progress.say(&format!("# {source}: {steps} steps, {repeat} runs of each"));
-    let (mut stepping, mut replaying) = (Vec::new(), Vec::new());
+    let (mut stepping, mut replaying, mut ratios) = (Vec::new(), Vec::new(), Vec::new());
     for _ in 0..repeat {
-        let start = Instant::now();
-        step_recorded_actions(&config, &episodes)?;
-        stepping.push(steps as f64 / start.elapsed().as_secs_f64());
-        let start = Instant::now();
+        // Episode by episode, stepped and then replayed: the two see the same state of a
+        // machine whose speed drifts from second to second.
+        let (mut stepping_secs, mut replay_secs) = (0.0, 0.0);
         for ep in &episodes {
+            let start = Instant::now();
+            step_recorded_actions(&config, std::slice::from_ref(ep))?;
+            stepping_secs += start.elapsed().as_secs_f64();
+            let start = Instant::now();
             std::hint::black_box(replay_episode(&config, ep));
+            replay_secs += start.elapsed().as_secs_f64();
         }
-        replaying.push(steps as f64 / start.elapsed().as_secs_f64());
+        stepping.push(steps as f64 / stepping_secs);
+        replaying.push(steps as f64 / replay_secs);
+        ratios.push(stepping_secs / replay_secs);
     }
     let median = |v: &mut Vec<f64>| {
         v.sort_by(f64::total_cmp);
@@ -105,6 +114,7 @@ pub fn replay(
     let speed = ReplaySpeed {
         stepping_steps_per_sec: median(&mut stepping),
         replay_steps_per_sec: median(&mut replaying),
+        replay_over_stepping: median(&mut ratios),
         steps,
     };
     progress.say(&format!(
@@ -113,7 +123,7 @@ pub fn replay(
     ));
     progress.say(&format!(
         "replay_over_stepping {:.3} ratio",
-        speed.replay_steps_per_sec / speed.stepping_steps_per_sec
+        speed.replay_over_stepping
     ));
     progress.say(&format!(
         "replay_steps_per_sec {:.0} verified_steps/s",
