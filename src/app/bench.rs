@@ -129,7 +129,40 @@ pub fn replay(
         "replay_steps_per_sec {:.0} verified_steps/s",
         speed.replay_steps_per_sec
     ));
+    // Where verification's cost goes: the world hash (the whole snapshot encoded, then
+    // hashed) against the step it checks, each call timed on its own, once over the episodes.
+    let (step_secs, hash_secs) = hash_cost(&episodes)?;
+    let per_step = |secs: f64| secs / steps as f64 * 1e6;
+    progress.say(&format!("step_us_per_step {:.2} us", per_step(step_secs)));
+    progress.say(&format!(
+        "world_hash_us_per_step {:.2} us",
+        per_step(hash_secs)
+    ));
+    progress.say(&format!(
+        "stepping_over_stepping_and_hashing {:.3} ratio",
+        step_secs / (step_secs + hash_secs)
+    ));
     Ok(speed)
+}
+
+/// Seconds in `World::step` and in `World::state_xxh3` (the snapshot encoded and hashed) over
+/// every step of `episodes`, each call timed on its own.
+fn hash_cost(episodes: &[trace::Episode]) -> Result<(f64, f64), Error> {
+    let (mut step_secs, mut hash_secs) = (0.0, 0.0);
+    for ep in episodes {
+        let mut world = World::restore(&ep.start.initial_snapshot)?;
+        for step in &ep.steps {
+            let mut a = [0.0f32; 4];
+            a.copy_from_slice(&step.action[..4]);
+            let start = Instant::now();
+            world.step(a);
+            step_secs += start.elapsed().as_secs_f64();
+            let start = Instant::now();
+            std::hint::black_box(world.state_xxh3());
+            hash_secs += start.elapsed().as_secs_f64();
+        }
+    }
+    Ok((step_secs, hash_secs))
 }
 
 /// Every episode's recorded actions applied to its initial snapshot, with the observation

@@ -5,7 +5,6 @@
 //! May use: nothing else in the crate.
 
 pub mod demo;
-pub mod encode;
 pub mod goals;
 pub mod rng;
 pub mod world;

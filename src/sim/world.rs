@@ -14,7 +14,6 @@
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::sim::encode;
 use crate::sim::rng::Rng;
 
 /// Height of the table top (m).
@@ -323,6 +322,39 @@ impl WorldConfig {
     /// Length of the observation vector: 10 + 15 n.
     pub fn obs_len(&self) -> usize {
         BODY_OBS_LEN + BLOCK_OBS_LEN * self.n_blocks
+    }
+}
+
+/// A `Vec<u8>` writer whose every write is inlined. The encoder writes a world as thousands
+/// of 1- to 8-byte values; through `Vec`'s own `Write` they showed in a replay profile as
+/// calls to `memmove` with a run-time length. Inlined, the length is a constant at each call.
+/// The bytes are the same (`state_hashes_are_of_the_snapshot` compares this path with
+/// [`World::snapshot`]'s plain `Vec`).
+struct InlineWriter<'a>(&'a mut Vec<u8>);
+
+impl std::io::Write for InlineWriter<'_> {
+    #[inline(always)]
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.write_all(buf)?;
+        Ok(buf.len())
+    }
+
+    #[inline(always)]
+    fn write_all(&mut self, buf: &[u8]) -> std::io::Result<()> {
+        let v = &mut *self.0;
+        v.reserve(buf.len());
+        let len = v.len();
+        // SAFETY: `reserve` made room for `buf.len()` more bytes past `len`, which the copy
+        // initialises before `set_len` counts them; `buf` cannot alias `v`'s spare capacity.
+        unsafe {
+            std::ptr::copy_nonoverlapping(buf.as_ptr(), v.as_mut_ptr().add(len), buf.len());
+            v.set_len(len + buf.len());
+        }
+        Ok(())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
     }
 }
 
@@ -803,7 +835,7 @@ impl World {
         SNAPSHOT_SCRATCH.with(|scratch| {
             let mut bytes = scratch.borrow_mut();
             bytes.clear();
-            self.encode_snapshot(&mut bytes);
+            self.encode_snapshot(&mut InlineWriter(&mut bytes));
             f(&bytes)
         })
     }
@@ -835,28 +867,26 @@ impl World {
         }
     }
 
-    /// Appends the snapshot's bytes to `out`: bincode 1's encoding of the layout, written by
-    /// [`crate::sim::encode`].
-    fn encode_snapshot(&self, out: &mut Vec<u8>) {
+    fn encode_snapshot(&self, out: &mut impl std::io::Write) {
         let written = match self.snapshot_version() {
-            SNAPSHOT_VERSION_ACCUMULATED => encode::bincode_into(
+            SNAPSHOT_VERSION_ACCUMULATED => bincode::serialize_into(
+                out,
                 &SnapshotRefLayout1 {
                     version: SNAPSHOT_VERSION_ACCUMULATED,
                     config: WorldConfigLayout1::of(&self.config),
                     state: &self.state,
                 },
-                out,
             ),
-            version => encode::bincode_into(
+            version => bincode::serialize_into(
+                out,
                 &SnapshotRef {
                     version,
                     config: &self.config,
                     state: &self.state,
                 },
-                out,
             ),
         };
-        written.expect("every part of the world state has a bincode encoding");
+        written.expect("serialising the world to memory cannot fail");
     }
 
     /// The world a snapshot describes.
@@ -1201,50 +1231,6 @@ mod determinism_tests {
                 assert_eq!(w.state_hash(), *blake3::hash(&snapshot).as_bytes());
                 let xxh3 = xxhash_rust::xxh3::xxh3_128(&snapshot);
                 assert_eq!(w.state_xxh3(), xxh3.to_be_bytes());
-            }
-        }
-    }
-
-    /// bincode's own encoding of `w`'s snapshot layout, the bytes the snapshot must be.
-    fn bincode_snapshot(w: &World) -> Vec<u8> {
-        match w.snapshot_version() {
-            SNAPSHOT_VERSION_ACCUMULATED => bincode::serialize(&SnapshotRefLayout1 {
-                version: SNAPSHOT_VERSION_ACCUMULATED,
-                config: WorldConfigLayout1::of(&w.config),
-                state: &w.state,
-            }),
-            version => bincode::serialize(&SnapshotRef {
-                version,
-                config: &w.config,
-                state: &w.state,
-            }),
-        }
-        .expect("bincode encodes the world")
-    }
-
-    #[test]
-    fn snapshot_encoder_writes_bincodes_bytes() {
-        // Both layouts, 2 and 5 blocks, table and stacked resets, every step of random actions
-        // (contacts made and broken, the fingers' joints driven, bodies falling asleep).
-        for command in [HandCommand::RelativeToHand, HandCommand::Accumulated] {
-            for (n_blocks, reset) in [
-                (5, ResetKind::Semantic),
-                (2, ResetKind::Semantic),
-                (5, ResetKind::Stacked { height: 3 }),
-            ] {
-                let config = WorldConfig {
-                    n_blocks,
-                    hand_command: command,
-                    ..WorldConfig::default()
-                };
-                let mut w = World::new(&config, reset, 11).expect("a valid world");
-                for (t, a) in actions(12, 120).into_iter().enumerate() {
-                    w.step(a);
-                    assert!(
-                        w.snapshot() == bincode_snapshot(&w),
-                        "{command:?}, {n_blocks} blocks, {reset:?}: step {t} differs"
-                    );
-                }
             }
         }
     }

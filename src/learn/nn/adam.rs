@@ -1,6 +1,5 @@
 //! Adam (PyTorch semantics) and the Polyak average of target networks.
 
-use super::wide::wide_fn;
 use super::Real;
 
 /// Adam's settings; the defaults are PyTorch's with the reference's learning rate.
@@ -113,39 +112,30 @@ impl<T: Real> AdamStep<T> {
             grads.len() == n && m.len() == n && v.len() == n,
             "adam part"
         );
-        adam_apply(*self, params, grads, m, v);
+        let AdamStep {
+            step_size,
+            inv_bc2_sqrt,
+            w1,
+            b2,
+            w2,
+            eps,
+        } = *self;
+        for i in 0..n {
+            let g = grads[i];
+            let mi = m[i];
+            m[i] = mi + w1 * (g - mi);
+            v[i] = v[i] * b2 + w2 * g * g;
+            // eps is added *after* the bias correction of sqrt(v) (PyTorch's order).
+            let denom = v[i].sqrt() * inv_bc2_sqrt + eps;
+            params[i] -= step_size * m[i] / denom;
+        }
     }
 }
 
-wide_fn! {
-/// [`AdamStep::apply`]'s loop (over zipped slices, so that it vectorises).
-fn adam_apply<T: Real>(step: AdamStep<T>, params: &mut [T], grads: &[T], m: &mut [T], v: &mut [T]) {
-    let AdamStep {
-        step_size,
-        inv_bc2_sqrt,
-        w1,
-        b2,
-        w2,
-        eps,
-    } = step;
-    let moments = m.iter_mut().zip(v.iter_mut());
-    for ((p, &g), (m, v)) in params.iter_mut().zip(grads).zip(moments) {
-        let mi = *m;
-        *m = mi + w1 * (g - mi);
-        *v = *v * b2 + w2 * g * g;
-        // eps is added *after* the bias correction of sqrt(v) (PyTorch's order).
-        let denom = v.sqrt() * inv_bc2_sqrt + eps;
-        *p -= step_size * *m / denom;
-    }
-}
-}
-
-wide_fn! {
 /// `target = polyak * target + (1 - polyak) * online` (the reference's polyak is 0.95).
 pub fn polyak<T: Real>(target: &mut [T], online: &[T], polyak: f64) {
     let (a, b) = (T::from_f64(polyak), T::from_f64(1.0 - polyak));
     for (t, &p) in target.iter_mut().zip(online) {
         *t = b * p + a * *t;
     }
-}
 }

@@ -10,7 +10,6 @@
 //!
 //! which is the same function (up to rounding) for L times fewer output products.
 
-use super::wide::wide_fn;
 use super::{ensure_len, Linear, Real};
 
 /// Self-attention over `sets` sets of `len` elements of width `h`, summed over each set.
@@ -70,7 +69,6 @@ fn axpy<T: Real>(y: &mut [T], a: T, x: &[T]) {
     }
 }
 
-wide_fn! {
 /// Per set: softmax weights `att`, their column sums and `pooled` = sum_l O_l, from q, k, v.
 fn attend_sets<T: Real>(tape: &mut AttentionTape<T>, h: usize, len: usize, sets: usize) {
     let scale = T::from_f64(1.0 / (h as f64).sqrt());
@@ -106,9 +104,7 @@ fn attend_sets<T: Real>(tape: &mut AttentionTape<T>, h: usize, len: usize, sets:
         }
     }
 }
-}
 
-wide_fn! {
 /// Per set: dq, dk, dv from d_pooled (the backward of [`attend_sets`]).
 fn attend_sets_backward<T: Real>(tape: &mut AttentionTape<T>, h: usize, len: usize, sets: usize) {
     let scale = T::from_f64(1.0 / (h as f64).sqrt());
@@ -153,7 +149,6 @@ fn attend_sets_backward<T: Real>(tape: &mut AttentionTape<T>, h: usize, len: usi
             }
         }
     }
-}
 }
 
 impl AttentionPool {
@@ -251,7 +246,6 @@ impl AttentionPool {
     }
 }
 
-wide_fn! {
 /// Sum pooling (the attention ablation): `y[s] = sum_l x[s * len + l]`, rows of width `h`.
 pub fn sum_pool<T: Real>(x: &[T], sets: usize, len: usize, h: usize, y: &mut [T]) {
     for s in 0..sets {
@@ -261,7 +255,6 @@ pub fn sum_pool<T: Real>(x: &[T], sets: usize, len: usize, h: usize, y: &mut [T]
             axpy(out, T::ONE, &x[(s * len + l) * h..(s * len + l + 1) * h]);
         }
     }
-}
 }
 
 /// Backward of [`sum_pool`]: every element of a set receives the set's gradient.

@@ -1,6 +1,5 @@
 //! Linear layers, ReLU and multi-layer perceptrons.
 
-use super::wide::wide_fn;
 use super::{ensure_len, matmul, Real, Trans};
 
 /// `y = x W^T + b`, with `W` (out x in) and `b` (out) at offsets `w` and `b` of the parameter
@@ -45,10 +44,12 @@ impl Linear {
         );
         // Then the bias, and the ReLU, in one pass over y.
         let bias = &p[self.b..self.b + self.out];
-        if relu {
-            add_bias_relu(&mut y[..rows * self.out], bias);
-        } else {
-            add_bias(&mut y[..rows * self.out], bias);
+        for row in y[..rows * self.out].chunks_exact_mut(self.out) {
+            for (v, &b) in row.iter_mut().zip(bias) {
+                let z = *v + b;
+                // A select rather than a branch, so that the loop vectorises.
+                *v = if relu && z <= T::ZERO { T::ZERO } else { z };
+            }
         }
     }
 
@@ -79,7 +80,12 @@ impl Linear {
                 self.inp,
                 rows,
             );
-            add_row_sums(&mut g[gb..gb + self.out], &dy[..rows * self.out]);
+            let db = &mut g[gb..gb + self.out];
+            for row in dy[..rows * self.out].chunks_exact(self.out) {
+                for (d, &v) in db.iter_mut().zip(row) {
+                    *d += v;
+                }
+            }
         }
         if let Some(dx) = dx {
             matmul(
@@ -97,42 +103,6 @@ impl Linear {
     }
 }
 
-wide_fn! {
-/// Every row of `y` (rows of the bias's width) plus `bias`.
-fn add_bias<T: Real>(y: &mut [T], bias: &[T]) {
-    for row in y.chunks_exact_mut(bias.len()) {
-        for (v, &b) in row.iter_mut().zip(bias) {
-            *v += b;
-        }
-    }
-}
-}
-
-wide_fn! {
-/// `y = relu(y + bias)`, row by row.
-fn add_bias_relu<T: Real>(y: &mut [T], bias: &[T]) {
-    for row in y.chunks_exact_mut(bias.len()) {
-        for (v, &b) in row.iter_mut().zip(bias) {
-            let z = *v + b;
-            // A select rather than a branch, so that the loop vectorises.
-            *v = if z <= T::ZERO { T::ZERO } else { z };
-        }
-    }
-}
-}
-
-wide_fn! {
-/// `sums += ` the sum of the rows of `x` (rows of the sums' width), row after row.
-fn add_row_sums<T: Real>(sums: &mut [T], x: &[T]) {
-    for row in x.chunks_exact(sums.len()) {
-        for (d, &v) in sums.iter_mut().zip(row) {
-            *d += v;
-        }
-    }
-}
-}
-
-wide_fn! {
 /// `x = max(x, 0)` in place.
 pub fn relu_inplace<T: Real>(x: &mut [T]) {
     // A select rather than a branch, so that the loop vectorises.
@@ -140,16 +110,13 @@ pub fn relu_inplace<T: Real>(x: &mut [T]) {
         *v = if *v > T::ZERO { *v } else { T::ZERO };
     }
 }
-}
 
-wide_fn! {
 /// ReLU backward from its *output* `y`: `dy` is zeroed where `y <= 0` (equivalently where the
 /// input was <= 0, as in PyTorch, whose ReLU gradient at 0 is 0).
 pub fn relu_backward<T: Real>(y: &[T], dy: &mut [T]) {
     for (d, &v) in dy.iter_mut().zip(y) {
         *d = if v > T::ZERO { *d } else { T::ZERO };
     }
-}
 }
 
 /// Linear layers with a ReLU after every layer but the last, and after the last too when

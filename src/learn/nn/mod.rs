@@ -27,7 +27,6 @@ mod matmul;
 mod params;
 mod policy;
 mod real;
-pub(crate) mod wide;
 
 pub use adam::{polyak, Adam, AdamConfig, AdamStep};
 pub use attention::{sum_pool, sum_pool_backward, AttentionPool, AttentionTape};

@@ -355,3 +355,21 @@ fn layout_init_is_xavier_uniform_with_zero_biases_and_deterministic() {
     assert!(p[att.b..att.b + 16].iter().any(|&v| v != 0.0));
     assert!(p[att.w..att.w + 256].iter().all(|v| v.abs() <= 0.25));
 }
+
+#[test]
+fn product_flops_count_2_m_n_k_of_each_product_on_this_thread() {
+    let before = product_flops();
+    let (a, b) = (vec![1.0f32; 3 * 4], vec![1.0f32; 4 * 5]);
+    let mut c = vec![0.0f32; 3 * 5];
+    matmul(&mut c, false, &a, Trans::N, &b, Trans::N, 3, 5, 4);
+    matmul(&mut c, true, &a, Trans::N, &b, Trans::N, 3, 5, 4);
+    assert_eq!(product_flops() - before, 2 * 2 * 3 * 5 * 4);
+    // Another thread's products are its own.
+    std::thread::spawn(move || {
+        let mut c = vec![0.0f32; 3 * 5];
+        matmul(&mut c, false, &a, Trans::N, &b, Trans::N, 3, 5, 4);
+    })
+    .join()
+    .unwrap();
+    assert_eq!(product_flops() - before, 2 * 2 * 3 * 5 * 4);
+}
