@@ -147,6 +147,12 @@ enum BenchCommand {
     ///
     /// Without TRACE: episodes of uniform random actions from seeded resets, `bench world`'s
     /// workload, recorded in memory first. The trace must replay (exit 1 otherwise).
+    ///
+    /// Stepping and replaying are timed episode by episode in turn, so that a machine whose
+    /// speed drifts slows both alike; `replay_over_stepping` is the median of the runs'
+    /// ratios. Then the world hash (the whole snapshot encoded and hashed, checked at every
+    /// replayed step) is timed call by call against the step: `world_hash_us_per_step` and
+    /// the ratio it alone allows.
     Replay {
         trace: Option<PathBuf>,
         /// Episodes of random actions, without TRACE.
@@ -162,6 +168,10 @@ enum BenchCommand {
     /// The PyTorch peer (`peers/sac_update.py`) measures the same with position-only edges and
     /// node width 2x, the defaults here; `--edge-features all --node-factor 3` gives the
     /// paper's semantic networks.
+    ///
+    /// Also: the matrix products' work per update (`2 m n k` each) and its rate over the whole
+    /// update's time, against the rate of one 1024 x 1024 x 1024 product on the same core
+    /// (`square_product_gflops_1024`): how near the update runs to what `gemm` gives here.
     Sac(bench::SacBench),
     /// Training throughput with each worker count: episodes and gradient batches per second
     /// of the same configuration's training cycles (no evaluation, the trace in memory).
