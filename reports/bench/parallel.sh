@@ -7,7 +7,8 @@
 #   `autotelic-report`; the report figures are then measured for both builds, alternating, on
 #   the same episodes as the older build records them (an older build may write another
 #   world hash, which it alone can read), and training is left out (SKIP_TRAIN=1 leaves it
-#   out too).
+#   out too). REPEATS (environment, default 2): rounds of the report pair; each round prints
+#   its --jobs 1 over --jobs 2 time, and the last line is their median.
 # Prints `name value unit` lines; '#' lines are details.
 set -euo pipefail
 BIN="${CARGO_TARGET_DIR:-target}/release"
@@ -28,17 +29,27 @@ trap 'rm -rf "$work"' EXIT
 "${BEFORE_BIN:-$BIN/autotelic}" demo --class all --episodes 91 --seed 5 --out "$work/demo.mcap" --quiet > /dev/null
 reports=("$BIN/autotelic-report")
 [ -n "${BEFORE_REPORT:-}" ] && reports=("$BEFORE_REPORT" "$BIN/autotelic-report")
-for repeat in 1 2; do
+ratios=()
+for ((repeat = 1; repeat <= ${REPEATS:-2}; repeat++)); do
   for report in "${reports[@]}"; do
+    secs=()
     for jobs in 1 2; do
       start=$(date +%s.%N)
       "$report" "$work/demo.mcap" --out "$work/report-$jobs" --rerun off --quiet --jobs "$jobs" > /dev/null
       end=$(date +%s.%N)
-      awk -v a="$start" -v b="$end" -v j="$jobs" -v r="$(basename "$report")" \
-        'BEGIN { printf "# %s --jobs %s: %.2f s\n", r, j, b - a }'
+      secs+=("$(awk -v a="$start" -v b="$end" 'BEGIN { printf "%.2f", b - a }')")
+      echo "# $(basename "$report") --jobs $jobs: ${secs[-1]} s"
       if [ "$report" = "${reports[-1]}" ]; then
-        awk -v a="$start" -v b="$end" -v j="$jobs" 'BEGIN { printf "report_secs_jobs%s %.2f s\n", j, b - a }'
+        echo "report_secs_jobs$jobs ${secs[-1]} s"
       fi
     done
+    if [ "$report" = "${reports[-1]}" ]; then
+      ratio=$(awk -v a="${secs[0]}" -v b="${secs[1]}" 'BEGIN { printf "%.3f", a / b }')
+      ratios+=("$ratio")
+      echo "report_jobs2_speedup $ratio ratio"
+    fi
   done
 done
+median=$(printf '%s\n' "${ratios[@]}" | sort -g | awk '{ v[NR] = $1 } END { print (NR % 2) ? v[(NR + 1) / 2] : (v[NR / 2] + v[NR / 2 + 1]) / 2 }')
+echo "report_jobs2_speedup_median $median ratio"
+
