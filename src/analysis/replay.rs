@@ -536,6 +536,30 @@ impl<'a> WorldHash<'a> {
             WorldHash::Blake3(_) => blake3::hash(snapshot).as_bytes().to_vec(),
         }
     }
+
+    /// The hash with its bytes copied, to keep past the step it came from.
+    pub fn to_owned_hash(self) -> OwnedWorldHash {
+        match self {
+            WorldHash::Xxh3(b) => OwnedWorldHash::Xxh3(b.to_vec()),
+            WorldHash::Blake3(b) => OwnedWorldHash::Blake3(b.to_vec()),
+        }
+    }
+}
+
+/// A [`WorldHash`] that owns its bytes.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum OwnedWorldHash {
+    Xxh3(Vec<u8>),
+    Blake3(Vec<u8>),
+}
+
+impl OwnedWorldHash {
+    pub fn as_hash(&self) -> WorldHash<'_> {
+        match self {
+            OwnedWorldHash::Xxh3(b) => WorldHash::Xxh3(b),
+            OwnedWorldHash::Blake3(b) => WorldHash::Blake3(b),
+        }
+    }
 }
 
 /// What a continued episode must find of the episode it continues: its last step's world hash
@@ -543,8 +567,7 @@ impl<'a> WorldHash<'a> {
 /// goal.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ChainLink {
-    pub last_world_hash: Vec<u8>,
-    pub last_hash_is_xxh3: bool,
+    pub last_world_hash: OwnedWorldHash,
     pub reset_seed: u64,
     pub goal_key: u64,
 }
@@ -552,10 +575,8 @@ pub struct ChainLink {
 impl ChainLink {
     /// The link an episode offers to one that continues it (`None` without steps).
     pub fn of(episode: &Episode) -> Option<ChainLink> {
-        let last = WorldHash::of_step(episode.steps.last()?);
         Some(ChainLink {
-            last_world_hash: last.bytes().to_vec(),
-            last_hash_is_xxh3: matches!(last, WorldHash::Xxh3(_)),
+            last_world_hash: WorldHash::of_step(episode.steps.last()?).to_owned_hash(),
             reset_seed: episode.start.reset_seed,
             goal_key: goal_key(&episode.start.desired_goal),
         })
@@ -574,20 +595,14 @@ pub fn check_continuation(episode: &Episode, previous: Option<&ChainLink>) -> Op
     let at_start = |quantity: &str, recorded: String, replayed: String| {
         Some(diverge(start, None, quantity, recorded, replayed))
     };
-    let recorded = if previous.last_hash_is_xxh3 {
-        WorldHash::Xxh3(&previous.last_world_hash)
-    } else {
-        WorldHash::Blake3(&previous.last_world_hash)
-    };
+    let recorded = previous.last_world_hash.as_hash();
     let snapshot_hash = recorded.of_bytes(&start.initial_snapshot);
-    if snapshot_hash != previous.last_world_hash {
+    if snapshot_hash != recorded.bytes() {
+        let recorded = recorded.bytes();
         return at_start(
             "initial snapshot against the continued episode's end (hash)",
             crate::hex(&snapshot_hash[..8], ""),
-            crate::hex(
-                &previous.last_world_hash[..previous.last_world_hash.len().min(8)],
-                "",
-            ),
+            crate::hex(&recorded[..recorded.len().min(8)], ""),
         );
     }
     if start.reset_seed != previous.reset_seed {
