@@ -5,7 +5,7 @@
 //! states, and the recorded one is only compared against it.
 
 use crate::sim::goals::{self, GoalKind, GoalLayout};
-use crate::sim::world::{ResetKind, World, WorldConfig};
+use crate::sim::world::{snapshot_blake3, snapshot_xxh3, ResetKind, World, WorldConfig};
 use crate::trace::rollout::{achieved_goal, CONTINUED};
 use crate::trace::{pb, Episode, RunHeader};
 
@@ -532,8 +532,8 @@ impl<'a> WorldHash<'a> {
     /// The same hash of other snapshot bytes.
     pub fn of_bytes(self, snapshot: &[u8]) -> Vec<u8> {
         match self {
-            WorldHash::Xxh3(_) => xxhash_rust::xxh3::xxh3_128(snapshot).to_be_bytes().to_vec(),
-            WorldHash::Blake3(_) => blake3::hash(snapshot).as_bytes().to_vec(),
+            WorldHash::Xxh3(_) => snapshot_xxh3(snapshot).to_vec(),
+            WorldHash::Blake3(_) => snapshot_blake3(snapshot).to_vec(),
         }
     }
 

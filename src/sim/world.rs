@@ -810,7 +810,7 @@ impl World {
     /// A 32-byte blake3 hash of [`World::snapshot`]: the world hash of traces written before
     /// [`World::state_xxh3`] (format v1 step field `world_hash`).
     pub fn state_hash(&self) -> [u8; 32] {
-        self.with_snapshot_bytes(|bytes| *blake3::hash(bytes).as_bytes())
+        self.with_snapshot_bytes(snapshot_blake3)
     }
 
     /// The 128-bit XXH3 hash of [`World::snapshot`], big-endian (xxHash's canonical form, as
@@ -819,7 +819,7 @@ impl World {
     /// not cryptographic, which a check of a simulation against its own recording does not
     /// need, and is several times faster on these 14 KB (`reports/bench/README.md`).
     pub fn state_xxh3(&self) -> [u8; 16] {
-        self.with_snapshot_bytes(|bytes| xxhash_rust::xxh3::xxh3_128(bytes).to_be_bytes())
+        self.with_snapshot_bytes(snapshot_xxh3)
     }
 
     /// Calls `f` with [`World::snapshot`]'s bytes, encoded into a buffer kept per thread and
@@ -946,6 +946,16 @@ impl World {
         }
         Ok(World { config, state })
     }
+}
+
+/// The blake3 world hash of snapshot bytes ([`World::state_hash`]).
+pub fn snapshot_blake3(bytes: &[u8]) -> [u8; 32] {
+    *blake3::hash(bytes).as_bytes()
+}
+
+/// The XXH3-128 world hash of snapshot bytes, big-endian ([`World::state_xxh3`]).
+pub fn snapshot_xxh3(bytes: &[u8]) -> [u8; 16] {
+    xxhash_rust::xxh3::xxh3_128(bytes).to_be_bytes()
 }
 
 fn v3(v: Vector) -> [f32; 3] {
