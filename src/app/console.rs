@@ -157,4 +157,17 @@ impl crate::learn::train::session::Progress for TrainBar {
             ));
         }
     }
+
+    fn end(&mut self, traffic: &crate::learn::train::collective::Traffic, updates: u64) {
+        if traffic.bytes_sent > 0 {
+            self.bar.suspend(|| {
+                say(&format!(
+                    "rank 0 sent {:.1} MB to the other processes ({:.0} kB per update over {updates} updates) and spent {:.2} s in collective calls",
+                    traffic.bytes_sent as f64 / 1e6,
+                    traffic.bytes_sent as f64 / 1e3 / updates.max(1) as f64,
+                    traffic.secs
+                ))
+            });
+        }
+    }
 }

@@ -8,13 +8,15 @@
 //! | `autotelic-report TRACE...` | [`report::report`] (one trace: [`report::verify_trace`]) |
 //! | `autotelic-report diagnose TRACE...` | [`diagnose::diagnose`] |
 //! | `autotelic demo` | [`demo::demo`] |
-//! | `autotelic train` | [`train::start`], [`train::resume`] |
+//! | `autotelic train` | [`train::start`], [`train::resume`]; under `mpirun` (feature `mpi`) `cluster::train` |
 //! | `autotelic bench world / replay / sac / rollout / random-policy` | [`bench`] |
 //! | `autotelic nets` | [`crate::learn::agent::parameter_table`] |
 //!
 //! May use: every stage before it.
 
 pub mod bench;
+#[cfg(feature = "mpi")]
+pub mod cluster;
 pub mod console;
 pub mod demo;
 pub mod diagnose;

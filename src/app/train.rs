@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use super::Error;
 use crate::learn::agent::Arch;
+use crate::learn::train::collective::{Collective, SingleProcess};
 use crate::learn::train::config::TrainConfig;
 use crate::learn::train::session::{self, Progress, TRACE_FILE};
 
@@ -85,13 +86,37 @@ pub fn start(
     command: &str,
     progress: &mut dyn Progress,
 ) -> Result<PathBuf, Error> {
+    start_with(
+        config,
+        overrides,
+        seed,
+        out,
+        command,
+        progress,
+        Box::new(SingleProcess),
+    )
+}
+
+/// [`start`] as one process of several (MPI ranks): `overrides.workers` is the workers of
+/// each process, and rank 0 writes the run's files.
+pub fn start_with(
+    config: Option<&Path>,
+    overrides: &Overrides,
+    seed: u64,
+    out: &Path,
+    command: &str,
+    progress: &mut dyn Progress,
+    collective: Box<dyn Collective>,
+) -> Result<PathBuf, Error> {
     let config = overrides.apply(load_config(config)?);
     config
         .validate("command line")
         .map_err(|e| Error::Usage(e.to_string()))?;
-    session::start(config, seed, out, command, progress).map_err(|source| Error::Session {
-        dir: out.to_path_buf(),
-        source,
+    session::start_with(config, seed, out, command, progress, collective).map_err(|source| {
+        Error::Session {
+            dir: out.to_path_buf(),
+            source,
+        }
     })?;
     Ok(out.join(TRACE_FILE))
 }
@@ -103,6 +128,16 @@ pub fn resume(
     epochs: Option<u32>,
     progress: &mut dyn Progress,
 ) -> Result<PathBuf, Error> {
-    session::resume(dir, epochs, progress).map_err(Error::Resume)?;
+    resume_with(dir, epochs, progress, Box::new(SingleProcess))
+}
+
+/// [`resume`] as one process of several: the checkpoint's process count must be this run's.
+pub fn resume_with(
+    dir: &Path,
+    epochs: Option<u32>,
+    progress: &mut dyn Progress,
+    collective: Box<dyn Collective>,
+) -> Result<PathBuf, Error> {
+    session::resume_with(dir, epochs, progress, collective).map_err(Error::Resume)?;
     Ok(dir.join(TRACE_FILE))
 }

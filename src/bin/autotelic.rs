@@ -245,7 +245,49 @@ fn demo(args: DemoArgs) -> Result<Completion, Error> {
     Ok(Completion::clean())
 }
 
+/// `autotelic train` under an MPI launcher (the `mpi` feature): this rank's share of the run.
+/// A failing rank prints its error with its rank and stops every rank of the job with the
+/// error's exit code.
+#[cfg(feature = "mpi")]
+fn train_on_ranks(
+    args: &TrainArgs,
+    runtime: &autotelic::learn::train::mpi::MpiRuntime,
+) -> Result<Completion, Error> {
+    let root = runtime.rank() == 0;
+    let mut bar = TrainBar::new(args.quiet || !root);
+    let command = command_line(0);
+    let run = app::cluster::RankRun {
+        config: args.config.as_deref(),
+        overrides: &args.overrides,
+        seed: args.seed,
+        out: &args.out,
+        resume: args.resume.as_deref(),
+        command: &command,
+    };
+    let result = app::cluster::train(runtime, &run, &mut bar);
+    bar.finish();
+    match result {
+        Ok(trace) => {
+            if root {
+                console::say(&format!("wrote {}", trace.display()));
+            }
+            Ok(Completion::clean())
+        }
+        Err(e) if runtime.size() > 1 => {
+            let result = Err(e);
+            let program = format!("autotelic (rank {} of {})", runtime.rank(), runtime.size());
+            console::print_error(&program, &result);
+            runtime.abort(i32::from(app::exit_code(&result)))
+        }
+        Err(e) => Err(e),
+    }
+}
+
 fn train(args: TrainArgs) -> Result<Completion, Error> {
+    #[cfg(feature = "mpi")]
+    if let Some(runtime) = app::cluster::launched()? {
+        return train_on_ranks(&args, &runtime);
+    }
     let mut bar = TrainBar::new(args.quiet);
     let trace = match &args.resume {
         Some(dir) => app::train::resume(dir, args.overrides.epochs, &mut bar)?,

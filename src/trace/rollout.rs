@@ -223,6 +223,10 @@ pub fn run_header(
         world_config_json: serde_json::to_string(config).expect("world config serialises"),
         matmul_kernel: String::new(),
         created_by_command: command.into(),
+        // Set by a training run (`Trainer::header`); a demonstration has no processes.
+        processes: None,
+        workers_per_process: None,
+        mpi_library: String::new(),
     }
 }
 

@@ -79,6 +79,9 @@ fn header() -> RunHeader {
         world_config_json: r#"{"dt":0.04}"#.into(),
         matmul_kernel: String::new(),
         created_by_command: "autotelic train --seed 7".into(),
+        processes: Some(3),
+        workers_per_process: Some(2),
+        mpi_library: "Open MPI v4.1.4".into(),
     }
 }
 

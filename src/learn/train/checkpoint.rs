@@ -2,14 +2,17 @@
 //! safetensors file.
 //!
 //! Tensors (little-endian f32 unless noted): `actor`, `critic`, `target`; the Adam moments
-//! `adam/{actor,critic,alpha}/{m,v}`; per worker `w`, its replay buffer as
-//! `worker{w}/{obs,achieved,actions,goal}` (episodes x ...) and `worker{w}/class` (u32). The
+//! `adam/{actor,critic,alpha}/{m,v}`; per worker `w` of the run (every process's, numbered in
+//! run order), its replay buffer as `worker{w}/{obs,achieved,actions,goal}` (episodes x ...)
+//! and `worker{w}/class` (u32). The
 //! rest (config, seeds, random generator states, normalisers, discovered goals, curriculum,
 //! counters) is one JSON document under the metadata key `autotelic` (one key, so the file's
 //! bytes do not depend on map order).
 //!
 //! A checkpoint is written to `NAME.tmp` and renamed over `NAME`: a run killed while writing
-//! keeps the previous checkpoint.
+//! keeps the previous checkpoint. Under MPI, rank 0 writes the run's one checkpoint (the other
+//! ranks send it their workers) and reads it for all of them on resume; it records the
+//! process count, and a resume with another count is refused.
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -45,6 +48,18 @@ pub enum CheckpointError {
         found: u32,
         expected: u32,
     },
+    #[error(
+        "{path}: written by a run of {saved} processes, and this run has {running}: resume it \
+         with the same count (`mpirun -n {saved} autotelic train --resume DIR`{single})",
+        single = if *saved == 1 { ", or without mpirun" } else { "" }
+    )]
+    Processes {
+        path: String,
+        saved: usize,
+        running: usize,
+    },
+    #[error("{path}: rank 0 could not read the checkpoint")]
+    NotShared { path: String },
     #[error("{path}: {what}: the checkpoint has {saved}, this run needs {expected}")]
     Mismatch {
         path: String,
@@ -54,7 +69,7 @@ pub enum CheckpointError {
     },
 }
 
-#[derive(Serialize, Deserialize)]
+#[derive(Clone, Serialize, Deserialize)]
 struct WorkerMeta {
     goal_rng: Rng,
     noise_rng: Rng,
@@ -80,7 +95,15 @@ struct Meta {
     log_alpha: f32,
     updates: u64,
     adam_steps: [u64; 3],
+    /// The run's workers, every process's, in run order.
     workers: Vec<WorkerMeta>,
+    /// Processes (MPI ranks) that wrote it; checkpoints from before the field are 1.
+    #[serde(default = "one_process")]
+    processes: usize,
+}
+
+fn one_process() -> usize {
+    1
 }
 
 fn f32_bytes(v: &[f32]) -> Vec<u8> {
@@ -97,53 +120,47 @@ fn bytes_f32(b: &[u8]) -> Vec<f32> {
         .collect()
 }
 
-/// Writes `trainer`'s whole state to `path` (atomically: `path.tmp`, then a rename).
-pub fn save(trainer: &Trainer, path: &Path) -> Result<(), CheckpointError> {
-    let shown = path.display().to_string();
-    let io = |source| CheckpointError::Io {
-        path: shown.clone(),
-        source,
-    };
-    let sac = trainer.sac();
-    let (actor, critic, target) = sac.params();
-    let opt = sac.optimizer_state();
-    let (log_alpha, updates) = sac.scalars();
-    let mut tensors: Vec<(String, Dtype, Vec<usize>, Vec<u8>)> = vec![
-        (
-            "actor".into(),
-            Dtype::F32,
-            vec![actor.len()],
-            f32_bytes(actor),
-        ),
-        (
-            "critic".into(),
-            Dtype::F32,
-            vec![critic.len()],
-            f32_bytes(critic),
-        ),
-        (
-            "target".into(),
-            Dtype::F32,
-            vec![target.len()],
-            f32_bytes(target),
-        ),
-    ];
-    for (name, (_, m, v)) in ["actor", "critic", "alpha"].iter().zip(opt) {
-        tensors.push((
-            format!("adam/{name}/m"),
-            Dtype::F32,
-            vec![m.len()],
-            f32_bytes(m),
-        ));
-        tensors.push((
-            format!("adam/{name}/v"),
-            Dtype::F32,
-            vec![v.len()],
-            f32_bytes(v),
-        ));
+/// One tensor of a checkpoint: name, type, shape, little-endian bytes.
+#[derive(Serialize, Deserialize)]
+struct Tensor {
+    name: String,
+    /// `Dtype::U32` when set, else `Dtype::F32` (the only two a checkpoint holds).
+    u32: bool,
+    shape: Vec<usize>,
+    data: Vec<u8>,
+}
+
+impl Tensor {
+    fn f32(name: String, shape: Vec<usize>, values: &[f32]) -> Tensor {
+        Tensor {
+            name,
+            u32: false,
+            shape,
+            data: f32_bytes(values),
+        }
     }
-    let mut workers = Vec::new();
+    fn dtype(&self) -> Dtype {
+        if self.u32 {
+            Dtype::U32
+        } else {
+            Dtype::F32
+        }
+    }
+}
+
+/// What a process holds of its workers: their buffers as tensors (named by their index in
+/// the run) and their random streams. Sent to rank 0, which writes the one checkpoint.
+#[derive(Serialize, Deserialize)]
+struct WorkerParts {
+    tensors: Vec<Tensor>,
+    metas: Vec<WorkerMeta>,
+}
+
+fn worker_parts(trainer: &Trainer) -> WorkerParts {
+    let mut tensors = Vec::new();
+    let mut metas = Vec::new();
     for (w, worker) in trainer.workers.iter().enumerate() {
+        let g = trainer.first_worker() + w;
         let buffer = &worker.buffer;
         let shape = buffer.shape();
         let n = buffer.len();
@@ -161,32 +178,33 @@ pub fn save(trainer: &Trainer, path: &Path) -> Result<(), CheckpointError> {
             class.extend_from_slice(&(e.class as u32).to_le_bytes());
         }
         let s = shape.steps;
-        tensors.push((
-            format!("worker{w}/obs"),
-            Dtype::F32,
+        tensors.push(Tensor::f32(
+            format!("worker{g}/obs"),
             vec![n, s + 1, shape.obs_len],
-            f32_bytes(&obs),
+            &obs,
         ));
-        tensors.push((
-            format!("worker{w}/achieved"),
-            Dtype::F32,
+        tensors.push(Tensor::f32(
+            format!("worker{g}/achieved"),
             vec![n, s + 1, shape.goal_len],
-            f32_bytes(&achieved),
+            &achieved,
         ));
-        tensors.push((
-            format!("worker{w}/actions"),
-            Dtype::F32,
+        tensors.push(Tensor::f32(
+            format!("worker{g}/actions"),
             vec![n, s, shape.action_len],
-            f32_bytes(&actions),
+            &actions,
         ));
-        tensors.push((
-            format!("worker{w}/goal"),
-            Dtype::F32,
+        tensors.push(Tensor::f32(
+            format!("worker{g}/goal"),
             vec![n, shape.goal_len],
-            f32_bytes(&goal),
+            &goal,
         ));
-        tensors.push((format!("worker{w}/class"), Dtype::U32, vec![n], class));
-        workers.push(WorkerMeta {
+        tensors.push(Tensor {
+            name: format!("worker{g}/class"),
+            u32: true,
+            shape: vec![n],
+            data: class,
+        });
+        metas.push(WorkerMeta {
             goal_rng: worker.goal_rng.clone(),
             noise_rng: worker.noise_rng.clone(),
             batch_rng: worker.batch_rng.clone(),
@@ -194,6 +212,55 @@ pub fn save(trainer: &Trainer, path: &Path) -> Result<(), CheckpointError> {
             buffer_stored_total: buffer.stored_total(),
             episodes: n,
         });
+    }
+    WorkerParts { tensors, metas }
+}
+
+/// Writes `trainer`'s whole state to `path` (atomically: `path.tmp`, then a rename). Every
+/// process calls it: the others send their workers' parts to rank 0, which writes the file.
+pub fn save(trainer: &mut Trainer, path: &Path) -> Result<(), CheckpointError> {
+    let shown = path.display().to_string();
+    let io = |source| CheckpointError::Io {
+        path: shown.clone(),
+        source,
+    };
+    let local = worker_parts(trainer);
+    let parts: Vec<WorkerParts> = if trainer.collective.size() == 1 {
+        vec![local]
+    } else {
+        let bytes = bincode::serialize(&local).expect("parts serialise");
+        let Some(all) = trainer.collective.gather_bytes(bytes) else {
+            return Ok(());
+        };
+        all.iter()
+            .enumerate()
+            .map(|(rank, b)| {
+                bincode::deserialize(b).map_err(|e| {
+                    format_err(
+                        path,
+                        format!("the workers of rank {rank} do not decode: {e}"),
+                    )
+                })
+            })
+            .collect::<Result<_, _>>()?
+    };
+    let sac = trainer.sac();
+    let (actor, critic, target) = sac.params();
+    let opt = sac.optimizer_state();
+    let (log_alpha, updates) = sac.scalars();
+    let mut tensors: Vec<Tensor> = vec![
+        Tensor::f32("actor".into(), vec![actor.len()], actor),
+        Tensor::f32("critic".into(), vec![critic.len()], critic),
+        Tensor::f32("target".into(), vec![target.len()], target),
+    ];
+    for (name, (_, m, v)) in ["actor", "critic", "alpha"].iter().zip(opt) {
+        tensors.push(Tensor::f32(format!("adam/{name}/m"), vec![m.len()], m));
+        tensors.push(Tensor::f32(format!("adam/{name}/v"), vec![v.len()], v));
+    }
+    let mut workers = Vec::new();
+    for p in parts {
+        tensors.extend(p.tensors);
+        workers.extend(p.metas);
     }
     let meta = Meta {
         format: CHECKPOINT_FORMAT,
@@ -211,12 +278,13 @@ pub fn save(trainer: &Trainer, path: &Path) -> Result<(), CheckpointError> {
         updates,
         adam_steps: opt.map(|(t, _, _)| t),
         workers,
+        processes: trainer.collective.size(),
     };
     let views: Vec<(String, TensorView)> = tensors
         .iter()
-        .map(|(name, dtype, shape, data)| {
-            let view = TensorView::new(*dtype, shape.clone(), data).expect("sizes match");
-            (name.clone(), view)
+        .map(|t| {
+            let view = TensorView::new(t.dtype(), t.shape.clone(), &t.data).expect("sizes match");
+            (t.name.clone(), view)
         })
         .collect();
     let info = HashMap::from([(
@@ -237,10 +305,39 @@ pub fn save(trainer: &Trainer, path: &Path) -> Result<(), CheckpointError> {
 
 /// The config and seed a checkpoint was written with (to build the [`Trainer`] to load into).
 pub fn peek(path: &Path) -> Result<(TrainConfig, u64, u32), CheckpointError> {
-    let bytes = read(path)?;
-    let meta = meta_of(&bytes, path)?;
+    peek_bytes(&read(path)?, path)
+}
+
+/// [`peek`] of a checkpoint's bytes.
+pub fn peek_bytes(bytes: &[u8], path: &Path) -> Result<(TrainConfig, u64, u32), CheckpointError> {
+    let meta = meta_of(bytes, path)?;
     let config = config_of(&meta, path)?;
     Ok((config, meta.seed, meta.epochs_done))
+}
+
+/// The checkpoint at `path` on every process: rank 0 reads it and sends it to the others
+/// (a cluster's ranks need not share the run directory).
+pub fn read_shared(
+    collective: &mut dyn crate::learn::train::collective::Collective,
+    path: &Path,
+) -> Result<Vec<u8>, CheckpointError> {
+    if collective.size() == 1 {
+        return read(path);
+    }
+    let read_here = (collective.rank() == 0).then(|| read(path));
+    let mut bytes = match &read_here {
+        Some(Ok(b)) => b.clone(),
+        _ => Vec::new(),
+    };
+    // An empty message tells the other ranks that rank 0 could not read it.
+    collective.broadcast_bytes(&mut bytes);
+    match read_here {
+        Some(Err(e)) => Err(e),
+        _ if bytes.is_empty() => Err(CheckpointError::NotShared {
+            path: path.display().to_string(),
+        }),
+        _ => Ok(bytes),
+    }
 }
 
 fn read(path: &Path) -> Result<Vec<u8>, CheckpointError> {
@@ -286,8 +383,12 @@ fn config_of(meta: &Meta, path: &Path) -> Result<TrainConfig, CheckpointError> {
 /// Loads a checkpoint into `trainer`, which must have been built from the checkpoint's config
 /// and seed ([`peek`]); afterwards it continues exactly where the saved run stood.
 pub fn load(trainer: &mut Trainer, path: &Path) -> Result<(), CheckpointError> {
-    let bytes = read(path)?;
-    let meta = meta_of(&bytes, path)?;
+    load_bytes(trainer, &read(path)?, path)
+}
+
+/// [`load`] of a checkpoint's bytes (every process loads its own workers from them).
+pub fn load_bytes(trainer: &mut Trainer, bytes: &[u8], path: &Path) -> Result<(), CheckpointError> {
+    let meta = meta_of(bytes, path)?;
     let mismatch = |what: &str, saved: String, expected: String| CheckpointError::Mismatch {
         path: path.display().to_string(),
         what: what.into(),
@@ -308,14 +409,21 @@ pub fn load(trainer: &mut Trainer, path: &Path) -> Result<(), CheckpointError> {
             trainer.seed.to_string(),
         ));
     }
-    if meta.workers.len() != trainer.workers.len() {
+    if meta.processes != trainer.collective.size() {
+        return Err(CheckpointError::Processes {
+            path: path.display().to_string(),
+            saved: meta.processes,
+            running: trainer.collective.size(),
+        });
+    }
+    if meta.workers.len() != trainer.total_workers() {
         return Err(mismatch(
             "workers",
             meta.workers.len().to_string(),
-            trainer.workers.len().to_string(),
+            trainer.total_workers().to_string(),
         ));
     }
-    let st = SafeTensors::deserialize(&bytes).map_err(|e| format_err(path, e.to_string()))?;
+    let st = SafeTensors::deserialize(bytes).map_err(|e| format_err(path, e.to_string()))?;
     let tensor = |name: &str, dtype: Dtype, len: usize| -> Result<&[u8], CheckpointError> {
         let t = st
             .tensor(name)
@@ -357,31 +465,34 @@ pub fn load(trainer: &mut Trainer, path: &Path) -> Result<(), CheckpointError> {
         }));
         sac.set_scalars(meta.log_alpha, meta.updates);
     }
-    for (w, wm) in meta.workers.iter().enumerate() {
+    let first = trainer.first_worker();
+    let local = trainer.workers.len();
+    for (w, wm) in meta.workers[first..first + local].iter().enumerate() {
+        let g = first + w;
         let shape = trainer.workers[w].buffer.shape();
         let n = wm.episodes;
         let s = shape.steps;
         let obs = bytes_f32(tensor(
-            &format!("worker{w}/obs"),
+            &format!("worker{g}/obs"),
             Dtype::F32,
             n * (s + 1) * shape.obs_len,
         )?);
         let achieved = bytes_f32(tensor(
-            &format!("worker{w}/achieved"),
+            &format!("worker{g}/achieved"),
             Dtype::F32,
             n * (s + 1) * shape.goal_len,
         )?);
         let actions = bytes_f32(tensor(
-            &format!("worker{w}/actions"),
+            &format!("worker{g}/actions"),
             Dtype::F32,
             n * s * shape.action_len,
         )?);
         let goal = bytes_f32(tensor(
-            &format!("worker{w}/goal"),
+            &format!("worker{g}/goal"),
             Dtype::F32,
             n * shape.goal_len,
         )?);
-        let class = tensor(&format!("worker{w}/class"), Dtype::U32, n)?;
+        let class = tensor(&format!("worker{g}/class"), Dtype::U32, n)?;
         let (ol, gl, al) = (
             (s + 1) * shape.obs_len,
             (s + 1) * shape.goal_len,
@@ -401,7 +512,7 @@ pub fn load(trainer: &mut Trainer, path: &Path) -> Result<(), CheckpointError> {
         let capacity = trainer.config.buffer_episodes;
         let worker = &mut trainer.workers[w];
         worker.buffer = ReplayBuffer::from_parts(shape, capacity, episodes, wm.buffer_stored_total)
-            .map_err(|e| format_err(path, format!("worker {w} buffer: {e}")))?;
+            .map_err(|e| format_err(path, format!("worker {g} buffer: {e}")))?;
         worker.goal_rng = wm.goal_rng.clone();
         worker.noise_rng = wm.noise_rng.clone();
         worker.batch_rng = wm.batch_rng.clone();

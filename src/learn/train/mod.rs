@@ -10,6 +10,8 @@ pub mod curriculum;
 pub mod discovery;
 pub mod her;
 pub mod learner;
+#[cfg(feature = "mpi")]
+pub mod mpi;
 pub mod normalizer;
 pub mod run;
 pub mod session;

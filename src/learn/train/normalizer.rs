@@ -75,6 +75,16 @@ impl Normalizer {
         v
     }
 
+    /// Statistics of `len` values whose sums are `sums`, in the layout of [`Normalizer::sums`]
+    /// (another process's running sums, to go on adding to).
+    pub fn from_sums(len: usize, sums: &[f64]) -> Normalizer {
+        let mut n = Normalizer::new(len);
+        n.sum.copy_from_slice(&sums[..len]);
+        n.sum_sq.copy_from_slice(&sums[len..2 * len]);
+        n.count = sums[2 * len] as u64;
+        n
+    }
+
     /// Adds sums in the layout of [`Normalizer::sums`].
     pub fn add_sums(&mut self, sums: &[f64]) {
         let n = self.len();

@@ -84,6 +84,8 @@ pub enum TrainError {
     Config(#[from] crate::learn::train::config::ConfigError),
     #[error("a worker thread panicked")]
     WorkerPanicked,
+    #[error("rank {rank}: {reason}")]
+    Collective { rank: usize, reason: String },
 }
 
 /// One worker: a replica of the networks (identical parameters; its own workspace), its
@@ -271,7 +273,7 @@ impl Trainer {
     pub fn with_collective(
         config: TrainConfig,
         seed: u64,
-        mut collective: Box<dyn Collective>,
+        collective: Box<dyn Collective>,
     ) -> Result<Trainer, TrainError> {
         config.validate("config")?;
         let world = WorldConfig {
@@ -292,8 +294,8 @@ impl Trainer {
             action_len: ACTION_LEN,
             steps: config.episode_steps as usize,
         };
-        // Every worker starts from the same parameters (the networks' seed), then rank 0's
-        // are broadcast, as the paper's MPI workers.
+        // Every worker of every process starts from the same parameters: the networks' seed
+        // (the paper's MPI workers broadcast rank 0's; here each builds the same ones).
         let net_seed = Rng::derive_seed(seed, "networks", 0);
         let rank = collective.rank();
         let mut workers: Vec<Worker> = (0..config.workers)
@@ -311,12 +313,6 @@ impl Trainer {
                 }
             })
             .collect();
-        {
-            let (a, c, t) = workers[0].learner.sac.params_mut();
-            for buf in [a, c, t] {
-                collective.broadcast_f32(buf);
-            }
-        }
         let n_classes = goals::continuous_class_count(layout);
         Ok(Trainer {
             obs_norm: Normalizer::new(world.obs_len()),
@@ -369,9 +365,8 @@ impl Trainer {
                 seed: Rng::derive_seed(self.seed, name, 0),
             });
         }
-        let rank = self.collective.rank();
-        for w in 0..self.workers.len() {
-            let stream = (rank * self.workers.len() + w) as u64;
+        // Every worker of the run, all processes included (rank 0 writes the header).
+        for stream in 0..self.total_workers() as u64 {
             for name in WORKER_STREAMS {
                 seeds.push(pb::NamedSeed {
                     name: format!("{name}/{stream}"),
@@ -393,7 +388,25 @@ impl Trainer {
             command,
         );
         h.matmul_kernel = matmul_kernel();
+        h.processes = Some(self.collective.size() as u32);
+        h.workers_per_process = Some(self.workers.len() as u32);
+        h.mpi_library = self.collective.library_version();
         h
+    }
+
+    /// Workers of the whole run: every process's.
+    pub fn total_workers(&self) -> usize {
+        self.workers.len() * self.collective.size()
+    }
+
+    /// The run-wide index of this process's first worker.
+    pub fn first_worker(&self) -> usize {
+        self.collective.rank() * self.workers.len()
+    }
+
+    /// Whether this process writes the trace, the metrics and the checkpoint (rank 0).
+    pub fn is_root(&self) -> bool {
+        self.collective.rank() == 0
     }
 
     /// The networks of worker 0 (every replica holds the same parameters).
@@ -547,26 +560,31 @@ impl Trainer {
             })
         };
         self.update_timing.gradient_secs += gradients_started.elapsed().as_secs_f64();
-        if stats.iter().all(Option::is_none) && self.collective.size() == 1 {
-            return None;
-        }
         let step_started = Instant::now();
-        if self.parallel_step && self.collective.size() == 1 && self.workers.len() > 1 {
-            sum_and_step_in_parallel(&mut self.workers, &stats);
+        let result = if self.collective.size() > 1 {
+            self.sum_and_step_across_processes(&stats)
+        } else if stats.iter().all(Option::is_none) {
+            None
         } else {
-            self.sum_and_step(&stats);
-        }
+            if self.parallel_step && self.workers.len() > 1 {
+                sum_and_step_in_parallel(&mut self.workers, &stats);
+            } else {
+                self.sum_and_step(&stats);
+            }
+            let done: Vec<&UpdateStats> = stats.iter().flatten().collect();
+            let k = done.len().max(1) as f32;
+            // A fold from -0.0 (the identity of addition), as the chain across processes.
+            Some(UpdateStats {
+                critic_loss: done.iter().fold(-0.0f32, |a, s| a + s.critic_loss) / k,
+                policy_loss: done.iter().fold(-0.0f32, |a, s| a + s.policy_loss) / k,
+            })
+        };
         self.update_timing.step_secs += step_started.elapsed().as_secs_f64();
-        let done: Vec<&UpdateStats> = stats.iter().flatten().collect();
-        let k = done.len().max(1) as f32;
-        Some(UpdateStats {
-            critic_loss: done.iter().map(|s| s.critic_loss).sum::<f32>() / k,
-            policy_loss: done.iter().map(|s| s.policy_loss).sum::<f32>() / k,
-        })
+        result
     }
 
-    /// The gradients of every worker summed into worker 0's, the sum summed across
-    /// processes, one step of worker 0 and its parameters copied to the other workers.
+    /// The gradients of every worker summed into worker 0's, one step of worker 0 and its
+    /// parameters copied to the other workers (one process).
     fn sum_and_step(&mut self, stats: &[Option<UpdateStats>]) {
         // The easy-to-get-wrong part: the sum is over workers in index order, and a worker
         // without data contributes zeros (its buffers may hold a stale gradient).
@@ -593,16 +611,85 @@ impl Trainer {
             }
             *lead.alpha_grad_mut() += alpha_grad;
         }
-        {
-            let (ga, gc) = lead.grads_mut();
-            self.collective.all_reduce_sum_f32(ga);
-            self.collective.all_reduce_sum_f32(gc);
-            let mut ag = [*lead.alpha_grad_mut()];
-            self.collective.all_reduce_sum_f32(&mut ag);
-            *lead.alpha_grad_mut() = ag[0];
-        }
         lead.step();
         sync_replicas(&mut self.workers);
+    }
+
+    /// [`Trainer::sum_and_step`] over every process's workers: the same sum in the same
+    /// order, worker by worker of the run, as one chain ([`Collective::ordered_fold_f32`])
+    /// that also carries the entropy weight's gradient, how many workers had data and their
+    /// losses. Every process then takes the same step. `None` when no worker of the run had
+    /// data (no step, as in one process).
+    fn sum_and_step_across_processes(
+        &mut self,
+        stats: &[Option<UpdateStats>],
+    ) -> Option<UpdateStats> {
+        let (na, nc) = {
+            let (ga, gc) = self.workers[0].learner.sac.grads_mut();
+            (ga.len(), gc.len())
+        };
+        // [actor gradients | critic gradients | alpha gradient, workers with data,
+        //  critic loss sum, policy loss sum]
+        let tail = na + nc;
+        let mut acc = vec![-0.0f32; tail + 4];
+        let starts_the_run = self.collective.rank() == 0;
+        let workers = &mut self.workers;
+        self.collective
+            .ordered_fold_f32(&mut acc, FOLD_PIECE_LEN, &mut |offset, piece| {
+                for (w, (worker, st)) in workers.iter_mut().zip(stats).enumerate() {
+                    let first_of_run = starts_the_run && w == 0;
+                    let sac = &mut worker.learner.sac;
+                    let scalars = match st {
+                        Some(s) => [*sac.alpha_grad_mut(), 1.0, s.critic_loss, s.policy_loss],
+                        None => [0.0, 0.0, -0.0, -0.0],
+                    };
+                    let (ga, gc) = sac.grads_mut();
+                    let parts: [(usize, &[f32]); 3] = [(0, ga), (na, gc), (tail, &scalars)];
+                    for (start, values) in parts {
+                        // This part's overlap with the piece.
+                        let lo = start.max(offset);
+                        let hi = (start + values.len()).min(offset + piece.len());
+                        if lo >= hi {
+                            continue;
+                        }
+                        let (dst, src) = (
+                            &mut piece[lo - offset..hi - offset],
+                            &values[lo - start..hi - start],
+                        );
+                        if first_of_run {
+                            // Worker 0 of the run sets the sum (zeros without data), as the
+                            // lead's own gradients are the sum's start in one process.
+                            if st.is_some() || start == tail {
+                                dst.copy_from_slice(src);
+                            } else {
+                                dst.fill(0.0);
+                            }
+                        } else if st.is_some() {
+                            for (d, &v) in dst.iter_mut().zip(src) {
+                                *d += v;
+                            }
+                        }
+                    }
+                }
+            });
+        let with_data = acc[tail + 1];
+        if with_data == 0.0 {
+            return None;
+        }
+        let lead = &mut self.workers[0].learner.sac;
+        {
+            let (ga, gc) = lead.grads_mut();
+            ga.copy_from_slice(&acc[..na]);
+            gc.copy_from_slice(&acc[na..tail]);
+        }
+        *lead.alpha_grad_mut() = acc[tail];
+        lead.step();
+        sync_replicas(&mut self.workers);
+        let k = with_data.max(1.0);
+        Some(UpdateStats {
+            critic_loss: acc[tail + 2] / k,
+            policy_loss: acc[tail + 3] / k,
+        })
     }
 
     /// Makes every worker's replica match worker 0's parameters and the run's normalisers
@@ -620,12 +707,11 @@ impl Trainer {
         }
     }
 
-    /// One cycle: rollouts, storage, updates. Returns (env steps, episodes trained on or
-    /// self-evaluated, critic and policy loss sums, updates).
-    fn cycle<W: Write + Seek>(
+    /// One cycle: rollouts, storage, updates.
+    fn cycle<O: EpochOut>(
         &mut self,
         epoch: u32,
-        writer: &mut TraceWriter<W>,
+        out: &mut O,
         acc: &mut EpochAccumulator,
     ) -> Result<(), TrainError> {
         let t0 = Instant::now();
@@ -644,8 +730,17 @@ impl Trainer {
             self.config.random_action_p
         };
         let continued = self.config.cycle_reset == CycleReset::Continue && !self_eval;
+        let epc = self.config.episodes_per_cycle;
+        let (first, local) = (self.first_worker(), self.workers.len());
         let mut jobs = Vec::new();
-        for w in 0..self.workers.len() {
+        for g in 0..self.total_workers() {
+            // Episode ids run over every worker of the run in order; another process's
+            // workers take theirs there.
+            if !(first..first + local).contains(&g) {
+                self.episodes_started += u64::from(epc);
+                continue;
+            }
+            let w = g - first;
             if continued {
                 // The paper's cycle: one goal and one reset per worker, each later episode
                 // continuing from the previous one's end (the worker decides at run time
@@ -654,12 +749,12 @@ impl Trainer {
                 let (class, name, goal, reset) = self.training_goal(w, false);
                 let mut previous = None;
                 let mut traced = false;
-                for e in 0..self.config.episodes_per_cycle {
+                for e in 0..epc {
                     let mut spec = self.next_spec(phase, name.clone(), goal.clone(), epoch, reset);
                     if e == 0 {
                         // One cycle in `every`, by its first episode id: about one training
                         // episode in `every`, as with fresh cycles.
-                        let epc = u64::from(self.config.episodes_per_cycle.max(1));
+                        let epc = u64::from(epc.max(1));
                         traced = every > 0 && (spec.episode_id / epc) % every == 0;
                     }
                     spec.continues = previous;
@@ -672,12 +767,12 @@ impl Trainer {
                         fingers_closed: self.config.fingers_closed,
                         traced,
                         class,
-                        keep_world: e + 1 < self.config.episodes_per_cycle,
+                        keep_world: e + 1 < epc,
                     });
                 }
                 continue;
             }
-            for _ in 0..self.config.episodes_per_cycle {
+            for _ in 0..epc {
                 let (class, name, goal, reset) = self.training_goal(w, self_eval);
                 let spec = self.next_spec(phase, name, goal, epoch, reset);
                 let traced = every > 0 && spec.episode_id % every == 0;
@@ -695,28 +790,31 @@ impl Trainer {
         }
         let records = self.run_jobs(&jobs)?;
         let (gl, ol) = (self.layout.goal_len(self.kind), self.world.obs_len());
-        let mut obs_delta = Normalizer::new(ol);
-        let mut goal_delta = Normalizer::new(gl);
-        let mut new_goals: Vec<f32> = Vec::new();
+        // This process's episodes, in job order (its workers' order): what is traced, what
+        // feeds the curriculum, what is kept for the buffers and the normalisers.
+        let mut traced = Vec::new();
         let mut outcomes: Vec<f32> = Vec::new();
-        for (job, rec) in jobs.iter().zip(&records) {
-            if job.traced {
-                write_recorded(writer, rec)?;
-            }
-            acc.env_steps += rec.steps.len() as u64;
+        let mut counts = CycleCounts::default();
+        let mut kept: Vec<KeptEpisode> = Vec::new();
+        for (job, rec) in jobs.iter().zip(records) {
+            counts.env_steps += rec.steps.len() as u64;
+            let trained = !self_eval || self.config.self_eval_trained;
+            let stored = trained.then(|| to_stored(&rec, &job.spec.desired_goal, job.class));
             if self_eval {
                 let success = rec.end.as_ref().is_some_and(|e| e.success_last_step);
                 outcomes.extend([job.class as f32, if success { 1.0 } else { 0.0 }]);
-                acc.self_eval_episodes += 1;
-                // The original also stores and trains on them; otherwise they only feed the
-                // curriculum.
-                if !self.config.self_eval_trained {
-                    continue;
-                }
+                counts.self_eval_episodes += 1;
             } else {
-                acc.train_episodes += 1;
+                counts.train_episodes += 1;
             }
-            let stored = to_stored(rec, &job.spec.desired_goal, job.class);
+            if job.traced {
+                traced.push(rec);
+            }
+            // Self-evaluations: the original also stores and trains on them; otherwise they
+            // only feed the curriculum.
+            let Some(stored) = stored else {
+                continue;
+            };
             // Held-out goals never reach the learner: not the buffer, not the normalisers,
             // not goal discovery (the last step included).
             if touches_held_out(
@@ -724,54 +822,98 @@ impl Trainer {
                 self.layout,
                 stored.achieved.chunks_exact(gl),
             ) {
-                self.held_out_dropped += 1;
+                counts.held_out_dropped += 1;
                 continue;
             }
-            obs_delta.update(&stored.obs);
-            if self.goal_norm.is_none() {
+            let goal_rows = match &self.goal_norm {
                 // Semantic goals go in raw: no goal normaliser.
-            } else if self.config.goal_norm_relabelled {
+                None => None,
                 // The original feeds the goal normaliser the desired goals the learner will
                 // see: each transition's goal relabelled as MC-HER does (its own stream, so
                 // no other draw moves).
-                let mut rng = Rng::derive(self.seed, "goal-norm", job.spec.episode_id);
-                let relabelled = relabelled_goals(
-                    &stored,
-                    self.kind,
-                    self.layout,
-                    self.config.her_future_p,
-                    &mut rng,
-                );
-                goal_delta.update(&relabelled);
-            } else {
-                goal_delta.update(&stored.achieved);
-            }
-            if self.kind == GoalKind::Semantic {
-                new_goals.extend_from_slice(stored.achieved_at(stored.steps, gl));
-            }
-            let worker = &mut self.workers[job.worker];
-            worker
-                .buffer
-                .store(stored, &mut worker.buffer_rng)
-                .expect("shapes follow the config");
+                Some(_) if self.config.goal_norm_relabelled => {
+                    let mut rng = Rng::derive(self.seed, "goal-norm", job.spec.episode_id);
+                    Some(relabelled_goals(
+                        &stored,
+                        self.kind,
+                        self.layout,
+                        self.config.her_future_p,
+                        &mut rng,
+                    ))
+                }
+                Some(_) => Some(stored.achieved.clone()),
+            };
+            kept.push(KeptEpisode {
+                worker: job.worker,
+                stored,
+                goal_rows,
+            });
         }
-        // Across processes: normaliser sums, discovered goals and self-evaluation outcomes.
-        let mut sums = obs_delta.sums();
-        self.collective.all_reduce_sum_f64(&mut sums);
-        self.obs_norm.add_sums(&sums);
+        // Across processes, in the run's worker order: the normalisers' sums and the counts
+        // (one chain), discovered goals, self-evaluation outcomes, the traced episodes.
+        let (obs_sums, goal_sums, totals) = {
+            let (n_obs, n_goal) = (
+                2 * ol + 1,
+                self.goal_norm.as_ref().map_or(0, |_| 2 * gl + 1),
+            );
+            let mut all = vec![0.0f64; n_obs + n_goal + CycleCounts::LEN];
+            self.collective.ordered_fold_f64(&mut all, &mut |all| {
+                let (obs, rest) = all.split_at_mut(n_obs);
+                let (goal, count) = rest.split_at_mut(n_goal);
+                let mut obs_delta = Normalizer::from_sums(ol, obs);
+                for k in &kept {
+                    obs_delta.update(&k.stored.obs);
+                }
+                obs.copy_from_slice(&obs_delta.sums());
+                if n_goal > 0 {
+                    let mut goal_delta = Normalizer::from_sums(gl, goal);
+                    for rows in kept.iter().filter_map(|k| k.goal_rows.as_ref()) {
+                        goal_delta.update(rows);
+                    }
+                    goal.copy_from_slice(&goal_delta.sums());
+                }
+                counts.add_to(count);
+            });
+            let count = CycleCounts::from_sums(&all[n_obs + n_goal..]);
+            all.truncate(n_obs + n_goal);
+            let goal = all.split_off(n_obs);
+            (all, goal, count)
+        };
+        self.obs_norm.add_sums(&obs_sums);
         self.obs_norm.recompute();
         if let Some(g) = self.goal_norm.as_mut() {
-            let mut sums = goal_delta.sums();
-            self.collective.all_reduce_sum_f64(&mut sums);
-            g.add_sums(&sums);
+            g.add_sums(&goal_sums);
             g.recompute();
         }
         self.share_normalizers();
+        let new_goals: Vec<f32> = if self.kind == GoalKind::Semantic {
+            kept.iter()
+                .flat_map(|k| k.stored.achieved_at(k.stored.steps, gl).to_vec())
+                .collect()
+        } else {
+            Vec::new()
+        };
         for goal in self.collective.all_gather_f32(&new_goals).chunks_exact(gl) {
             self.discovered.add(goal);
         }
         for pair in self.collective.all_gather_f32(&outcomes).chunks_exact(2) {
             self.curriculum.record(pair[0] as usize, pair[1] > 0.5);
+        }
+        if let Some(all) = self.gather_records(traced)? {
+            for rec in all.iter().flatten() {
+                out.episode(rec)?;
+            }
+        }
+        acc.env_steps += totals.env_steps;
+        acc.train_episodes += totals.train_episodes;
+        acc.self_eval_episodes += totals.self_eval_episodes;
+        self.held_out_dropped += totals.held_out_dropped;
+        for k in kept {
+            let worker = &mut self.workers[k.worker];
+            worker
+                .buffer
+                .store(k.stored, &mut worker.buffer_rng)
+                .expect("shapes follow the config");
         }
         acc.env_secs += t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
@@ -786,11 +928,35 @@ impl Trainer {
         Ok(())
     }
 
+    /// Every process's `local` records on rank 0, in rank order (`None` elsewhere). One
+    /// process passes them through; several send them encoded.
+    fn gather_records(
+        &mut self,
+        local: Vec<Recorded>,
+    ) -> Result<Option<Vec<Vec<Recorded>>>, TrainError> {
+        if self.collective.size() == 1 {
+            return Ok(Some(vec![local]));
+        }
+        let Some(all) = self.collective.gather_bytes(encode_records(&local)) else {
+            return Ok(None);
+        };
+        all.iter()
+            .enumerate()
+            .map(|(rank, bytes)| {
+                decode_records(bytes).map_err(|reason| TrainError::Collective {
+                    rank,
+                    reason: format!("its episode records do not decode: {reason}"),
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map(Some)
+    }
+
     /// The evaluation: every class's goals, deterministic, unbiased resets, all traced.
-    fn evaluate<W: Write + Seek>(
+    fn evaluate<O: EpochOut>(
         &mut self,
         epoch: u32,
-        writer: &mut TraceWriter<W>,
+        out: &mut O,
     ) -> Result<Vec<(String, f32)>, TrainError> {
         let per_class = self.config.eval_goals_per_class;
         let mut classes: Vec<(usize, String, Vec<Vec<f32>>)> = Vec::new();
@@ -825,6 +991,15 @@ impl Trainer {
                 }
             }
         }
+        // Episode i runs on worker i mod (the run's workers); each process runs its own
+        // workers' share. Replicas are identical and the policy deterministic, so which
+        // worker runs an evaluation episode changes none of its bytes.
+        let (first, local, total) = (
+            self.first_worker(),
+            self.workers.len(),
+            self.total_workers(),
+        );
+        let mut owners = Vec::new();
         let mut jobs = Vec::new();
         for (k, name, goals_) in &classes {
             for goal in goals_ {
@@ -835,8 +1010,13 @@ impl Trainer {
                     epoch,
                     ResetKind::Semantic,
                 );
+                let g = owners.len() % total;
+                owners.push(g / local);
+                if !(first..first + local).contains(&g) {
+                    continue;
+                }
                 jobs.push(Job {
-                    worker: jobs.len() % self.workers.len(),
+                    worker: g - first,
                     spec,
                     deterministic: true,
                     random_action_p: 0.0,
@@ -848,31 +1028,68 @@ impl Trainer {
             }
         }
         let records = self.run_jobs(&jobs)?;
+        // Every process learns every episode's outcome; rank 0 gets the records to write.
+        let local_successes: Vec<f32> = records
+            .iter()
+            .map(|r| r.end.as_ref().is_some_and(|e| e.success_last_step) as u8 as f32)
+            .collect();
+        let all_successes = self.collective.all_gather_f32(&local_successes);
+        let size = self.collective.size();
+        let mut per_rank: Vec<usize> = vec![0; size];
+        for &o in &owners {
+            per_rank[o] += 1;
+        }
+        let rank_starts: Vec<usize> = per_rank
+            .iter()
+            .scan(0, |acc, &n| {
+                let start = *acc;
+                *acc += n;
+                Some(start)
+            })
+            .collect();
+        let mut taken = vec![0usize; size];
+        let successes: Vec<bool> = owners
+            .iter()
+            .map(|&o| {
+                let v = all_successes[rank_starts[o] + taken[o]];
+                taken[o] += 1;
+                v > 0.5
+            })
+            .collect();
+        if let Some(all) = self.gather_records(records)? {
+            let mut per_rank: Vec<std::vec::IntoIter<Recorded>> =
+                all.into_iter().map(Vec::into_iter).collect();
+            for &o in &owners {
+                let rec = per_rank[o].next().ok_or_else(|| TrainError::Collective {
+                    rank: o,
+                    reason: "it sent fewer evaluation episodes than it ran".into(),
+                })?;
+                out.episode(&rec)?;
+            }
+        }
         let mut rates = Vec::new();
         let mut i = 0;
         for (_, name, goals_) in &classes {
-            let mut successes = 0usize;
+            let mut n_success = 0usize;
             for _ in goals_ {
-                let rec = &records[i];
-                write_recorded(writer, rec)?;
-                successes += rec.end.as_ref().is_some_and(|e| e.success_last_step) as usize;
+                n_success += successes[i] as usize;
                 i += 1;
             }
-            rates.push((name.clone(), successes as f32 / per_class.max(1) as f32));
+            rates.push((name.clone(), n_success as f32 / per_class.max(1) as f32));
         }
         Ok(rates)
     }
 
     /// One training epoch and its evaluation; `on_cycle` is told each finished cycle.
-    pub fn epoch<W: Write + Seek>(
+    pub fn epoch<O: EpochOut>(
         &mut self,
         epoch: u32,
-        writer: &mut TraceWriter<W>,
+        out: &mut O,
         mut on_cycle: impl FnMut(u32),
     ) -> Result<EpochReport, TrainError> {
         let mut acc = EpochAccumulator::default();
         for cycle in 0..self.config.cycles_per_epoch {
-            self.cycle(epoch, writer, &mut acc)?;
+            self.cycle(epoch, out, &mut acc)?;
             on_cycle(cycle + 1);
         }
         // Per-epoch learning progress (the original's): the probabilities the next epoch
@@ -881,7 +1098,7 @@ impl Trainer {
         let evaluate =
             self.config.eval_every_epochs > 0 && (epoch + 1) % self.config.eval_every_epochs == 0;
         let class_rates = if evaluate {
-            self.evaluate(epoch, writer)?
+            self.evaluate(epoch, out)?
         } else {
             Vec::new()
         };
@@ -919,8 +1136,8 @@ impl Trainer {
             update_secs: acc.update_secs,
             class_rates,
         };
-        writer.write_metrics(&metrics_record(&report, self.config.eval_goals_per_class))?;
-        writer.flush()?;
+        out.metrics(&metrics_record(&report, self.config.eval_goals_per_class))?;
+        out.flush()?;
         self.epochs_done = epoch + 1;
         Ok(report)
     }
@@ -1043,17 +1260,146 @@ fn sync_replicas(workers: &mut [Worker]) {
     }
 }
 
-/// Writes one kept episode to the trace.
-fn write_recorded<W: Write + Seek>(
-    writer: &mut TraceWriter<W>,
-    rec: &Recorded,
-) -> Result<(), TrainError> {
-    writer.start_episode(rec.start.as_ref().expect("a rollout starts"))?;
-    for s in &rec.steps {
-        writer.step(s)?;
+/// Where an epoch's records go: the trace on rank 0 ([`TraceWriter`]), nowhere on the other
+/// ranks ([`NotWritten`]), which send theirs to rank 0.
+pub trait EpochOut {
+    fn episode(&mut self, rec: &Recorded) -> Result<(), TrainError>;
+    fn metrics(&mut self, m: &pb::EpochMetrics) -> Result<(), TrainError>;
+    fn flush(&mut self) -> Result<(), TrainError>;
+}
+
+impl<W: Write + Seek> EpochOut for TraceWriter<W> {
+    fn episode(&mut self, rec: &Recorded) -> Result<(), TrainError> {
+        self.start_episode(rec.start.as_ref().expect("a rollout starts"))?;
+        for s in &rec.steps {
+            self.step(s)?;
+        }
+        self.end_episode(rec.end.as_ref().expect("a rollout ends"))?;
+        Ok(())
     }
-    writer.end_episode(rec.end.as_ref().expect("a rollout ends"))?;
-    Ok(())
+    fn metrics(&mut self, m: &pb::EpochMetrics) -> Result<(), TrainError> {
+        Ok(self.write_metrics(m)?)
+    }
+    fn flush(&mut self) -> Result<(), TrainError> {
+        Ok(TraceWriter::flush(self)?)
+    }
+}
+
+/// The records of a rank other than 0: not written here.
+pub struct NotWritten;
+
+impl EpochOut for NotWritten {
+    fn episode(&mut self, _rec: &Recorded) -> Result<(), TrainError> {
+        Ok(())
+    }
+    fn metrics(&mut self, _m: &pb::EpochMetrics) -> Result<(), TrainError> {
+        Ok(())
+    }
+    fn flush(&mut self) -> Result<(), TrainError> {
+        Ok(())
+    }
+}
+
+/// Values per piece of the gradient chain across processes: 256 KiB, so that the next rank
+/// adds the first piece while this one sends the second.
+const FOLD_PIECE_LEN: usize = 1 << 16;
+
+/// An episode kept for a worker's buffer, with the rows it adds to the goal normaliser.
+struct KeptEpisode {
+    worker: usize,
+    stored: StoredEpisode,
+    goal_rows: Option<Vec<f32>>,
+}
+
+/// A cycle's counts, summed over processes in the normalisers' chain (exact: integers far
+/// below 2^53).
+#[derive(Clone, Copy, Debug, Default)]
+struct CycleCounts {
+    env_steps: u64,
+    train_episodes: u64,
+    self_eval_episodes: u64,
+    held_out_dropped: u64,
+}
+
+impl CycleCounts {
+    const LEN: usize = 4;
+
+    fn add_to(&self, sums: &mut [f64]) {
+        let mine = [
+            self.env_steps,
+            self.train_episodes,
+            self.self_eval_episodes,
+            self.held_out_dropped,
+        ];
+        for (s, v) in sums.iter_mut().zip(mine) {
+            *s += v as f64;
+        }
+    }
+
+    fn from_sums(sums: &[f64]) -> CycleCounts {
+        CycleCounts {
+            env_steps: sums[0] as u64,
+            train_episodes: sums[1] as u64,
+            self_eval_episodes: sums[2] as u64,
+            held_out_dropped: sums[3] as u64,
+        }
+    }
+}
+
+/// Episode records as bytes, for another process: per record its start, step count, steps
+/// and end, each length-delimited protobuf.
+fn encode_records(records: &[Recorded]) -> Vec<u8> {
+    use prost::Message as _;
+    let mut out = Vec::new();
+    out.extend_from_slice(&(records.len() as u64).to_le_bytes());
+    for r in records {
+        let start = r.start.as_ref().expect("a rollout starts");
+        let end = r.end.as_ref().expect("a rollout ends");
+        start
+            .encode_length_delimited(&mut out)
+            .expect("a Vec grows");
+        out.extend_from_slice(&(r.steps.len() as u64).to_le_bytes());
+        for s in &r.steps {
+            s.encode_length_delimited(&mut out).expect("a Vec grows");
+        }
+        end.encode_length_delimited(&mut out).expect("a Vec grows");
+    }
+    out
+}
+
+/// The inverse of [`encode_records`].
+fn decode_records(mut bytes: &[u8]) -> Result<Vec<Recorded>, String> {
+    use prost::Message as _;
+    fn count(bytes: &mut &[u8]) -> Result<usize, String> {
+        if bytes.len() < 8 {
+            return Err("cut short".into());
+        }
+        let (n, rest) = bytes.split_at(8);
+        *bytes = rest;
+        Ok(u64::from_le_bytes(n.try_into().expect("8 bytes")) as usize)
+    }
+    let n = count(&mut bytes)?;
+    let mut out = Vec::new();
+    for _ in 0..n {
+        let start =
+            pb::EpisodeStart::decode_length_delimited(&mut bytes).map_err(|e| e.to_string())?;
+        let n_steps = count(&mut bytes)?;
+        // Pushed one by one: a count never sizes an allocation.
+        let mut steps = Vec::new();
+        for _ in 0..n_steps {
+            steps.push(pb::Step::decode_length_delimited(&mut bytes).map_err(|e| e.to_string())?);
+        }
+        let end = pb::EpisodeEnd::decode_length_delimited(&mut bytes).map_err(|e| e.to_string())?;
+        out.push(Recorded {
+            start: Some(start),
+            steps,
+            end: Some(end),
+        });
+    }
+    if !bytes.is_empty() {
+        return Err(format!("{} bytes after the last record", bytes.len()));
+    }
+    Ok(out)
 }
 
 /// The epoch's metrics record. Wall-clock throughput stays out of it (it is shown on the
@@ -1435,6 +1781,110 @@ mod tests {
                 serial == parallel,
                 "{arch}: the parallel step changed the run"
             );
+        }
+    }
+
+    /// One epoch of `config` on `ranks` thread ranks: rank 0's trace (decoded), and every
+    /// rank's parameters and buffers.
+    fn run_on_ranks(
+        config: &TrainConfig,
+        seed: u64,
+        ranks: usize,
+    ) -> (crate::trace::Trace, Vec<Vec<Vec<f32>>>) {
+        let results = std::thread::scope(|s| {
+            let handles: Vec<_> = crate::learn::train::collective::ThreadRanks::connected(ranks)
+                .into_iter()
+                .map(|t| {
+                    s.spawn(move || {
+                        let mut trainer =
+                            Trainer::with_collective(config.clone(), seed, Box::new(t)).unwrap();
+                        let mut writer =
+                            TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
+                        let root = trainer.is_root();
+                        if root {
+                            writer.write_header(&trainer.header("test")).unwrap();
+                        }
+                        for epoch in 0..config.epochs {
+                            if root {
+                                trainer.epoch(epoch, &mut writer, |_| {}).unwrap();
+                            } else {
+                                trainer.epoch(epoch, &mut NotWritten, |_| {}).unwrap();
+                            }
+                        }
+                        let state: Vec<Vec<f32>> = trainer
+                            .workers
+                            .iter()
+                            .flat_map(|w| {
+                                let (a, c, t) = w.learner.sac.params();
+                                let mut obs = Vec::new();
+                                for i in 0..w.buffer.len() {
+                                    obs.extend_from_slice(&w.buffer.episode(i).obs);
+                                }
+                                [a.to_vec(), c.to_vec(), t.to_vec(), obs]
+                            })
+                            .chain([trainer.obs_norm.sums().iter().map(|&x| x as f32).collect()])
+                            .collect();
+                        (root.then(|| writer.finish().unwrap().into_inner()), state)
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap())
+                .collect::<Vec<_>>()
+        });
+        let trace = read_trace(results[0].0.as_ref().unwrap()).unwrap();
+        (trace, results.into_iter().map(|r| r.1).collect())
+    }
+
+    /// The contract of the MPI build, with threads for processes: P processes of W workers
+    /// give the episodes, metrics and state of one process of P x W workers.
+    #[test]
+    fn processes_of_workers_give_the_run_of_one_process_with_all_of_them() {
+        let semantic = TrainConfig {
+            epochs: 2,
+            trace_train_every: 1,
+            ..tiny("rn")
+        };
+        let continuous = TrainConfig {
+            goal_kind: GoalKind::Continuous,
+            self_eval_p: 0.5,
+            biased_reset_p: 0.5,
+            cycles_per_epoch: 3,
+            ..tiny("gn")
+        };
+        for (config, splits) in [
+            (&semantic, [(2usize, 1usize), (1, 2)].as_slice()),
+            (&semantic, &[(3, 1), (1, 3)]),
+            (&continuous, &[(2, 2), (1, 4), (4, 1)]),
+        ] {
+            let mut runs = Vec::new();
+            for &(ranks, workers) in splits {
+                let c = TrainConfig {
+                    workers,
+                    ..config.clone()
+                };
+                runs.push(((ranks, workers), run_on_ranks(&c, 7, ranks)));
+            }
+            let ((_, one), (trace_one, state_one)) = runs.pop().unwrap();
+            for ((ranks, workers), (trace, state)) in runs {
+                let what = format!("{ranks} processes of {workers} against 1 of {one}");
+                assert!(!trace.episodes.is_empty());
+                assert!(trace.episodes == trace_one.episodes, "{what}: episodes");
+                assert!(trace.metrics == trace_one.metrics, "{what}: metrics");
+                assert_eq!(trace.header.seeds, trace_one.header.seeds, "{what}");
+                assert_eq!(trace.header.processes, Some(ranks as u32));
+                assert_eq!(trace.header.workers_per_process, Some(workers as u32));
+                // Every worker's replica and buffer, and the normalisers, in the run's order
+                // (each process's normaliser copy last).
+                let flat: Vec<&Vec<f32>> = state.iter().flat_map(|s| &s[..s.len() - 1]).collect();
+                let flat_one: Vec<&Vec<f32>> =
+                    state_one.iter().flat_map(|s| &s[..s.len() - 1]).collect();
+                assert!(flat == flat_one, "{what}: parameters and buffers");
+                for s in &state {
+                    assert!(s.last() == state_one[0].last(), "{what}: normalisers");
+                }
+            }
         }
     }
 

@@ -14,8 +14,9 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use crate::learn::train::checkpoint::{self, CheckpointError};
+use crate::learn::train::collective::{Collective, SingleProcess, Traffic};
 use crate::learn::train::config::TrainConfig;
-use crate::learn::train::run::{EpochReport, TrainError, Trainer};
+use crate::learn::train::run::{EpochReport, NotWritten, TrainError, Trainer};
 use crate::trace::{pb, TraceError, TraceReader, TraceRecord, TraceWriter};
 
 pub const TRACE_FILE: &str = "trace.mcap";
@@ -55,6 +56,8 @@ pub trait Progress {
     fn cycle(&mut self) {}
     /// After every epoch.
     fn epoch(&mut self, _report: &EpochReport) {}
+    /// After the last epoch: what this process sent to the others, and the updates so far.
+    fn end(&mut self, _traffic: &Traffic, _updates: u64) {}
 }
 
 /// Reports nothing.
@@ -69,12 +72,40 @@ pub fn start(
     command: &str,
     progress: &mut dyn Progress,
 ) -> Result<(), SessionError> {
-    std::fs::create_dir_all(out).map_err(io(out))?;
-    let config_path = out.join(CONFIG_FILE);
-    std::fs::write(&config_path, config.to_toml()).map_err(io(&config_path))?;
-    let trainer = Trainer::new(config, seed)?;
-    let mut writer = TraceWriter::create(out.join(TRACE_FILE))?;
-    writer.write_header(&trainer.header(command))?;
+    start_with(
+        config,
+        seed,
+        out,
+        command,
+        progress,
+        Box::new(SingleProcess),
+    )
+}
+
+/// [`start`] as one process of several (`collective`): rank 0 writes the directory's files,
+/// the others only train.
+pub fn start_with(
+    config: TrainConfig,
+    seed: u64,
+    out: &Path,
+    command: &str,
+    progress: &mut dyn Progress,
+    collective: Box<dyn Collective>,
+) -> Result<(), SessionError> {
+    let root = collective.rank() == 0;
+    if root {
+        std::fs::create_dir_all(out).map_err(io(out))?;
+        let config_path = out.join(CONFIG_FILE);
+        std::fs::write(&config_path, config.to_toml()).map_err(io(&config_path))?;
+    }
+    let trainer = Trainer::with_collective(config, seed, collective)?;
+    let writer = if root {
+        let mut writer = TraceWriter::create(out.join(TRACE_FILE))?;
+        writer.write_header(&trainer.header(command))?;
+        Some(writer)
+    } else {
+        None
+    };
     run_epochs(trainer, writer, Vec::new(), out, progress)
 }
 
@@ -85,13 +116,29 @@ pub fn resume(
     epochs: Option<u32>,
     progress: &mut dyn Progress,
 ) -> Result<(), SessionError> {
+    resume_with(out, epochs, progress, Box::new(SingleProcess))
+}
+
+/// [`resume`] as one process of several: rank 0 reads the checkpoint for every process and
+/// cuts the trace back; the process count must be the checkpoint's.
+pub fn resume_with(
+    out: &Path,
+    epochs: Option<u32>,
+    progress: &mut dyn Progress,
+    mut collective: Box<dyn Collective>,
+) -> Result<(), SessionError> {
     let ckpt = out.join(CHECKPOINT_FILE);
-    let (mut config, seed, done) = checkpoint::peek(&ckpt)?;
-    let mut trainer = Trainer::new(config.clone(), seed)?;
-    checkpoint::load(&mut trainer, &ckpt)?;
+    let bytes = checkpoint::read_shared(collective.as_mut(), &ckpt)?;
+    let (mut config, seed, done) = checkpoint::peek_bytes(&bytes, &ckpt)?;
+    let mut trainer = Trainer::with_collective(config.clone(), seed, collective)?;
+    checkpoint::load_bytes(&mut trainer, &bytes, &ckpt)?;
+    drop(bytes);
     if let Some(e) = epochs {
         config.epochs = e;
         trainer.config.epochs = e;
+    }
+    if !trainer.is_root() {
+        return run_epochs(trainer, None, Vec::new(), out, progress);
     }
     // Copy the records of the checkpointed epochs into a fresh trace, then replace the old one.
     let trace_path = out.join(TRACE_FILE);
@@ -135,12 +182,14 @@ pub fn resume(
     std::fs::rename(&fresh_path, &trace_path).map_err(io(&trace_path))?;
     let config_path = out.join(CONFIG_FILE);
     std::fs::write(&config_path, config.to_toml()).map_err(io(&config_path))?;
-    run_epochs(trainer, writer, metrics, out, progress)
+    run_epochs(trainer, Some(writer), metrics, out, progress)
 }
 
+/// The epochs left; `writer` on rank 0 only, which also writes the metrics and (with the
+/// other ranks' workers) the checkpoints.
 fn run_epochs(
     mut trainer: Trainer,
-    mut writer: TraceWriter<std::io::BufWriter<std::fs::File>>,
+    mut writer: Option<TraceWriter<std::io::BufWriter<std::fs::File>>>,
     mut metrics: Vec<pb::EpochMetrics>,
     out: &Path,
     progress: &mut dyn Progress,
@@ -150,19 +199,27 @@ fn run_epochs(
     let csv_path = out.join(METRICS_FILE);
     progress.begin(trainer.epochs_done, config.epochs, config.cycles_per_epoch);
     for epoch in trainer.epochs_done..config.epochs {
-        let report = trainer.epoch(epoch, &mut writer, |_| progress.cycle())?;
-        metrics.push(crate::learn::train::run::metrics_record(
-            &report,
-            config.eval_goals_per_class,
-        ));
-        std::fs::write(&csv_path, metrics_csv(&metrics)).map_err(io(&csv_path))?;
+        let report = match writer.as_mut() {
+            Some(w) => trainer.epoch(epoch, w, |_| progress.cycle())?,
+            None => trainer.epoch(epoch, &mut NotWritten, |_| progress.cycle())?,
+        };
+        if writer.is_some() {
+            metrics.push(crate::learn::train::run::metrics_record(
+                &report,
+                config.eval_goals_per_class,
+            ));
+            std::fs::write(&csv_path, metrics_csv(&metrics)).map_err(io(&csv_path))?;
+        }
         let every = config.checkpoint_every_epochs;
         if (every > 0 && (epoch + 1) % every == 0) || epoch + 1 == config.epochs {
-            checkpoint::save(&trainer, &ckpt)?;
+            checkpoint::save(&mut trainer, &ckpt)?;
         }
         progress.epoch(&report);
     }
-    writer.finish()?;
+    if let Some(w) = writer {
+        w.finish()?;
+    }
+    progress.end(&trainer.collective.traffic(), trainer.sac().updates());
     Ok(())
 }
 
