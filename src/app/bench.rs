@@ -8,7 +8,8 @@ use std::time::Instant;
 use super::{world_for, Error, Progress};
 use crate::analysis::replay::{replay_episode, world_config};
 use crate::learn::agent::{self, AnySac, Arch, Dims, EdgeFeatures, Pooling, SacConfig};
-use crate::learn::train::run::Trainer;
+use crate::learn::train::collective::{Collective, SingleProcess};
+use crate::learn::train::run::{NotWritten, Trainer};
 use crate::sim::goals::{self, GoalKind, GoalLayout};
 use crate::sim::rng::Rng;
 use crate::sim::world::{ResetKind, World, WorldConfig};
@@ -329,6 +330,18 @@ pub struct TrainThroughput {
 /// `bench train`: training throughput of one configuration with each worker count (no
 /// evaluation; the trace is written to memory), with the ratio of each count to the first.
 pub fn train(opts: &TrainBench, progress: &dyn Progress) -> Result<Vec<TrainThroughput>, Error> {
+    train_with(opts, progress, &mut || Box::new(SingleProcess))
+}
+
+/// [`train`] as one process of several (`collective()` gives each timed run its
+/// operations): `--workers` counts each process's workers, the figures are the whole run's,
+/// and rank 0 prints them with every rank's traffic per update (bytes it sent, seconds in
+/// collective calls, waiting for the others included).
+pub fn train_with(
+    opts: &TrainBench,
+    progress: &dyn Progress,
+    collective: &mut dyn FnMut() -> Box<dyn Collective>,
+) -> Result<Vec<TrainThroughput>, Error> {
     if opts.cycles < 2 {
         return Err(Error::Usage(format!(
             "--cycles {}: at least 2 (the first is not timed)",
@@ -350,28 +363,37 @@ pub fn train(opts: &TrainBench, progress: &dyn Progress) -> Result<Vec<TrainThro
             .validate("bench train")
             .map_err(|e| Error::Usage(e.to_string()))?;
         let failed = |e: &dyn std::fmt::Display| Error::Failed(format!("bench train: {e}"));
-        let mut trainer = Trainer::new(config.clone(), 0).map_err(|e| failed(&e))?;
+        let mut trainer =
+            Trainer::with_collective(config.clone(), 0, collective()).map_err(|e| failed(&e))?;
         trainer.parallel_step = !opts.serial_step;
+        let processes = trainer.collective.size();
+        let silent = super::Silent;
+        let progress: &dyn Progress = if trainer.is_root() { progress } else { &silent };
         let mut writer =
             TraceWriter::new(std::io::Cursor::new(Vec::new())).map_err(|e| failed(&e))?;
         writer
             .write_header(&trainer.header("autotelic bench train"))
             .map_err(|e| failed(&e))?;
         let mut after_first = None;
-        let report = trainer
-            .epoch(0, &mut writer, |cycle| {
-                if cycle == 1 {
-                    after_first = Some(Instant::now());
-                }
-            })
-            .map_err(|e| failed(&e))?;
+        let on_cycle = |cycle| {
+            if cycle == 1 {
+                after_first = Some(Instant::now());
+            }
+        };
+        let report = if trainer.is_root() {
+            trainer.epoch(0, &mut writer, on_cycle)
+        } else {
+            trainer.epoch(0, &mut NotWritten, on_cycle)
+        }
+        .map_err(|e| failed(&e))?;
         let secs = after_first
             .expect("at least two cycles ran")
             .elapsed()
             .as_secs_f64();
         let timed = f64::from(opts.cycles - 1);
-        let episodes = timed * f64::from(config.episodes_per_cycle) * workers as f64;
-        let batches = timed * f64::from(config.updates_per_cycle) * workers as f64;
+        let run_workers = (workers * processes) as f64;
+        let episodes = timed * f64::from(config.episodes_per_cycle) * run_workers;
+        let batches = timed * f64::from(config.updates_per_cycle) * run_workers;
         let t = TrainThroughput {
             workers,
             episodes_per_sec: episodes / secs,
@@ -395,14 +417,72 @@ pub fn train(opts: &TrainBench, progress: &dyn Progress) -> Result<Vec<TrainThro
             1e3 * timing.gradient_secs / updates,
             1e3 * timing.step_secs / updates
         ));
+        // With several processes the names carry their count: p2_w1 is 2 processes of 1.
+        let split = if processes > 1 {
+            format!("p{processes}_w{workers}")
+        } else {
+            format!("w{workers}")
+        };
         progress.say(&format!(
-            "train_episodes_per_sec_w{workers} {:.2} episodes/s",
+            "train_episodes_per_sec_{split} {:.2} episodes/s",
             t.episodes_per_sec
         ));
         progress.say(&format!(
-            "train_batches_per_sec_w{workers} {:.2} batches/s",
+            "train_batches_per_sec_{split} {:.2} batches/s",
             t.batches_per_sec
         ));
+        if processes > 1 {
+            let traffic = trainer.collective.traffic();
+            // The chain of one update's gradients alone, the ranks in step (after a first,
+            // untimed one): what the wire costs, without the waiting for a slower rank that
+            // the figures below include.
+            let (na, nc) = {
+                let (ga, gc) = trainer.workers[0].learner.sac.grads_mut();
+                (ga.len(), gc.len())
+            };
+            let mut acc = vec![0.0f32; na + nc + 4];
+            let mut fold = |_: usize, piece: &mut [f32]| {
+                for v in piece.iter_mut() {
+                    *v += 1.0;
+                }
+            };
+            trainer
+                .collective
+                .ordered_fold_f32(&mut acc, 1 << 16, &mut fold);
+            let repeats = 20;
+            let t0 = Instant::now();
+            for _ in 0..repeats {
+                trainer
+                    .collective
+                    .ordered_fold_f32(&mut acc, 1 << 16, &mut fold);
+            }
+            progress.say(&format!(
+                "train_gradient_chain_ms_{split} {:.2} ms for {} values",
+                1e3 * t0.elapsed().as_secs_f64() / f64::from(repeats),
+                acc.len()
+            ));
+            // Every rank's traffic over the whole epoch (the cycles' other exchanges
+            // included), per update.
+            let mine = format!("{} {}", traffic.bytes_sent, traffic.secs);
+            if let Some(all) = trainer.collective.gather_bytes(mine.into_bytes()) {
+                for (rank, b) in all.iter().enumerate() {
+                    let text = String::from_utf8_lossy(b);
+                    let mut it = text
+                        .split(' ')
+                        .map(|v| v.parse::<f64>().unwrap_or(f64::NAN));
+                    let (bytes, secs) =
+                        (it.next().unwrap_or(f64::NAN), it.next().unwrap_or(f64::NAN));
+                    progress.say(&format!(
+                        "train_sent_bytes_per_update_{split}_rank{rank} {:.0} bytes",
+                        bytes / updates
+                    ));
+                    progress.say(&format!(
+                        "train_collective_ms_per_update_{split}_rank{rank} {:.2} ms",
+                        1e3 * secs / updates
+                    ));
+                }
+            }
+        }
         out.push(t);
     }
     if let Some(first) = out.first().copied() {

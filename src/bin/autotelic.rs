@@ -179,6 +179,10 @@ enum BenchCommand {
     /// Each worker runs its episodes and computes one batch's gradients per synchronous update
     /// on a thread of its own, so W workers on W idle cores should give W times the figures of
     /// one. Example: autotelic bench train --config configs/s-rn.toml --workers 1,2
+    ///
+    /// Under `mpirun -n P` (the `mpi` feature), `--workers` counts each process's workers and
+    /// the figures are the whole run's, with every rank's bytes sent and seconds in collective
+    /// calls per update: mpirun -n 2 --bind-to core autotelic bench train --workers 1
     Train(bench::TrainBench),
     /// Control steps per second of policy rollouts (the world and a batch-1 actor forward
     /// each step, deterministic policy), 5 blocks, for each architecture.
@@ -323,7 +327,7 @@ fn bench(what: BenchCommand) -> Result<Completion, Error> {
             repeat,
         } => bench::replay(trace.as_deref(), random_episodes, repeat, &out).map(drop),
         BenchCommand::Sac(opts) => bench::sac(&opts, &out),
-        BenchCommand::Train(opts) => bench::train(&opts, &out).map(drop),
+        BenchCommand::Train(opts) => bench_train(&opts, &out),
         BenchCommand::Rollout { arch, episodes } => bench::rollout(&arch, episodes, &out),
         BenchCommand::RandomPolicy {
             goals,
@@ -333,6 +337,16 @@ fn bench(what: BenchCommand) -> Result<Completion, Error> {
         } => bench::random_policy(goal_kind, n_blocks, goals, seed, &out).map(drop),
     }?;
     Ok(Completion::clean())
+}
+
+/// `bench train`, over every rank of the job when an MPI launcher started it (the `mpi`
+/// feature).
+fn bench_train(opts: &bench::TrainBench, out: &Console) -> Result<(), Error> {
+    #[cfg(feature = "mpi")]
+    if let Some(runtime) = app::cluster::launched()? {
+        return bench::train_with(opts, out, &mut || Box::new(runtime.collective())).map(drop);
+    }
+    bench::train(opts, out).map(drop)
 }
 
 fn nets() -> Result<Completion, Error> {

@@ -4,7 +4,8 @@
 //! `autotelic-report` can be handed something that is not a good trace, `replay` the verification
 //! of good traces and its report files, `failure` the failure kinds of replayed episodes,
 //! `golden` the committed fixtures and cross-process determinism of `autotelic demo`, `stages`
-//! the rule that a stage of the library uses only the stages before it.
+//! the rule that a stage of the library uses only the stages before it; `mpi` (with the `mpi`
+//! feature) training under `mpirun`.
 
 mod bad_input;
 mod compare;
@@ -12,6 +13,8 @@ mod document;
 mod failure;
 mod golden;
 mod helpers;
+#[cfg(feature = "mpi")]
+mod mpi;
 mod regression;
 mod replay;
 mod rerun;

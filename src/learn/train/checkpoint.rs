@@ -50,11 +50,16 @@ pub enum CheckpointError {
     },
     #[error(
         "{path}: written by a run of {saved} processes, and this run has {running}: resume it \
-         with the same count (`mpirun -n {saved} autotelic train --resume DIR`{single})",
-        single = if *saved == 1 { ", or without mpirun" } else { "" }
+         with the same count ({how})",
+        how = if *saved == 1 {
+            format!("without mpirun, or `mpirun -n 1 autotelic train --resume {dir}`")
+        } else {
+            format!("`mpirun -n {saved} autotelic train --resume {dir}`")
+        }
     )]
     Processes {
         path: String,
+        dir: String,
         saved: usize,
         running: usize,
     },
@@ -412,6 +417,9 @@ pub fn load_bytes(trainer: &mut Trainer, bytes: &[u8], path: &Path) -> Result<()
     if meta.processes != trainer.collective.size() {
         return Err(CheckpointError::Processes {
             path: path.display().to_string(),
+            dir: path
+                .parent()
+                .map_or_else(|| ".".into(), |d| d.display().to_string()),
             saved: meta.processes,
             running: trainer.collective.size(),
         });
