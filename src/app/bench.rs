@@ -350,6 +350,7 @@ pub fn train_with(
     }
     let base = super::train::load_config(opts.config.as_deref())?;
     let mut out = Vec::new();
+    let mut root = true;
     for &workers in &opts.workers {
         let mut config = base.clone();
         if let Some(arch) = opts.arch {
@@ -367,6 +368,7 @@ pub fn train_with(
             Trainer::with_collective(config.clone(), 0, collective()).map_err(|e| failed(&e))?;
         trainer.parallel_step = !opts.serial_step;
         let processes = trainer.collective.size();
+        root = trainer.is_root();
         let silent = super::Silent;
         let progress: &dyn Progress = if trainer.is_root() { progress } else { &silent };
         let mut writer =
@@ -485,7 +487,7 @@ pub fn train_with(
         }
         out.push(t);
     }
-    if let Some(first) = out.first().copied() {
+    if let Some(first) = out.first().copied().filter(|_| root) {
         for t in &out[1..] {
             progress.say(&format!(
                 "# {} workers against {}: episodes/s x{:.2}, batches/s x{:.2}",

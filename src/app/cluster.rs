@@ -24,9 +24,36 @@ pub fn launched() -> Result<Option<MpiRuntime>, Error> {
     {
         return Ok(None);
     }
-    MpiRuntime::initialize().map(Some).ok_or_else(|| {
+    let runtime = MpiRuntime::initialize().ok_or_else(|| {
         Error::Failed("an MPI launcher started this process, but MPI did not initialise".into())
-    })
+    })?;
+    // A launcher of several processes and an MPI of one (a binary built against another MPI
+    // than the launcher's): every process would train alone into the same directory.
+    let launched_size = ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE"]
+        .iter()
+        .find_map(|v| std::env::var(v).ok()?.parse::<usize>().ok());
+    if let Some(n) = launched_size.filter(|&n| n > 1 && runtime.size() == 1) {
+        return Err(Error::Failed(format!(
+            "the launcher started {n} processes, but MPI sees 1: this binary was built against \
+             another MPI library than the launcher's (rebuild with `cargo build --release \
+             --features mpi` against the MPI you run with)"
+        )));
+    }
+    Ok(Some(runtime))
+}
+
+/// Ends a rank's command: a rank that failed, of several, prints its error with its rank and
+/// stops the whole job with the error's exit code; one process returns as without MPI.
+pub fn end_rank<T>(runtime: &MpiRuntime, result: Result<T, Error>) -> Result<T, Error> {
+    match result {
+        Err(e) if runtime.size() > 1 => {
+            let result: Result<super::Completion, Error> = Err(e);
+            let program = format!("autotelic (rank {} of {})", runtime.rank(), runtime.size());
+            super::console::print_error(&program, &result);
+            runtime.abort(i32::from(super::exit_code(&result)))
+        }
+        other => other,
+    }
 }
 
 /// What one rank runs: a fresh run (`resume` is `None`) or a resumed one.

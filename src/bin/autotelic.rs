@@ -270,21 +270,11 @@ fn train_on_ranks(
     };
     let result = app::cluster::train(runtime, &run, &mut bar);
     bar.finish();
-    match result {
-        Ok(trace) => {
-            if root {
-                console::say(&format!("wrote {}", trace.display()));
-            }
-            Ok(Completion::clean())
-        }
-        Err(e) if runtime.size() > 1 => {
-            let result = Err(e);
-            let program = format!("autotelic (rank {} of {})", runtime.rank(), runtime.size());
-            console::print_error(&program, &result);
-            runtime.abort(i32::from(app::exit_code(&result)))
-        }
-        Err(e) => Err(e),
+    let trace = app::cluster::end_rank(runtime, result)?;
+    if root {
+        console::say(&format!("wrote {}", trace.display()));
     }
+    Ok(Completion::clean())
 }
 
 fn train(args: TrainArgs) -> Result<Completion, Error> {
@@ -344,7 +334,8 @@ fn bench(what: BenchCommand) -> Result<Completion, Error> {
 fn bench_train(opts: &bench::TrainBench, out: &Console) -> Result<(), Error> {
     #[cfg(feature = "mpi")]
     if let Some(runtime) = app::cluster::launched()? {
-        return bench::train_with(opts, out, &mut || Box::new(runtime.collective())).map(drop);
+        let result = bench::train_with(opts, out, &mut || Box::new(runtime.collective()));
+        return app::cluster::end_rank(&runtime, result).map(drop);
     }
     bench::train(opts, out).map(drop)
 }

@@ -103,6 +103,9 @@ pub fn markdown(
     let _ = writeln!(m, "## What was run\n");
     let _ = writeln!(m, "- command: `{}`", s.created_by_command);
     let _ = writeln!(m, "- program: {} {}", s.program, s.crate_version);
+    if let Some(layout) = &s.training_layout {
+        let _ = writeln!(m, "- trained on: {layout}");
+    }
     let _ = writeln!(
         m,
         "- trace format {}, {} bytes",
@@ -284,6 +287,9 @@ pub fn html(
         esc(&s.program),
         esc(&s.crate_version)
     );
+    if let Some(layout) = &s.training_layout {
+        let _ = writeln!(h, "<li>trained on: {}</li>", esc(layout));
+    }
     let _ = writeln!(
         h,
         "<li>trace format {}, {} bytes; {} blocks; run seed {}</li>",

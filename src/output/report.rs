@@ -54,6 +54,22 @@ pub struct FailureRule {
     pub rule: String,
 }
 
+/// "P processes x W workers", with the MPI library when there is one.
+fn training_layout(header: &crate::trace::pb::RunHeader) -> Option<String> {
+    let processes = header.processes?;
+    let workers = header.workers_per_process.unwrap_or(1);
+    let plural = |n: u32, one: &str, many: &str| format!("{n} {}", if n == 1 { one } else { many });
+    let mut s = format!(
+        "{} x {}",
+        plural(processes, "process", "processes"),
+        plural(workers, "worker", "workers")
+    );
+    if !header.mpi_library.is_empty() {
+        s.push_str(&format!(" (MPI: {})", header.mpi_library.trim()));
+    }
+    Some(s)
+}
+
 /// The whole verification result of a trace.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Summary {
@@ -66,6 +82,9 @@ pub struct Summary {
     pub seeds: Vec<(String, u64)>,
     pub n_blocks: u32,
     pub created_by_command: String,
+    /// Training runs: how the run's workers were laid out, for example "2 processes x 1
+    /// worker (MPI: Open MPI v4.1.4, ...)"; `None` for other traces.
+    pub training_layout: Option<String>,
     pub file_bytes: u64,
     pub chunks: u64,
     pub chunk_crcs_checked: u64,
@@ -202,6 +221,7 @@ pub fn summarise(
             .collect(),
         n_blocks: header.n_blocks,
         created_by_command: header.created_by_command.clone(),
+        training_layout: training_layout(header),
         file_bytes,
         chunks: integrity.chunks,
         chunk_crcs_checked: integrity.chunk_crcs_checked,

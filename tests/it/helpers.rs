@@ -104,6 +104,19 @@ pub fn report(cwd: &Path, args: &[&str]) -> Run {
     run(env!("CARGO_BIN_EXE_autotelic-report"), cwd, args)
 }
 
+/// Asserts that the trace at `trace` (relative to `cwd`), left by a killed run, verifies:
+/// whole (exit 0) or cut (exit 3), every episode in it bit-exact.
+pub fn assert_killed_runs_trace_verifies(cwd: &Path, trace: &str) {
+    let verified = report(cwd, &[trace, "--quiet"]);
+    assert!(
+        verified.code == 0 || verified.code == 3,
+        "code {}: {}",
+        verified.code,
+        verified.stdout
+    );
+    assert!(!verified.stdout.contains("DIVERGED"), "{}", verified.stdout);
+}
+
 /// Asserts exit code `code` and a one-line stderr that names `file` and says `problem`.
 pub fn assert_one_line_error(run: &Run, code: i32, file: &str, problem: &str) {
     assert_one_line_error_of("autotelic-report", run, code, file, problem)

@@ -7,7 +7,7 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::helpers::{autotelic, report, Run, TempDir};
+use crate::helpers::{assert_killed_runs_trace_verifies, autotelic, report, Run, TempDir};
 
 /// Longest any of these jobs may take before the test calls it a hang.
 const JOB_LIMIT: Duration = Duration::from_secs(240);
@@ -154,8 +154,17 @@ fn two_ranks_give_the_bytes_of_two_worker_threads() {
         assert_eq!(header.processes, Some(2));
         assert_eq!(header.workers_per_process, Some(1));
         assert!(header.mpi_library.contains("MPI"), "{}", header.mpi_library);
-        let verified = report(dir.path(), &[&format!("{ranks_out}/trace.mcap"), "--quiet"]);
+        let rep = format!("{ranks_out}-report");
+        let verified = report(
+            dir.path(),
+            &[&format!("{ranks_out}/trace.mcap"), "--quiet", "--out", &rep],
+        );
         assert_eq!(verified.code, 0, "{}", verified.stdout);
+        let md = std::fs::read_to_string(dir.join(&rep).join("report.md")).unwrap();
+        assert!(
+            md.contains("- trained on: 2 processes x 1 worker (MPI: "),
+            "the report says how the run was split:\n{md}"
+        );
     }
 }
 
@@ -254,14 +263,7 @@ fn a_rank_that_dies_stops_the_job_naming_it_and_the_trace_verifies_and_resumes()
         run.stderr
     );
     assert!(ranks_of(dir.path(), 0).is_empty(), "rank 0 was stopped too");
-    let verified = report(dir.path(), &["run/trace.mcap", "--quiet"]);
-    assert!(
-        verified.code == 0 || verified.code == 3,
-        "code {}: {}",
-        verified.code,
-        verified.stdout
-    );
-    assert!(!verified.stdout.contains("DIVERGED"), "{}", verified.stdout);
+    assert_killed_runs_trace_verifies(dir.path(), "run/trace.mcap");
     let resumed = mpirun(
         dir.path(),
         2,

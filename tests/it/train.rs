@@ -1,7 +1,9 @@
 //! `autotelic train` end to end: a tiny run writes a trace that verifies, its files, and
 //! clear errors for bad configuration files.
 
-use crate::helpers::{assert_one_line_error_of, autotelic, report, TempDir};
+use crate::helpers::{
+    assert_killed_runs_trace_verifies, assert_one_line_error_of, autotelic, report, TempDir,
+};
 
 #[test]
 fn tiny_training_run_writes_a_trace_that_verifies() {
@@ -178,14 +180,7 @@ fn a_killed_run_leaves_a_trace_that_verifies_and_a_checkpoint_that_resumes() {
     }
     child.kill().unwrap();
     child.wait().unwrap();
-    let verified = report(dir.path(), &["run/trace.mcap", "--quiet"]);
-    assert!(
-        verified.code == 0 || verified.code == 3,
-        "code {}: {}",
-        verified.code,
-        verified.stdout
-    );
-    assert!(!verified.stdout.contains("DIVERGED"), "{}", verified.stdout);
+    assert_killed_runs_trace_verifies(dir.path(), "run/trace.mcap");
     let resumed = autotelic(
         dir.path(),
         &["train", "--resume", "run", "--epochs", "3", "--quiet"],

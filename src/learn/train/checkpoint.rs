@@ -49,8 +49,9 @@ pub enum CheckpointError {
         expected: u32,
     },
     #[error(
-        "{path}: written by a run of {saved} processes, and this run has {running}: resume it \
-         with the same count ({how})",
+        "{path}: written by a run of {saved} process{es}, and this run has {running}: resume \
+         it with the same count ({how})",
+        es = if *saved == 1 { "" } else { "es" },
         how = if *saved == 1 {
             format!("without mpirun, or `mpirun -n 1 autotelic train --resume {dir}`")
         } else {
@@ -237,10 +238,12 @@ pub fn save(trainer: &mut Trainer, path: &Path) -> Result<(), CheckpointError> {
         let Some(all) = trainer.collective.gather_bytes(bytes) else {
             return Ok(());
         };
-        all.iter()
+        // Decoded rank by rank, each message dropped once decoded: rank 0 holds the run's
+        // buffers once, not twice.
+        all.into_iter()
             .enumerate()
             .map(|(rank, b)| {
-                bincode::deserialize(b).map_err(|e| {
+                bincode::deserialize(&b).map_err(|e| {
                     format_err(
                         path,
                         format!("the workers of rank {rank} do not decode: {e}"),
@@ -320,8 +323,10 @@ pub fn peek_bytes(bytes: &[u8], path: &Path) -> Result<(TrainConfig, u64, u32), 
     Ok((config, meta.seed, meta.epochs_done))
 }
 
-/// The checkpoint at `path` on every process: rank 0 reads it and sends it to the others
-/// (a cluster's ranks need not share the run directory).
+/// The checkpoint at `path` as this process needs it: rank 0 reads the file and sends every
+/// other rank a checkpoint of its own (the state document, the networks, and that rank's
+/// workers' buffers only), so that no rank holds the others' buffers and the ranks need not
+/// share the run directory.
 pub fn read_shared(
     collective: &mut dyn crate::learn::train::collective::Collective,
     path: &Path,
@@ -329,20 +334,57 @@ pub fn read_shared(
     if collective.size() == 1 {
         return read(path);
     }
-    let read_here = (collective.rank() == 0).then(|| read(path));
-    let mut bytes = match &read_here {
-        Some(Ok(b)) => b.clone(),
-        _ => Vec::new(),
-    };
-    // An empty message tells the other ranks that rank 0 could not read it.
-    collective.broadcast_bytes(&mut bytes);
-    match read_here {
-        Some(Err(e)) => Err(e),
-        _ if bytes.is_empty() => Err(CheckpointError::NotShared {
-            path: path.display().to_string(),
-        }),
-        _ => Ok(bytes),
+    let size = collective.size();
+    if collective.rank() != 0 {
+        // An empty message: rank 0 could not read it (and says why itself).
+        let mine = collective.scatter_bytes(None);
+        if mine.is_empty() {
+            return Err(CheckpointError::NotShared {
+                path: path.display().to_string(),
+            });
+        }
+        return Ok(mine);
     }
+    let whole = read(path).and_then(|b| meta_of(&b, path).map(|m| (b, m)));
+    let (bytes, meta) = match whole {
+        Ok(x) => x,
+        Err(e) => {
+            collective.scatter_bytes(Some(&mut |_| Vec::new()));
+            return Err(e);
+        }
+    };
+    // A checkpoint of another process count gives each rank a share that `load_bytes`
+    // refuses with the count to use (the state document is whole in every share).
+    let per_rank = meta.workers.len() / size;
+    let mut part = |r: usize| -> Vec<u8> {
+        if r == 0 {
+            return Vec::new();
+        }
+        rank_part(&bytes, r * per_rank..(r + 1) * per_rank).unwrap_or_default()
+    };
+    collective.scatter_bytes(Some(&mut part));
+    Ok(bytes)
+}
+
+/// The checkpoint `bytes` with only the workers in `workers` (run indices) among the
+/// per-worker tensors.
+fn rank_part(bytes: &[u8], workers: std::ops::Range<usize>) -> Option<Vec<u8>> {
+    let st = SafeTensors::deserialize(bytes).ok()?;
+    let (_, metadata) = SafeTensors::read_metadata(bytes).ok()?;
+    let keep = |name: &str| match name.strip_prefix("worker") {
+        Some(rest) => rest
+            .split('/')
+            .next()
+            .and_then(|w| w.parse::<usize>().ok())
+            .is_some_and(|w| workers.contains(&w)),
+        None => true,
+    };
+    let views: Vec<(String, TensorView)> = st
+        .tensors()
+        .into_iter()
+        .filter(|(name, _)| keep(name))
+        .collect();
+    safetensors::serialize(views, metadata.metadata().clone()).ok()
 }
 
 fn read(path: &Path) -> Result<Vec<u8>, CheckpointError> {

@@ -41,6 +41,10 @@ pub trait Collective {
     fn gather_bytes(&mut self, local: Vec<u8>) -> Option<Vec<Vec<u8>>>;
     /// Rank 0's `bytes` on every rank.
     fn broadcast_bytes(&mut self, bytes: &mut Vec<u8>);
+    /// A message of its own for every rank, made by rank 0 one at a time (`part(r)` for rank
+    /// r, sent and dropped before the next is made); rank 0 passes `Some(part)`, the others
+    /// `None`. Returns this rank's.
+    fn scatter_bytes(&mut self, part: Option<&mut dyn FnMut(usize) -> Vec<u8>>) -> Vec<u8>;
     /// The MPI library's version string; empty without MPI.
     fn library_version(&self) -> String {
         String::new()
@@ -89,6 +93,9 @@ impl Collective for SingleProcess {
         Some(vec![local])
     }
     fn broadcast_bytes(&mut self, _bytes: &mut Vec<u8>) {}
+    fn scatter_bytes(&mut self, part: Option<&mut dyn FnMut(usize) -> Vec<u8>>) -> Vec<u8> {
+        part.map(|make| make(0)).unwrap_or_default()
+    }
 }
 
 /// The pieces `ordered_fold_f32` cuts `len` values into: consecutive ranges of at most
@@ -188,6 +195,23 @@ pub fn gather_bytes_to_root<T: Transport + ?Sized>(
 pub fn broadcast_bytes_from_root<T: Transport + ?Sized>(t: &mut T, bytes: &mut Vec<u8>) {
     if t.n_ranks() > 1 {
         t.broadcast_bytes_from_0(bytes);
+    }
+}
+
+/// Rank 0's messages, one to each rank, made one at a time.
+pub fn scatter_bytes_from_root<T: Transport + ?Sized>(
+    t: &mut T,
+    part: Option<&mut dyn FnMut(usize) -> Vec<u8>>,
+) -> Vec<u8> {
+    match part {
+        Some(make) => {
+            for to in 1..t.n_ranks() {
+                let bytes = make(to);
+                t.send_bytes(to, &bytes);
+            }
+            make(0)
+        }
+        None => t.recv_bytes(0),
     }
 }
 
@@ -381,6 +405,12 @@ macro_rules! collective_over_transport {
                 $crate::learn::train::collective::broadcast_bytes_from_root(self, bytes);
                 self.add_secs(t0.elapsed().as_secs_f64());
             }
+            fn scatter_bytes(&mut self, part: Option<&mut dyn FnMut(usize) -> Vec<u8>>) -> Vec<u8> {
+                let t0 = std::time::Instant::now();
+                let out = $crate::learn::train::collective::scatter_bytes_from_root(self, part);
+                self.add_secs(t0.elapsed().as_secs_f64());
+                out
+            }
             fn library_version(&self) -> String {
                 self.library()
             }
@@ -473,6 +503,13 @@ mod tests {
                 Vec::new()
             };
             t.broadcast_bytes(&mut b);
+            let mut part = |r: usize| vec![r as u8 * 10];
+            let mine = if t.rank() == 0 {
+                t.scatter_bytes(Some(&mut part))
+            } else {
+                t.scatter_bytes(None)
+            };
+            assert_eq!(mine, vec![t.rank() as u8 * 10]);
             (all, gathered, b, t.traffic().bytes_sent > 0)
         });
         for (rank, (all, gathered, b, sent)) in results.into_iter().enumerate() {

@@ -24,7 +24,28 @@ impl MpiRuntime {
     /// knows how to reach).
     pub fn initialize() -> Option<MpiRuntime> {
         let (universe, _level) = mpi::initialize_with_threading(mpi::Threading::Funneled)?;
-        Some(MpiRuntime { universe })
+        let runtime = MpiRuntime { universe };
+        if runtime.size() > 1 {
+            runtime.abort_on_panic();
+        }
+        Some(runtime)
+    }
+
+    /// A panic that reaches the main thread (a worker's is joined there) stops every rank:
+    /// unwinding would finalise MPI on this rank while the others wait for it in a
+    /// collective call, for ever. The panic's own message is printed first; exit code 101,
+    /// Rust's for a panic.
+    fn abort_on_panic(&self) {
+        let (rank, size) = (self.rank(), self.size());
+        let main = std::thread::current().id();
+        let default = std::panic::take_hook();
+        std::panic::set_hook(Box::new(move |info| {
+            default(info);
+            if std::thread::current().id() == main {
+                eprintln!("autotelic (rank {rank} of {size}): panicked; stopping every rank");
+                mpi::topology::SimpleCommunicator::world().abort(101);
+            }
+        }));
     }
 
     pub fn rank(&self) -> usize {

@@ -15,8 +15,9 @@
 //!      is stored in its worker's buffer, feeds the normalisers and (semantic) adds its final
 //!      configuration to the discovered goals;
 //!   3. `updates_per_cycle` synchronous updates: every worker computes the SAC gradients of an
-//!      MC-HER batch from its own buffer, the gradients are summed in worker order (then over
-//!      processes, [`Collective`]), one Adam step, the parameters copied to every worker;
+//!      MC-HER batch from its own buffer, the gradients are summed in worker order (over
+//!      every process's workers, as one chain: [`Collective::ordered_fold_f32`]), one Adam
+//!      step, the parameters copied to every worker;
 //!
 //! then every `eval_every_epochs`: `eval_goals_per_class` goals of every evaluation class with
 //! the deterministic policy from fresh unbiased resets, every one written to the trace in full,
@@ -24,6 +25,9 @@
 //!
 //! Determinism: each worker has its own random streams derived from (run seed, worker index);
 //! everything that crosses workers is combined in worker order, never in completion order.
+//! With several processes (MPI ranks), workers, episode ids and random streams are numbered
+//! over the whole run and rank 0 writes the trace, so P processes of W workers give the run
+//! of one process of P x W workers.
 
 use std::io::{Seek, Write};
 use std::time::Instant;
@@ -1854,9 +1858,10 @@ mod tests {
             ..tiny("gn")
         };
         for (config, splits) in [
+            // The one-process run last: the reference.
             (&semantic, [(2usize, 1usize), (1, 2)].as_slice()),
             (&semantic, &[(3, 1), (1, 3)]),
-            (&continuous, &[(2, 2), (1, 4), (4, 1)]),
+            (&continuous, &[(2, 2), (4, 1), (1, 4)]),
         ] {
             let mut runs = Vec::new();
             for &(ranks, workers) in splits {

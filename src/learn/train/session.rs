@@ -56,7 +56,7 @@ pub trait Progress {
     fn cycle(&mut self) {}
     /// After every epoch.
     fn epoch(&mut self, _report: &EpochReport) {}
-    /// After the last epoch: what this process sent to the others, and the updates so far.
+    /// After the last epoch: what this process sent to the others, and the updates it took.
     fn end(&mut self, _traffic: &Traffic, _updates: u64) {}
 }
 
@@ -198,6 +198,7 @@ fn run_epochs(
     let ckpt = out.join(CHECKPOINT_FILE);
     let csv_path = out.join(METRICS_FILE);
     progress.begin(trainer.epochs_done, config.epochs, config.cycles_per_epoch);
+    let updates_before = trainer.sac().updates();
     for epoch in trainer.epochs_done..config.epochs {
         let report = match writer.as_mut() {
             Some(w) => trainer.epoch(epoch, w, |_| progress.cycle())?,
@@ -219,7 +220,11 @@ fn run_epochs(
     if let Some(w) = writer {
         w.finish()?;
     }
-    progress.end(&trainer.collective.traffic(), trainer.sac().updates());
+    // This session's updates: the traffic counters start with the process.
+    progress.end(
+        &trainer.collective.traffic(),
+        trainer.sac().updates() - updates_before,
+    );
     Ok(())
 }
 
@@ -280,4 +285,75 @@ pub fn metrics_csv(metrics: &[pb::EpochMetrics]) -> String {
         s.push('\n');
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::learn::train::collective::ThreadRanks;
+
+    fn tiny(epochs: u32) -> TrainConfig {
+        TrainConfig {
+            arch: "rn".parse().expect("an architecture"),
+            n_blocks: 3,
+            epochs,
+            cycles_per_epoch: 2,
+            updates_per_cycle: 2,
+            batch_size: 16,
+            episode_steps: 20,
+            eval_goals_per_class: 1,
+            trace_train_every: 2,
+            ..TrainConfig::default()
+        }
+    }
+
+    /// Runs `f` on `ranks` thread ranks, each with its collective.
+    fn on_ranks(ranks: usize, f: impl Fn(Box<dyn Collective>) -> Result<(), SessionError> + Sync) {
+        std::thread::scope(|s| {
+            let f = &f;
+            let handles: Vec<_> = ThreadRanks::connected(ranks)
+                .into_iter()
+                .map(|t| s.spawn(move || f(Box::new(t))))
+                .collect();
+            for h in handles {
+                h.join().expect("a rank panicked").expect("a rank failed");
+            }
+        });
+    }
+
+    /// Resuming as several processes: rank 0 reads the checkpoint and sends each rank its
+    /// share; the resumed run ends with the checkpoint and trace of a run never stopped, and
+    /// one process is refused the checkpoint of two.
+    #[test]
+    fn a_run_of_two_processes_resumes_bit_for_bit_with_two_only() {
+        let dir = std::env::temp_dir().join(format!("autotelic-session-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let (whole, split) = (dir.join("whole"), dir.join("split"));
+        on_ranks(2, |c| {
+            start_with(tiny(2), 3, &whole, "test", &mut Silent, c)
+        });
+        on_ranks(2, |c| {
+            start_with(tiny(1), 3, &split, "test", &mut Silent, c)
+        });
+        let refused = resume(&split, Some(2), &mut Silent)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            refused.contains("written by a run of 2 processes, and this run has 1"),
+            "{refused}"
+        );
+        on_ranks(2, |c| resume_with(&split, Some(2), &mut Silent, c));
+        let read = |d: &Path, f: &str| std::fs::read(d.join(f)).unwrap();
+        assert!(
+            read(&whole, CHECKPOINT_FILE) == read(&split, CHECKPOINT_FILE),
+            "final checkpoints differ"
+        );
+        assert_eq!(read(&whole, METRICS_FILE), read(&split, METRICS_FILE));
+        let (a, b) = (
+            crate::trace::read_trace_file(whole.join(TRACE_FILE)).unwrap(),
+            crate::trace::read_trace_file(split.join(TRACE_FILE)).unwrap(),
+        );
+        assert!(a.episodes == b.episodes && a.metrics == b.metrics);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
