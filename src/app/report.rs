@@ -247,6 +247,29 @@ pub fn compare_reports(
 
 /// What a run file says its trace lost: a cut file whose every episode verified (a run
 /// stopped by a time budget) says just that.
+/// Why a verified trace counts as loss (exit 3): its divergences, its data loss, what was
+/// left unverified.
+fn loss_reason(s: &crate::output::report::Summary) -> String {
+    let mut what = Vec::new();
+    if let Some(first) = s.divergences.first() {
+        what.push(format!(
+            "{} of {} episodes diverged (first: {first})",
+            s.divergences.len(),
+            s.episodes
+        ));
+    }
+    if let Some(loss) = &s.data_loss {
+        what.push(format!("data loss: {loss}"));
+    }
+    if what.is_empty() {
+        what.push(format!(
+            "{} of {} episodes verified",
+            s.verified_episodes, s.episodes
+        ));
+    }
+    format!("not verified: {}", what.join("; "))
+}
+
 fn loss_line(file: &RunFile) -> String {
     let loss = file.data_loss.as_deref().unwrap_or("data was lost");
     if file.divergences == 0 && file.verified_episodes == file.episodes {
@@ -378,6 +401,11 @@ pub fn verify_trace(
         loss: !summary.all_verified,
         errors: Vec::new(),
     };
+    if completion.loss {
+        // The exit code's reason on standard error, one line, `--quiet` or not: the summary
+        // above goes to standard output, which a script may not show.
+        progress.warn(&format!("{}: {}", path.display(), loss_reason(&summary)));
+    }
     let default_file = out.join("failures.rrd");
     match stream_failures(&config, &name, &stem, &default_file, opts, cases, progress) {
         Ok(r) => summary.rerun = r,

@@ -63,6 +63,8 @@ fn truncated_trace_reports_earlier_episodes_and_exits_3() {
         run.stdout, run.stderr
     );
     assert!(run.stdout.contains("data loss"), "{}", run.stdout);
+    // The reason of exit 3 on standard error too, one line naming the file.
+    assert_one_line_error(&run, 3, "cut.mcap", "not verified: data loss");
     assert!(
         run.stdout.contains("verified   2 of 2 episodes bit-exact"),
         "{}",
@@ -108,11 +110,15 @@ fn any_cut_exits_1_or_3_with_one_line_or_a_report() {
         match run.code {
             // Cut before the run header was complete: nothing to replay.
             1 => assert_one_line_error(&run, 1, "cut.mcap", "run header"),
-            3 => assert!(
-                run.stdout.contains("data loss"),
-                "cut at {cut}: {}",
-                run.stdout
-            ),
+            3 => {
+                assert!(
+                    run.stdout.contains("data loss"),
+                    "cut at {cut}: {}",
+                    run.stdout
+                );
+                // `--quiet` keeps the exit code's reason on standard error.
+                assert_one_line_error(&run, 3, "cut.mcap", "data loss");
+            }
             c => panic!("cut at {cut} of {}: exit {c}\n{}", bytes.len(), run.stderr),
         }
     }
@@ -217,6 +223,12 @@ fn altered_action_is_reported_at_its_step_and_exits_3() {
         run.stdout
     );
     assert!(run.stdout.contains("mismatches 1"), "{}", run.stdout);
+    assert_one_line_error(
+        &run,
+        3,
+        "altered.mcap",
+        &format!("1 of 3 episodes diverged (first: {wanted}"),
+    );
 
     let s = summary_json(&dir.join("r"));
     assert_eq!(s["episodes"], 3);
