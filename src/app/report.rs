@@ -394,8 +394,13 @@ pub fn verify_trace(
         loss.as_ref(),
         &outcomes,
     );
-    progress.say(render_text(&summary).trim_end());
     let stem = run_name(path);
+    summary.title = format!(
+        "{stem}: {}, seed {}",
+        crate::analysis::compare::agent_name(&header),
+        header.run_seed
+    );
+    progress.say(render_text(&summary).trim_end());
     let out = out.unwrap_or_else(|| PathBuf::from("reports").join(&stem));
     let mut completion = Completion {
         loss: !summary.all_verified,

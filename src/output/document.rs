@@ -99,7 +99,8 @@ pub fn markdown(
     figures: &[Figure],
 ) -> String {
     let mut m = String::new();
-    let _ = writeln!(m, "# Report: {}\n", s.trace);
+    let _ = writeln!(m, "# Report: {}\n", s.title);
+    let _ = writeln!(m, "Trace: `{}`\n", s.trace);
     let _ = writeln!(m, "## What was run\n");
     let _ = writeln!(m, "- command: `{}`", s.created_by_command);
     let _ = writeln!(m, "- program: {} {}", s.program, s.crate_version);
@@ -270,11 +271,12 @@ pub fn html(
          th {{ background: #f2f2f2; }} td:first-child {{ text-align: left; }} \
          .bad {{ color: #b00; font-weight: bold; }} pre {{ background: #f7f7f7; padding: 1em; \
          overflow-x: auto; }} figure {{ margin: 1em 0; }}</style></head><body>\n",
-        esc(&s.trace),
+        esc(&s.title),
         crate::output::viz::font_face_css(),
         crate::output::viz::FONT_FAMILY
     );
-    let _ = writeln!(h, "<h1>Report: {}</h1>", esc(&s.trace));
+    let _ = writeln!(h, "<h1>Report: {}</h1>", esc(&s.title));
+    let _ = writeln!(h, "<p>Trace: <code>{}</code></p>", esc(&s.trace));
     let _ = writeln!(h, "<h2>What was run</h2><ul>");
     let _ = writeln!(
         h,

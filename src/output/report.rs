@@ -74,6 +74,9 @@ fn training_layout(header: &crate::trace::pb::RunHeader) -> Option<String> {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Summary {
     pub trace: String,
+    /// What the report is called: the run's name (its directory's for `DIR/trace.mcap`), its
+    /// agent and seed; the file's name until the caller names the run.
+    pub title: String,
     pub format_version: u32,
     pub program: String,
     pub crate_version: String,
@@ -205,6 +208,7 @@ pub fn summarise(
         .collect();
     Summary {
         trace: trace_name.to_string(),
+        title: trace_name.to_string(),
         format_version: header.format_version,
         program: header.program.clone(),
         crate_version: header.crate_version.clone(),

@@ -35,8 +35,16 @@ fn tiny_training_run_writes_a_trace_that_verifies() {
     }
     let verified = report(dir.path(), &["run/trace.mcap", "--quiet"]);
     assert_eq!(verified.code, 0, "{}", verified.stdout);
-    // Named after the run directory, not "trace".
+    // Named after the run directory, not "trace", and titled by it, its agent and seed.
     assert!(dir.path().join("reports/run/summary.json").is_file());
+    let md = std::fs::read_to_string(dir.path().join("reports/run/report.md")).unwrap();
+    assert!(
+        md.starts_with("# Report: run: S-FLAT, seed 0\n\nTrace: `trace.mcap`"),
+        "{md}"
+    );
+    let html = std::fs::read_to_string(dir.path().join("reports/run/index.html")).unwrap();
+    assert!(html.contains("<title>run: S-FLAT, seed 0</title>"));
+    assert!(md.contains("- trained on: 1 process x 1 worker\n"), "{md}");
     let csv = std::fs::read_to_string(dir.path().join("run/metrics.csv")).unwrap();
     assert!(
         csv.starts_with("epoch,global_success_rate,C1,C2,C3,S2,S3,P3,"),
