@@ -6,6 +6,10 @@
 //! | 1 | error: a file missing, unreadable, of the wrong kind or not writable, a run that failed |
 //! | 2 | usage: arguments that cannot work |
 //! | 3 | finished with loss: a replay diverged, a trace was cut short, a CRC failed |
+//!
+//! A trace that ends in 1 or 3 says why on standard error, one line per problem naming its
+//! file, whatever `--quiet` hides: an [`Error`] when it happens (or from `main`), a loss when
+//! its trace's verification ends.
 
 use std::path::{Path, PathBuf};
 

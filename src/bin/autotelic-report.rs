@@ -47,7 +47,7 @@ const COMPARE: &str = "autotelic-report compare";
     `autotelic-report diagnose TRACE...` finds the seeds that part from the others, and\n\
     `autotelic-report compare REPORT...` compares runs already verified, from their run.json files,\n\
     without re-simulating them (see their --help).\n\n\
-    Exit codes:\n  0  every episode verified bit-exact, nothing lost\n  1  error: the file is missing, unreadable, not an autotelic trace (or run file), or of an unknown format version\n  2  usage error\n  3  divergence or data loss: a replay parted from the recording, the file was cut short\n     (the episodes before the cut are still verified and reported), a CRC failed, or a chunk\n     does not decompress (damaged bytes)"
+    Exit codes:\n  0  every episode verified bit-exact, nothing lost\n  1  error: the file is missing, unreadable, not an autotelic trace (or run file), or of an unknown format version\n  2  usage error\n  3  divergence or data loss: a replay parted from the recording, the file was cut short\n     (the episodes before the cut are still verified and reported), a CRC failed, or a chunk\n     does not decompress (damaged bytes)\n  A trace that ends in exit 1 or 3 says why in one line on standard error, --quiet or not."
 )]
 struct Cli {
     #[command(subcommand)]
