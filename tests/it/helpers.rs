@@ -104,6 +104,36 @@ pub fn report(cwd: &Path, args: &[&str]) -> Run {
     run(env!("CARGO_BIN_EXE_autotelic-report"), cwd, args)
 }
 
+/// `autotelic train` arguments of a tiny 3-block run of `arch`: `epochs` epochs of 2 cycles of
+/// 2 updates, `workers` workers (per process), into `out`, quiet.
+pub fn tiny_train<'a>(
+    arch: &'a str,
+    epochs: &'a str,
+    workers: &'a str,
+    out: &'a str,
+) -> Vec<&'a str> {
+    vec![
+        "train",
+        "--arch",
+        arch,
+        "--n-blocks",
+        "3",
+        "--epochs",
+        epochs,
+        "--cycles",
+        "2",
+        "--updates",
+        "2",
+        "--eval-goals",
+        "1",
+        "--workers",
+        workers,
+        "--out",
+        out,
+        "--quiet",
+    ]
+}
+
 /// Asserts that the trace at `trace` (relative to `cwd`), left by a killed run, verifies:
 /// whole (exit 0) or cut (exit 3), every episode in it bit-exact.
 pub fn assert_killed_runs_trace_verifies(cwd: &Path, trace: &str) {

@@ -7,7 +7,9 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::helpers::{assert_killed_runs_trace_verifies, autotelic, report, Run, TempDir};
+use crate::helpers::{
+    assert_killed_runs_trace_verifies, autotelic, report, tiny_train as tiny, Run, TempDir,
+};
 
 /// Longest any of these jobs may take before the test calls it a hang.
 const JOB_LIMIT: Duration = Duration::from_secs(240);
@@ -66,30 +68,6 @@ fn wait_with_limit(mut child: std::process::Child) -> Run {
         run.stderr
     );
     run
-}
-
-/// A tiny run of `epochs` epochs with `workers` workers per process into `out`.
-fn tiny<'a>(arch: &'a str, epochs: &'a str, workers: &'a str, out: &'a str) -> Vec<&'a str> {
-    vec![
-        "train",
-        "--arch",
-        arch,
-        "--n-blocks",
-        "3",
-        "--epochs",
-        epochs,
-        "--cycles",
-        "2",
-        "--updates",
-        "2",
-        "--eval-goals",
-        "1",
-        "--workers",
-        workers,
-        "--out",
-        out,
-        "--quiet",
-    ]
 }
 
 /// The checkpoint's tensors and its state document without the two entries that say how

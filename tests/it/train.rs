@@ -2,7 +2,8 @@
 //! clear errors for bad configuration files.
 
 use crate::helpers::{
-    assert_killed_runs_trace_verifies, assert_one_line_error_of, autotelic, report, TempDir,
+    assert_killed_runs_trace_verifies, assert_one_line_error_of, autotelic, report, tiny_train,
+    TempDir,
 };
 
 #[test]
@@ -88,26 +89,7 @@ fn tiny_run<'a>(epochs: &'a str, out: &'a str) -> Vec<&'a str> {
 
 /// [`tiny_run`] of the architecture `arch`.
 fn tiny_run_of<'a>(arch: &'a str, epochs: &'a str, out: &'a str) -> Vec<&'a str> {
-    vec![
-        "train",
-        "--arch",
-        arch,
-        "--n-blocks",
-        "3",
-        "--epochs",
-        epochs,
-        "--cycles",
-        "2",
-        "--updates",
-        "2",
-        "--eval-goals",
-        "1",
-        "--workers",
-        "2",
-        "--out",
-        out,
-        "--quiet",
-    ]
+    tiny_train(arch, epochs, "2", out)
 }
 
 #[test]

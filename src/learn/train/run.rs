@@ -1469,14 +1469,15 @@ fn to_stored(rec: &Recorded, goal: &[f32], class: usize) -> StoredEpisode {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::analysis::replay::{replay_episode, world_config};
     use crate::sim::goals::GoalKind;
     use crate::trace::read_trace;
     use crate::trace::rollout::CONTINUED;
 
-    fn tiny(arch: &str) -> TrainConfig {
+    /// A run of seconds: 3 blocks, one epoch of 2 cycles of 2 updates, 20-step episodes.
+    pub(crate) fn tiny(arch: &str) -> TrainConfig {
         TrainConfig {
             arch: arch.parse().expect("an architecture"),
             n_blocks: 3,

@@ -294,16 +294,8 @@ mod tests {
 
     fn tiny(epochs: u32) -> TrainConfig {
         TrainConfig {
-            arch: "rn".parse().expect("an architecture"),
-            n_blocks: 3,
             epochs,
-            cycles_per_epoch: 2,
-            updates_per_cycle: 2,
-            batch_size: 16,
-            episode_steps: 20,
-            eval_goals_per_class: 1,
-            trace_train_every: 2,
-            ..TrainConfig::default()
+            ..crate::learn::train::run::tests::tiny("rn")
         }
     }
 
