@@ -73,8 +73,9 @@ pub enum Error {
     /// A training configuration file.
     #[error("{0}")]
     Config(#[from] ConfigError),
-    /// Starting a training run in a directory.
-    #[error("{}: {source}", dir.display())]
+    /// Starting a training run in a directory (named once: many of its errors name a file in
+    /// it, or the directory itself, already).
+    #[error("{}", session_message(dir, source))]
     Session { dir: PathBuf, source: SessionError },
     /// Resuming a training run (the error names the directory or file).
     #[error("{0}")]
@@ -151,6 +152,16 @@ impl Completion {
     }
 }
 
+/// `source`'s message, after `dir` unless it begins with it.
+fn session_message(dir: &Path, source: &SessionError) -> String {
+    let (dir, message) = (dir.display().to_string(), source.to_string());
+    if message.starts_with(&dir) {
+        message
+    } else {
+        format!("{dir}: {message}")
+    }
+}
+
 /// The exit code of a command's result: the documented 0, 1, 2 or 3 (module docs). With
 /// several problems the largest code wins, so loss (3) outranks an error (1) of another part.
 pub fn exit_code(result: &Result<Completion, Error>) -> u8 {
@@ -174,6 +185,29 @@ pub fn exit_code(result: &Result<Completion, Error>) -> u8 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_training_directory_is_named_once_in_its_errors() {
+        let io = |path: &str| SessionError::Io {
+            path: path.into(),
+            source: std::io::Error::other("Not a directory"),
+        };
+        let e = Error::Session {
+            dir: "blocked/x".into(),
+            source: io("blocked/x"),
+        };
+        assert_eq!(e.to_string(), "blocked/x: Not a directory");
+        let e = Error::Session {
+            dir: "runs/a".into(),
+            source: io("runs/a/trace.mcap"),
+        };
+        assert_eq!(e.to_string(), "runs/a/trace.mcap: Not a directory");
+        let e = Error::Session {
+            dir: "runs/a".into(),
+            source: SessionError::Train(crate::learn::train::run::TrainError::WorkerPanicked),
+        };
+        assert_eq!(e.to_string(), "runs/a: a worker thread panicked");
+    }
 
     #[test]
     fn every_documented_code_comes_from_one_mapping() {
