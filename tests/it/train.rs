@@ -9,27 +9,7 @@ use crate::helpers::{
 #[test]
 fn tiny_training_run_writes_a_trace_that_verifies() {
     let dir = TempDir::new("train_tiny");
-    let run = autotelic(
-        dir.path(),
-        &[
-            "train",
-            "--arch",
-            "flat",
-            "--n-blocks",
-            "3",
-            "--epochs",
-            "1",
-            "--cycles",
-            "2",
-            "--updates",
-            "2",
-            "--eval-goals",
-            "1",
-            "--out",
-            "run",
-            "--quiet",
-        ],
-    );
+    let run = autotelic(dir.path(), &tiny_train("flat", "1", "1", "run"));
     assert_eq!(run.code, 0, "{}", run.stderr);
     for f in ["run/trace.mcap", "run/config.toml", "run/metrics.csv"] {
         assert!(dir.path().join(f).is_file(), "{f} missing");

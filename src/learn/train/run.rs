@@ -845,7 +845,8 @@ impl Trainer {
                         &mut rng,
                     ))
                 }
-                Some(_) => Some(stored.achieved.clone()),
+                // Else the achieved goals themselves (`None`: read from `stored`).
+                Some(_) => None,
             };
             kept.push(KeptEpisode {
                 worker: job.worker,
@@ -871,8 +872,8 @@ impl Trainer {
                 obs.copy_from_slice(&obs_delta.sums());
                 if n_goal > 0 {
                     let mut goal_delta = Normalizer::from_sums(gl, goal);
-                    for rows in kept.iter().filter_map(|k| k.goal_rows.as_ref()) {
-                        goal_delta.update(rows);
+                    for k in &kept {
+                        goal_delta.update(k.goal_rows.as_ref().unwrap_or(&k.stored.achieved));
                     }
                     goal.copy_from_slice(&goal_delta.sums());
                 }
@@ -1038,37 +1039,26 @@ impl Trainer {
             .map(|r| r.end.as_ref().is_some_and(|e| e.success_last_step) as u8 as f32)
             .collect();
         let all_successes = self.collective.all_gather_f32(&local_successes);
-        let size = self.collective.size();
-        let mut per_rank: Vec<usize> = vec![0; size];
-        for &o in &owners {
-            per_rank[o] += 1;
-        }
-        let rank_starts: Vec<usize> = per_rank
-            .iter()
-            .scan(0, |acc, &n| {
-                let start = *acc;
-                *acc += n;
-                Some(start)
+        let mut rest = all_successes.as_slice();
+        let successes_per_rank: Vec<Vec<f32>> = (0..self.collective.size())
+            .map(|r| {
+                let (mine, after) = rest.split_at(owners.iter().filter(|&&o| o == r).count());
+                rest = after;
+                mine.to_vec()
             })
             .collect();
-        let mut taken = vec![0usize; size];
-        let successes: Vec<bool> = owners
-            .iter()
-            .map(|&o| {
-                let v = all_successes[rank_starts[o] + taken[o]];
-                taken[o] += 1;
-                v > 0.5
-            })
+        let successes: Vec<bool> = in_job_order(successes_per_rank, &owners)
+            .expect("the gather holds every rank's outcomes")
+            .into_iter()
+            .map(|v| v > 0.5)
             .collect();
         if let Some(all) = self.gather_records(records)? {
-            let mut per_rank: Vec<std::vec::IntoIter<Recorded>> =
-                all.into_iter().map(Vec::into_iter).collect();
-            for &o in &owners {
-                let rec = per_rank[o].next().ok_or_else(|| TrainError::Collective {
-                    rank: o,
-                    reason: "it sent fewer evaluation episodes than it ran".into(),
-                })?;
-                out.episode(&rec)?;
+            let in_order = in_job_order(all, &owners).map_err(|rank| TrainError::Collective {
+                rank,
+                reason: "it sent fewer evaluation episodes than it ran".into(),
+            })?;
+            for rec in &in_order {
+                out.episode(rec)?;
             }
         }
         let mut rates = Vec::new();
@@ -1308,11 +1298,22 @@ impl EpochOut for NotWritten {
 /// adds the first piece while this one sends the second.
 const FOLD_PIECE_LEN: usize = 1 << 16;
 
-/// An episode kept for a worker's buffer, with the rows it adds to the goal normaliser.
+/// An episode kept for a worker's buffer, with the rows it adds to the goal normaliser when
+/// they are not its achieved goals (the relabelled goals).
 struct KeptEpisode {
     worker: usize,
     stored: StoredEpisode,
     goal_rows: Option<Vec<f32>>,
+}
+
+/// Items that each rank sent in its own job order (`per_rank[r]`), back in the run's job
+/// order (`owners[i]`: the rank that ran job i); `Err(rank)` if that rank sent too few.
+fn in_job_order<T>(per_rank: Vec<Vec<T>>, owners: &[usize]) -> Result<Vec<T>, usize> {
+    let mut sent: Vec<std::vec::IntoIter<T>> = per_rank.into_iter().map(Vec::into_iter).collect();
+    owners
+        .iter()
+        .map(|&o| sent.get_mut(o).and_then(Iterator::next).ok_or(o))
+        .collect()
 }
 
 /// A cycle's counts, summed over processes in the normalisers' chain (exact: integers far
