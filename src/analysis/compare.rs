@@ -27,6 +27,8 @@ pub struct RunOutcomes {
     /// judged on the classes it happened to evaluate before the stop. `None`: every
     /// evaluation counts (demo traces, which have no epochs).
     pub complete_epochs: Option<BTreeSet<u32>>,
+    /// A training trace's per-epoch metrics records, in epoch order (none for a demo).
+    pub metrics: Vec<crate::trace::EpochMetrics>,
 }
 
 /// The agent a run header describes: goal kind and architecture from its configuration, plus
@@ -752,6 +754,7 @@ mod tests {
                 goal_key: 0,
             },
             failure: None,
+            unmet: None,
         }
     }
 
@@ -768,6 +771,7 @@ mod tests {
             seed,
             outcomes,
             complete_epochs: None,
+            metrics: Vec::new(),
         }
     }
 
@@ -786,6 +790,7 @@ mod tests {
             seed,
             outcomes,
             complete_epochs: None,
+            metrics: Vec::new(),
         }
     }
 
@@ -941,6 +946,7 @@ mod tests {
                 .flat_map(|k| [outcome(0, "C1", false), outcome(epoch, "C1", k < wins)])
                 .collect(),
             complete_epochs: None,
+            metrics: Vec::new(),
         };
         let runs = vec![
             at("S-RN", 0, 60, 4),
@@ -976,6 +982,7 @@ mod tests {
                 seed,
                 outcomes,
                 complete_epochs: None,
+                metrics: Vec::new(),
             }
         };
         let runs = vec![

@@ -6,7 +6,16 @@
 //! sample std `s`): the seed is *outside* when `|x - m| >= max(MIN_GAP, K * s)`. A seed *parts*
 //! at the first epoch from which it is outside in at least one class at that epoch and at the
 //! next evaluated epoch too (or at the last epoch), so a single noisy evaluation does not count.
-//! Agents need at least 3 seeds.
+//! Agents need at least 3 seeds; with fewer, a reference run (`--reference-run`, any number of
+//! traces) takes the other seeds' place, and every seed is compared against it.
+//!
+//! For each seed that parts, the signals that part with it are ranked ([`SignalGap`]): each
+//! training signal of [`SIGNALS`] (and the curriculum's class probabilities), and the share of
+//! evaluation episodes failing by each failure kind, averaged over the epochs from the one
+//! where it parts to its last, against the other seeds' (or the reference's) over the same
+//! epochs. The score is the gap in units of the others' standard deviation, that deviation
+//! floored at [`SCORE_FLOOR`] of the larger magnitude (one reference run has none), so that a
+//! signal flat across the others still ranks by its relative gap.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -23,6 +32,41 @@ pub const MIN_GAP: f64 = 0.25;
 pub const K: f64 = 2.0;
 /// Failure cases listed per departure.
 pub const MAX_CASES: usize = 10;
+/// The training signals compared, by metric name.
+pub const SIGNALS: [&str; 13] = [
+    "off_table_share",
+    "critic_loss",
+    "policy_loss",
+    "q_mean",
+    "q_max",
+    "q_above_bound_share",
+    "target_max",
+    "entropy",
+    "alpha",
+    "grad_norm/actor",
+    "grad_norm/critic",
+    "relabelled_share",
+    "discovered_goals",
+];
+/// The others' standard deviation is floored at this share of the larger magnitude.
+pub const SCORE_FLOOR: f64 = 0.05;
+/// Signals listed per departure.
+pub const MAX_SIGNALS: usize = 8;
+/// The smallest score listed: a signal within one (floored) std of the others does not part.
+pub const MIN_SCORE: f64 = 1.0;
+
+/// A signal of a departing seed against the others' over the epochs from its departure on.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct SignalGap {
+    /// A metric name, `curriculum/p/<class>`, or `failures/<kind>` (the share of evaluation
+    /// episodes that failed so).
+    pub signal: String,
+    pub value: f64,
+    pub others_mean: f64,
+    pub others_std: f64,
+    /// |value - mean| / max(std, SCORE_FLOOR x max(|value|, |mean|)).
+    pub score: f64,
+}
 
 /// One class at the epoch a seed parts.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -61,12 +105,19 @@ pub struct Departure {
     pub contrast: Option<(String, u64)>,
     /// Whether the contrast has the first case's very goal (else only its class).
     pub contrast_same_goal: bool,
+    /// Whether its success parts from the others' (against a reference run every seed is
+    /// listed; one that does not part has its signals compared over all its epochs).
+    pub parted: bool,
+    /// The signals that part with it, largest score first.
+    pub signals: Vec<SignalGap>,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Diagnosis {
     /// Agents with fewer than 3 seeds, which cannot be diagnosed.
     pub skipped_agents: Vec<(String, usize)>,
+    /// The reference runs' traces, when the seeds were compared against them.
+    pub reference: Vec<String>,
     pub departures: Vec<Departure>,
 }
 
@@ -89,112 +140,254 @@ pub fn diagnose(runs: &[RunOutcomes]) -> Diagnosis {
             skipped.push((agent.to_string(), group.len()));
             continue;
         }
-        let all: Vec<BTreeMap<(u32, String), f64>> = group.iter().map(|r| class_rates(r)).collect();
-        let epochs: Vec<u32> = {
-            let mut e: Vec<u32> = all[0].keys().map(|(e, _)| *e).collect();
-            e.dedup();
-            e
-        };
         for (i, run) in group.iter().enumerate() {
-            // Per epoch: the classes where this seed is outside.
-            let gaps_at = |epoch: u32| -> Vec<ClassGap> {
-                all[i]
-                    .iter()
-                    .filter(|((e, _), _)| *e == epoch)
-                    .filter_map(|((_, class), &x)| {
-                        let others: Vec<f64> = all
-                            .iter()
-                            .enumerate()
-                            .filter(|(j, _)| *j != i)
-                            .filter_map(|(_, r)| r.get(&(epoch, class.clone())).copied())
-                            .collect();
-                        if others.len() < 2 {
-                            return None;
-                        }
-                        outside(x, &others).map(|(m, s)| ClassGap {
-                            class: class.clone(),
-                            value: x,
-                            others_mean: m,
-                            others_std: s,
-                        })
-                    })
-                    .collect()
-            };
-            let part = epochs.iter().enumerate().find_map(|(k, &e)| {
-                let now = gaps_at(e);
-                let next_ok = epochs.get(k + 1).is_none_or(|&n| !gaps_at(n).is_empty());
-                (!now.is_empty() && next_ok).then_some((e, now))
-            });
-            let Some((epoch, classes)) = part else {
-                continue;
-            };
-            let below = classes.iter().map(|g| g.value - g.others_mean).sum::<f64>() < 0.0;
-            let in_gap = |class: &str| classes.iter().any(|g| g.class == class);
-            let cases: Vec<Case> = run
-                .outcomes
+            let others: Vec<&RunOutcomes> = group
                 .iter()
-                .filter(|o| {
-                    o.verdict.epoch == epoch
-                        && o.verdict.phase == Phase::Eval
-                        && in_gap(&o.verdict.goal_class)
-                        && o.failure.is_some()
-                })
-                .take(MAX_CASES)
-                .map(|o| Case {
-                    episode_id: o.verdict.episode_id,
-                    class: o.verdict.goal_class.clone(),
-                    kind: o.failure.map(|f| f.name().to_string()).unwrap_or_default(),
-                })
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .map(|(_, r)| *r)
                 .collect();
-            let mut others_failures: BTreeMap<String, usize> = BTreeMap::new();
-            let mut contrast = None;
-            let mut contrast_same_goal = false;
-            let first_goal = cases.first().and_then(|c| {
-                run.outcomes
-                    .iter()
-                    .find(|o| o.verdict.episode_id == c.episode_id)
-                    .map(|o| o.verdict.goal_key)
-            });
-            for (j, other) in group.iter().enumerate() {
-                if j == i {
-                    continue;
-                }
-                for o in &other.outcomes {
-                    let v = &o.verdict;
-                    if v.epoch != epoch || v.phase != Phase::Eval || !in_gap(&v.goal_class) {
-                        continue;
-                    }
-                    if let Some(f) = o.failure {
-                        *others_failures.entry(f.name().to_string()).or_default() += 1;
-                    } else if v.verified() && v.success_last_step && !contrast_same_goal {
-                        let same_class = cases.first().is_none_or(|c| c.class == v.goal_class);
-                        if first_goal == Some(v.goal_key) {
-                            contrast = Some((other.trace.clone(), v.episode_id));
-                            contrast_same_goal = true;
-                        } else if same_class && contrast.is_none() {
-                            contrast = Some((other.trace.clone(), v.episode_id));
-                        }
-                    }
-                }
-            }
-            departures.push(Departure {
-                agent: agent.to_string(),
-                seed: run.seed,
-                trace: run.trace.clone(),
-                below,
-                epoch,
-                classes,
-                cases,
-                others_failures: others_failures.into_iter().collect(),
-                contrast,
-                contrast_same_goal,
-            });
+            departures.extend(departure(run, &others, 2, false));
         }
     }
     Diagnosis {
         skipped_agents: skipped,
+        reference: Vec::new(),
         departures,
     }
+}
+
+/// Every run of `runs` against the `reference` runs (whatever their agents): each one's
+/// departure from them, or, when its success does not part, its signals over all its epochs.
+pub fn diagnose_against(runs: &[RunOutcomes], reference: &[RunOutcomes]) -> Diagnosis {
+    let others: Vec<&RunOutcomes> = reference.iter().collect();
+    let mut ordered: Vec<&RunOutcomes> = runs.iter().collect();
+    ordered.sort_by(|a, b| (&a.agent, a.seed).cmp(&(&b.agent, b.seed)));
+    Diagnosis {
+        skipped_agents: Vec::new(),
+        reference: reference.iter().map(|r| r.trace.clone()).collect(),
+        departures: ordered
+            .into_iter()
+            .filter_map(|run| departure(run, &others, 1, true))
+            .collect(),
+    }
+}
+
+/// Where `run` parts from `others` (at least `min_others` with a value in a class and epoch),
+/// with its cases, the others' failures and the signals; with `always`, a run that does not
+/// part is described too (`parted` false, from its first epoch).
+fn departure(
+    run: &RunOutcomes,
+    others: &[&RunOutcomes],
+    min_others: usize,
+    always: bool,
+) -> Option<Departure> {
+    let mine = class_rates(run);
+    let theirs: Vec<BTreeMap<(u32, String), f64>> = others.iter().map(|r| class_rates(r)).collect();
+    let epochs: Vec<u32> = {
+        let mut e: Vec<u32> = mine.keys().map(|(e, _)| *e).collect();
+        e.dedup();
+        e
+    };
+    // Per epoch: the classes where this seed is outside.
+    let gaps_at = |epoch: u32| -> Vec<ClassGap> {
+        mine.iter()
+            .filter(|((e, _), _)| *e == epoch)
+            .filter_map(|((_, class), &x)| {
+                let values: Vec<f64> = theirs
+                    .iter()
+                    .filter_map(|r| r.get(&(epoch, class.clone())).copied())
+                    .collect();
+                if values.len() < min_others {
+                    return None;
+                }
+                outside(x, &values).map(|(m, s)| ClassGap {
+                    class: class.clone(),
+                    value: x,
+                    others_mean: m,
+                    others_std: s,
+                })
+            })
+            .collect()
+    };
+    let part = epochs.iter().enumerate().find_map(|(k, &e)| {
+        let now = gaps_at(e);
+        let next_ok = epochs.get(k + 1).is_none_or(|&n| !gaps_at(n).is_empty());
+        (!now.is_empty() && next_ok).then_some((e, now))
+    });
+    let (epoch, classes, parted) = match part {
+        Some((e, c)) => (e, c, true),
+        None if always => (
+            epochs
+                .first()
+                .copied()
+                .or_else(|| run.metrics.first().map(|m| m.epoch))
+                .unwrap_or(0),
+            Vec::new(),
+            false,
+        ),
+        None => return None,
+    };
+    let below = classes.iter().map(|g| g.value - g.others_mean).sum::<f64>() < 0.0;
+    let in_gap = |class: &str| classes.iter().any(|g| g.class == class);
+    let cases: Vec<Case> = run
+        .outcomes
+        .iter()
+        .filter(|o| {
+            o.verdict.epoch == epoch
+                && o.verdict.phase == Phase::Eval
+                && in_gap(&o.verdict.goal_class)
+                && o.failure.is_some()
+        })
+        .take(MAX_CASES)
+        .map(|o| Case {
+            episode_id: o.verdict.episode_id,
+            class: o.verdict.goal_class.clone(),
+            kind: o.failure.map(|f| f.name().to_string()).unwrap_or_default(),
+        })
+        .collect();
+    let mut others_failures: BTreeMap<String, usize> = BTreeMap::new();
+    let mut contrast = None;
+    let mut contrast_same_goal = false;
+    let first_goal = cases.first().and_then(|c| {
+        run.outcomes
+            .iter()
+            .find(|o| o.verdict.episode_id == c.episode_id)
+            .map(|o| o.verdict.goal_key)
+    });
+    for other in others {
+        for o in &other.outcomes {
+            let v = &o.verdict;
+            if v.epoch != epoch || v.phase != Phase::Eval || !in_gap(&v.goal_class) {
+                continue;
+            }
+            if let Some(f) = o.failure {
+                *others_failures.entry(f.name().to_string()).or_default() += 1;
+            } else if v.verified() && v.success_last_step && !contrast_same_goal {
+                let same_class = cases.first().is_none_or(|c| c.class == v.goal_class);
+                if first_goal == Some(v.goal_key) {
+                    contrast = Some((other.trace.clone(), v.episode_id));
+                    contrast_same_goal = true;
+                } else if same_class && contrast.is_none() {
+                    contrast = Some((other.trace.clone(), v.episode_id));
+                }
+            }
+        }
+    }
+    let last = run
+        .metrics
+        .last()
+        .map(|m| m.epoch)
+        .into_iter()
+        .chain(epochs.last().copied())
+        .max()
+        .unwrap_or(epoch);
+    Some(Departure {
+        agent: run.agent.clone(),
+        seed: run.seed,
+        trace: run.trace.clone(),
+        below,
+        epoch,
+        classes,
+        cases,
+        others_failures: others_failures.into_iter().collect(),
+        contrast,
+        contrast_same_goal,
+        parted,
+        signals: signal_gaps(run, others, epoch..=last),
+    })
+}
+
+/// The run's mean of each signal over `epochs` against the others' means over the same
+/// epochs, ranked by score (largest first; ties by name), those of [`MIN_SCORE`] or more, at
+/// most [`MAX_SIGNALS`].
+pub fn signal_gaps(
+    run: &RunOutcomes,
+    others: &[&RunOutcomes],
+    epochs: std::ops::RangeInclusive<u32>,
+) -> Vec<SignalGap> {
+    let mut names: Vec<String> = SIGNALS.iter().map(|s| s.to_string()).collect();
+    for m in &run.metrics {
+        for x in &m.metrics {
+            if x.name.starts_with("curriculum/p/") && !names.contains(&x.name) {
+                names.push(x.name.clone());
+            }
+        }
+    }
+    for kind in crate::analysis::eval::FailureKind::ALL {
+        names.push(format!("failures/{}", kind.name()));
+    }
+    let mut out: Vec<SignalGap> = names
+        .iter()
+        .filter_map(|name| {
+            let x = signal_mean(run, name, &epochs)?;
+            let values: Vec<f64> = others
+                .iter()
+                .filter_map(|o| signal_mean(o, name, &epochs))
+                .collect();
+            if values.is_empty() {
+                return None;
+            }
+            let (m, s) = mean_std(&values);
+            let scale = s.max(SCORE_FLOOR * x.abs().max(m.abs()));
+            let score = if scale > 0.0 {
+                (x - m).abs() / scale
+            } else {
+                0.0
+            };
+            (score.is_finite() && score >= MIN_SCORE).then(|| SignalGap {
+                signal: name.clone(),
+                value: x,
+                others_mean: m,
+                others_std: s,
+                score,
+            })
+        })
+        .collect();
+    out.sort_by(|a, b| {
+        b.score
+            .total_cmp(&a.score)
+            .then_with(|| a.signal.cmp(&b.signal))
+    });
+    out.truncate(MAX_SIGNALS);
+    out
+}
+
+/// A run's mean of signal `name` over the epochs in `epochs` that it has: a metric, or for
+/// `failures/<kind>` the share of its evaluation episodes there that failed so.
+fn signal_mean(
+    run: &RunOutcomes,
+    name: &str,
+    epochs: &std::ops::RangeInclusive<u32>,
+) -> Option<f64> {
+    if let Some(kind) = name.strip_prefix("failures/") {
+        let evals: Vec<_> = run
+            .outcomes
+            .iter()
+            .filter(|o| o.verdict.phase == Phase::Eval && epochs.contains(&o.verdict.epoch))
+            .collect();
+        if evals.is_empty() {
+            return None;
+        }
+        let n = evals
+            .iter()
+            .filter(|o| o.failure.is_some_and(|f| f.name() == kind))
+            .count();
+        return Some(n as f64 / evals.len() as f64);
+    }
+    let values: Vec<f64> = run
+        .metrics
+        .iter()
+        .filter(|m| epochs.contains(&m.epoch))
+        .filter_map(|m| {
+            m.metrics
+                .iter()
+                .find(|x| x.name == name)
+                .and_then(|x| x.value)
+        })
+        .filter(|v| v.is_finite())
+        .collect();
+    (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)
 }
 
 pub fn render(d: &Diagnosis) -> String {
@@ -205,21 +398,37 @@ pub fn render(d: &Diagnosis) -> String {
          class at an epoch, and parts at the first epoch where that holds two evaluations running"
     );
     for (agent, n) in &d.skipped_agents {
-        let _ = writeln!(s, "{agent}: {n} seed(s), at least 3 needed: not diagnosed");
-    }
-    if d.departures.is_empty() {
-        let _ = writeln!(s, "no seed parts from the others");
-    }
-    for p in &d.departures {
         let _ = writeln!(
             s,
-            "{} seed {} ({}) parts {} the others at epoch {}:",
-            p.agent,
-            p.seed,
-            p.trace,
-            if p.below { "below" } else { "above" },
-            p.epoch
+            "{agent}: {n} seed(s), at least 3 needed (or --reference-run): not diagnosed"
         );
+    }
+    let against = if d.reference.is_empty() {
+        "the others".to_string()
+    } else {
+        format!("the reference ({})", d.reference.join(", "))
+    };
+    if d.departures.is_empty() {
+        let _ = writeln!(s, "no seed parts from {against}");
+    }
+    for p in &d.departures {
+        if p.parted {
+            let _ = writeln!(
+                s,
+                "{} seed {} ({}) parts {} {against} at epoch {}:",
+                p.agent,
+                p.seed,
+                p.trace,
+                if p.below { "below" } else { "above" },
+                p.epoch
+            );
+        } else {
+            let _ = writeln!(
+                s,
+                "{} seed {} ({}) does not part from {against} in success:",
+                p.agent, p.seed, p.trace
+            );
+        }
         for g in &p.classes {
             let _ = writeln!(
                 s,
@@ -250,8 +459,31 @@ pub fn render(d: &Diagnosis) -> String {
             };
             let _ = writeln!(s, "  a success of {what}: {trace} episode {id}");
         }
+        if !p.signals.is_empty() {
+            let _ = writeln!(
+                s,
+                "  signals that part with it (epochs {} on; score: gap in the others' std):",
+                p.epoch
+            );
+            for line in signal_lines(p) {
+                let _ = writeln!(s, "    {line}");
+            }
+        }
     }
     s
+}
+
+/// The departure's signals, one line each: name, its value against the others', score.
+pub fn signal_lines(p: &Departure) -> Vec<String> {
+    p.signals
+        .iter()
+        .map(|g| {
+            format!(
+                "{:34} {:>10.4} against {:>10.4} +- {:<10.4} score {:.1}",
+                g.signal, g.value, g.others_mean, g.others_std, g.score
+            )
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -282,6 +514,7 @@ mod tests {
                 goal_key,
             },
             failure: (!success).then_some(FailureKind::NeverGrasped),
+            unmet: None,
         }
     }
 
@@ -302,6 +535,7 @@ mod tests {
             seed,
             outcomes,
             complete_epochs: None,
+            metrics: Vec::new(),
         }
     }
 
@@ -327,6 +561,90 @@ mod tests {
         assert_eq!(p.cases[0].episode_id, 12);
         assert_eq!(p.contrast, Some(("seed0.mcap".to_string(), 15)));
         assert!(p.contrast_same_goal);
+    }
+
+    /// `run` with per-epoch metrics: critic loss and off-table share as given, the rest equal.
+    fn with_signals(mut r: RunOutcomes, critic: impl Fn(u32) -> f64, off: f64) -> RunOutcomes {
+        use crate::trace::{EpochMetrics, Metric};
+        let m = |name: &str, v: f64| Metric {
+            name: name.into(),
+            value: Some(v),
+        };
+        r.metrics = (0..4)
+            .map(|e| EpochMetrics {
+                epoch: e,
+                class_rates: Vec::new(),
+                global_success_rate: None,
+                metrics: vec![
+                    m("critic_loss", critic(e)),
+                    m("off_table_share", off),
+                    m("entropy", -4.0),
+                    m("curriculum/p/S2", 0.2),
+                ],
+            })
+            .collect();
+        r
+    }
+
+    #[test]
+    fn the_signals_that_part_with_a_seed_are_ranked() {
+        let mut runs: Vec<RunOutcomes> = (0..3)
+            .map(|s| with_signals(run(s, |_| 4), |_| 0.5 + 0.01 * s as f64, 0.1))
+            .collect();
+        // Seed 3 collapses at epoch 3; its critic loss runs away there, and it sweeps blocks
+        // off the table a little more; its entropy matches the others'.
+        runs.push(with_signals(
+            run(3, |e| if e >= 3 { 0 } else { 4 }),
+            |e| if e >= 3 { 20.0 } else { 0.5 },
+            0.15,
+        ));
+        let d = diagnose(&runs);
+        assert_eq!(d.departures.len(), 1, "{}", render(&d));
+        let p = &d.departures[0];
+        assert!(p.parted);
+        let names: Vec<&str> = p.signals.iter().map(|g| g.signal.as_str()).collect();
+        // Its evaluations all fail by never grasping, the others' none; its critic loss is 40
+        // times theirs.
+        assert_eq!(
+            names[..2],
+            ["failures/never-grasped", "critic_loss"],
+            "{}",
+            render(&d)
+        );
+        assert!(names.contains(&"off_table_share"), "{names:?}");
+        assert!(!names.contains(&"entropy") && !names.contains(&"curriculum/p/S2"));
+        assert!(p.signals.windows(2).all(|w| w[0].score >= w[1].score));
+        let g = &p.signals[1];
+        assert_eq!((g.value, g.others_mean), (20.0, 0.51));
+        assert!(render(&d).contains("signals that part with it (epochs 3 on"));
+    }
+
+    #[test]
+    fn one_seed_is_compared_against_a_reference_run() {
+        let reference = vec![with_signals(run(0, |_| 4), |_| 0.5, 0.1)];
+        let failing = with_signals(run(7, |e| if e >= 1 { 0 } else { 4 }), |_| 0.5, 0.9);
+        // Alone it cannot be diagnosed.
+        assert!(diagnose(std::slice::from_ref(&failing))
+            .departures
+            .is_empty());
+        let d = diagnose_against(std::slice::from_ref(&failing), &reference);
+        assert_eq!(d.reference, vec!["seed0.mcap".to_string()]);
+        let p = &d.departures[0];
+        assert_eq!((p.seed, p.epoch, p.below, p.parted), (7, 1, true, true));
+        assert_eq!(p.contrast, Some(("seed0.mcap".to_string(), 7)));
+        let top: Vec<&str> = p
+            .signals
+            .iter()
+            .take(2)
+            .map(|g| g.signal.as_str())
+            .collect();
+        assert!(top.contains(&"off_table_share"), "{}", render(&d));
+        // A seed that matches the reference is still listed, not parted, with no signals.
+        let same = with_signals(run(8, |_| 4), |_| 0.5, 0.1);
+        let d = diagnose_against(&[same], &reference);
+        assert_eq!(d.departures.len(), 1);
+        assert!(!d.departures[0].parted && d.departures[0].signals.is_empty());
+        assert!(render(&d).contains("does not part from the reference (seed0.mcap)"));
     }
 
     #[test]

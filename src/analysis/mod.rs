@@ -7,9 +7,11 @@
 //! May use: `sim` and `trace`. Not `learn` (a trace is analysed without the learner that wrote
 //! it) and not `output`.
 
+pub mod baseline;
 pub mod compare;
 pub mod diagnose;
 pub mod eval;
+pub mod health;
 pub mod replay;
 pub mod stats;
 pub mod stream;

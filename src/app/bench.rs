@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use super::{world_for, Error, Progress};
+use crate::analysis::baseline::{random_action_episode, random_policy_success};
 use crate::analysis::replay::{replay_episode, world_config};
 use crate::learn::agent::{self, AnySac, Arch, Dims, EdgeFeatures, Pooling, SacConfig};
 use crate::learn::train::collective::{Collective, SingleProcess};
@@ -13,8 +14,8 @@ use crate::learn::train::run::{NotWritten, Trainer};
 use crate::sim::goals::{self, GoalKind, GoalLayout};
 use crate::sim::rng::Rng;
 use crate::sim::world::{ResetKind, World, WorldConfig};
-use crate::trace::rollout::{run_episode, EpisodeSpec, EPISODE_STEPS};
-use crate::trace::{self, pb, TraceWriter};
+use crate::trace::rollout::EPISODE_STEPS;
+use crate::trace::{self, TraceWriter};
 
 /// `bench world`: the median over `repeat` runs of [`world_steps_per_sec`].
 pub fn world(
@@ -195,8 +196,15 @@ fn random_action_episodes(
     let mut out = Vec::new();
     for episode_id in 0..u64::from(n) {
         let goal = goals::random_semantic_goal(layout, &mut goal_rng);
-        let (sink, _) =
-            random_action_episode(config, seed, episode_id, GoalKind::Semantic, "", goal)?;
+        let (sink, _) = random_action_episode(
+            config,
+            seed,
+            episode_id,
+            GoalKind::Semantic,
+            "",
+            goal,
+            EPISODE_STEPS,
+        )?;
         out.push(trace::Episode {
             start: sink.start.expect("run_episode records a start"),
             steps: sink.steps,
@@ -522,7 +530,11 @@ pub fn random_policy(
     progress: &dyn Progress,
 ) -> Result<f64, Error> {
     let config = world_for(kind, n_blocks)?;
-    let rates = random_policy_success(&config, kind, goals_per_class, seed)?;
+    let rates: Vec<(String, f64, f64)> =
+        random_policy_success(&config, kind, goals_per_class, seed, EPISODE_STEPS)?
+            .into_iter()
+            .map(|c| (c.class, c.success_rate, c.mean_final_reward))
+            .collect();
     progress.say(&format!(
         "# class    success  final reward ({})",
         match kind {
@@ -593,107 +605,4 @@ pub fn rollout_steps_per_sec(arch: Arch, episodes: u32) -> Result<f64, Error> {
         }
     }
     Ok(steps as f64 / start.elapsed().as_secs_f64())
-}
-
-/// One 200-step evaluation episode of uniform random actions towards `goal`, from the
-/// semantic reset and with the actions of streams of `seed` for `episode_id`, recorded.
-fn random_action_episode(
-    config: &WorldConfig,
-    seed: u64,
-    episode_id: u64,
-    kind: GoalKind,
-    class: &str,
-    goal: Vec<f32>,
-) -> Result<
-    (
-        crate::trace::rollout::Recorded,
-        crate::trace::rollout::Outcome,
-    ),
-    Error,
-> {
-    let spec = EpisodeSpec {
-        episode_id,
-        phase: pb::Phase::Eval,
-        goal_kind: kind,
-        goal_class: class.to_string(),
-        desired_goal: goal,
-        reset_kind: ResetKind::Semantic,
-        reset_seed: Rng::derive_seed(seed, "reset", episode_id),
-        continues: None,
-        policy: "random".into(),
-        epoch: 0,
-        steps: EPISODE_STEPS,
-    };
-    let mut actions = Rng::derive(seed, "actions", episode_id);
-    let mut policy = |_: &World| [0; 4].map(|_: i32| actions.range_f32(-1.0, 1.0));
-    let mut sink = crate::trace::rollout::Recorded::default();
-    let outcome = run_episode(config, &spec, &mut policy, &mut sink)?;
-    Ok((sink, outcome))
-}
-
-/// Last-step success rate per evaluation class of a policy drawing uniform random actions: the
-/// floor a learning curve is read against; with the mean reward at the last step (blocks whose
-/// entries match, or blocks placed).
-///
-/// `kind` picks the classes: the semantic evaluation classes (C1 ... S5), or the continuous
-/// classes 0..=min(n - 1, 4) (no stack, S~2 ...) with their targets drawn around the gripper
-/// start as in training's evaluation (the base kept 0.09 m clear of the gripper start with
-/// more than 4 blocks, the default of `base_clear_of_gripper`). Goals, resets and actions come
-/// from streams of `seed`.
-pub fn random_policy_success(
-    config: &WorldConfig,
-    kind: GoalKind,
-    goals_per_class: usize,
-    seed: u64,
-) -> Result<Vec<(String, f64, f64)>, Error> {
-    let layout = GoalLayout::new(config.n_blocks)?;
-    let classes: Vec<(String, Vec<Vec<f32>>)> = match kind {
-        GoalKind::Semantic => goals::classes_for(config.n_blocks)
-            .into_iter()
-            .map(|class| {
-                let mut rng = Rng::derive(seed, "goals", class.index() as u64);
-                let g = goals::sample_class(layout, class, &mut rng, goals_per_class);
-                (class.name().to_string(), g)
-            })
-            .collect(),
-        GoalKind::Continuous => {
-            let [gx, gy, _] = config.gripper_start_m;
-            goals::continuous_classes_for(config.n_blocks)
-                .into_iter()
-                .map(|k| {
-                    let mut rng = Rng::derive(seed, "goals", k as u64);
-                    let g = goals::sample_continuous_class_with(
-                        layout,
-                        k,
-                        [gx, gy],
-                        goals::BaseDraw::ClearOfStart,
-                        &mut rng,
-                        goals_per_class,
-                    );
-                    let name = goals::continuous_class_name(k).unwrap_or("").to_string();
-                    (name, g)
-                })
-                .collect()
-        }
-    };
-    let mut out = Vec::new();
-    let mut episode_id = 0u64;
-    for (class_name, class_goals) in classes {
-        let mut successes = 0usize;
-        let mut reward = 0.0f64;
-        for goal in class_goals {
-            let (sink, outcome) =
-                random_action_episode(config, seed, episode_id, kind, &class_name, goal)?;
-            successes += outcome.success_last_step as usize;
-            reward += sink
-                .steps
-                .last()
-                .and_then(|s| s.reward)
-                .map_or(0.0, f64::from);
-            episode_id += 1;
-        }
-        let n = goals_per_class.max(1) as f64;
-        out.push((class_name, successes as f64 / n, reward / n));
-    }
-    Ok(out)
 }

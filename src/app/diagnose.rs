@@ -24,6 +24,8 @@ pub struct DiagnoseOptions {
     pub jobs: Option<usize>,
     /// Where the side-by-sides go (default `OUT/diagnosis.rrd`).
     pub rerun: RerunTarget,
+    /// Healthy runs to compare every seed against instead of the other seeds.
+    pub reference_runs: Vec<PathBuf>,
 }
 
 /// Verifies every trace as `autotelic-report` does (each report in `reports/<run name>`), then
@@ -38,7 +40,20 @@ pub fn diagnose(
         ..ReportOptions::default()
     };
     let (runs, mut completion) = verify_traces(traces, None, &report, progress)?;
-    let d = diagnose::diagnose(&runs);
+    let d = if opts.reference_runs.is_empty() {
+        diagnose::diagnose(&runs)
+    } else {
+        let (reference, c) = verify_traces(&opts.reference_runs, None, &report, progress)?;
+        completion.absorb(c);
+        if reference.is_empty() {
+            completion.fail(
+                Error::Failed("no reference run could be read".into()),
+                progress,
+            );
+            return Ok(completion);
+        }
+        diagnose::diagnose_against(&runs, &reference)
+    };
     let text = diagnose::render(&d);
     progress.say(text.trim_end());
     let json = serde_json::to_string_pretty(&d).expect("a diagnosis serialises") + "\n";
@@ -138,8 +153,28 @@ fn stream_side_by_sides(
             let (_, trajectory) = replay_episode_with(&configs[tr], ep, true);
             let trajectory = trajectory.ok_or_else(|| missing("does not replay"))?;
             let root = format!("diagnose/{k:02}/{which}");
-            let s = scene::build(&root, tr, ep, &trajectory, kind)
+            let mut s = scene::build(&root, tr, ep, &trajectory, kind)
                 .map_err(|e| Error::Failed(format!("{tr}: {e}")))?;
+            if which == "failing" {
+                // The ranked signals, in the failing side's log at its first step.
+                let head = format!(
+                    "signals that part with seed {} (epochs {} on; score: gap in the others' std)",
+                    p.seed, p.epoch
+                );
+                for (i, text) in std::iter::once(head)
+                    .chain(diagnose::signal_lines(p))
+                    .enumerate()
+                {
+                    s.notes.insert(
+                        i,
+                        scene::Note {
+                            step: 0,
+                            level: scene::NoteLevel::Warn,
+                            text,
+                        },
+                    );
+                }
+            }
             side.push(s);
         }
         let ok = side.pop().expect("two sides");

@@ -84,6 +84,9 @@ pub enum Error {
     World(#[from] WorldError),
     #[error("{0}")]
     Goal(#[from] GoalError),
+    /// Simulating the random-policy baseline.
+    #[error("random-policy baseline: {0}")]
+    Baseline(#[from] crate::analysis::baseline::BaselineError),
     /// Anything else that went wrong in the work itself, with its context.
     #[error("{0}")]
     Failed(String),

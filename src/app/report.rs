@@ -5,19 +5,26 @@
 use std::path::{Path, PathBuf};
 
 use super::{write_files, Completion, Error, Progress};
+use crate::analysis::baseline::{self, random_policy_success};
 use crate::analysis::compare::{
     agent_name, compare, compare_with_window, render_comparison, render_transfer, transfer_rows,
     RunOutcomes, RunRates,
 };
 use crate::analysis::eval::cases::CaseSelection;
+use crate::analysis::health::{self, HealthContext};
 use crate::analysis::replay::{replay_episode_with, world_config};
 use crate::analysis::stream::{episodes_held, replay_stream};
-use crate::output::report::{epoch_table, render_text, summarise, write_report, RerunCases};
+use crate::learn::train::session::TIMING_FILE;
+use crate::output::report::{
+    epoch_table, render_text, summarise, write_report, BaselineLine, HealthLine, RerunCases,
+};
 use crate::output::run_file::{self, RunFile};
 use crate::output::viz::rrd::{self, RerunSink, RerunTarget};
 use crate::output::viz::scene;
 use crate::output::{document, plots, tables};
+use crate::sim::goals::GoalKind;
 use crate::sim::world::WorldConfig;
+use crate::trace::rollout::EPISODE_STEPS;
 use crate::trace::TraceReader;
 
 /// How traces are verified and reported.
@@ -72,20 +79,25 @@ pub fn report(
 ) -> Result<Completion, Error> {
     let single = traces.len() == 1;
     let out = opts.out.as_deref().filter(|_| single);
-    let (runs, mut completion) = verify_traces(traces, out, opts, progress)?;
-    if !single && !runs.is_empty() {
+    let (outcomes, mut completion) = verify_traces(traces, out, opts, progress)?;
+    if !single && !outcomes.is_empty() {
         let dir = opts
             .out
             .clone()
             .unwrap_or_else(|| PathBuf::from("reports").join("comparison"));
-        let runs: Vec<RunRates> = runs.iter().map(RunRates::of).collect();
+        let runs: Vec<RunRates> = outcomes.iter().map(RunRates::of).collect();
         if let Some(e) = duplicate_seed(runs.iter().map(|r| (Path::new(&r.trace), r))) {
             // Each trace's report stands; the comparison would let one seed replace the other.
             completion.fail(e, progress);
             return Ok(completion);
         }
+        let signals: Vec<(String, &[crate::trace::EpochMetrics])> = outcomes
+            .iter()
+            .map(|r| (r.agent.clone(), &r.metrics[..]))
+            .collect();
         for e in write_comparison(
             &runs,
+            &signals,
             &opts.reference,
             (opts.window_evals, opts.window_end_epoch),
             &dir,
@@ -125,6 +137,7 @@ pub fn verify_traces(
 /// written even when another failed).
 pub fn write_comparison(
     runs: &[RunRates],
+    signals: &[(String, &[crate::trace::EpochMetrics])],
     reference: &str,
     (window_evals, window_end_epoch): (usize, Option<u32>),
     dir: &Path,
@@ -136,6 +149,8 @@ pub fn write_comparison(
     let transfer = transfer_rows(runs);
     let mut charts = plots::success_charts(&comparison);
     charts.extend(plots::transfer_chart(&transfer));
+    // The runs' training signals, when the traces were read (not from run files).
+    charts.extend(plots::signals_chart(signals, Vec::new()));
     if let Err(e) = plots::write_charts(&dir.join("plots"), &charts) {
         errors.push(e.into());
     }
@@ -235,6 +250,7 @@ pub fn compare_reports(
     let runs: Vec<RunRates> = files.into_iter().map(|(_, f)| f.run).collect();
     for e in write_comparison(
         &runs,
+        &[],
         &opts.reference,
         (opts.window_evals, opts.window_end_epoch),
         &opts.out,
@@ -394,6 +410,12 @@ pub fn verify_trace(
         loss.as_ref(),
         &outcomes,
     );
+    if !metrics.is_empty() {
+        // A training run: its health, read against a random policy on its own world.
+        let (lines, baseline) = health_of(&header, &config, &metrics, progress)?;
+        summary.health = lines;
+        summary.random_baseline = baseline;
+    }
     let stem = run_name(path);
     summary.title = format!(
         "{stem}: {}, seed {}",
@@ -432,6 +454,7 @@ pub fn verify_trace(
         complete_epochs: (!agent_name(&header).starts_with("scripted:"))
             .then(|| metrics.iter().map(|m| m.epoch).collect()),
         outcomes,
+        metrics: metrics.clone(),
     };
     write_report(&out, &summary, &run.outcomes).map_err(|e| Error::write(&out, e))?;
     progress.say(&format!("wrote {}", out.join("summary.json").display()));
@@ -457,6 +480,11 @@ pub fn verify_trace(
     run_file::write(&out, &file).map_err(|e| Error::write(&out.join("run.json"), e))?;
     // Plots of this run: success per epoch and class, the curriculum, the failures.
     let mut charts = plots::success_charts(&compare(std::slice::from_ref(&file.run), ""));
+    let timing = throughput_panels(&path.with_file_name(TIMING_FILE));
+    charts.extend(plots::signals_chart(
+        &[(run.agent.clone(), &metrics[..])],
+        timing,
+    ));
     charts.extend(plots::curriculum_charts(&metrics));
     charts.extend(plots::failure_chart(&summary));
     let epochs = epoch_table(&run.outcomes);
@@ -478,6 +506,92 @@ pub fn verify_trace(
     }
     progress.say(&format!("wrote {}", out.join("index.html").display()));
     Ok(VerifiedTrace { run, completion })
+}
+
+/// Random-policy episodes per class for the baseline of the health checks.
+pub const BASELINE_GOALS_PER_CLASS: usize = 20;
+
+/// The health checks of a training trace, and the random-policy baseline they read: simulated
+/// here on the trace's world, goal kind and episode length, from the stream `random-baseline`
+/// of the run seed (so the same trace gives the same baseline).
+fn health_of(
+    header: &crate::trace::RunHeader,
+    world: &WorldConfig,
+    metrics: &[crate::trace::EpochMetrics],
+    progress: &dyn Progress,
+) -> Result<(Vec<HealthLine>, Vec<BaselineLine>), Error> {
+    let config: serde_json::Value = serde_json::from_str(&header.config_json).unwrap_or_default();
+    let kind = match config.get("goal_kind").and_then(|g| g.as_str()) {
+        Some("continuous") => GoalKind::Continuous,
+        _ => GoalKind::Semantic,
+    };
+    let steps = config
+        .get("episode_steps")
+        .and_then(|v| v.as_u64())
+        .map_or(EPISODE_STEPS, |v| v as u32);
+    let gamma = config.get("gamma").and_then(|v| v.as_f64()).unwrap_or(0.98);
+    progress.say(&format!(
+        "random-policy baseline: {BASELINE_GOALS_PER_CLASS} episodes per class"
+    ));
+    let seed = crate::sim::rng::Rng::derive_seed(header.run_seed, "random-baseline", 0);
+    let classes = random_policy_success(world, kind, BASELINE_GOALS_PER_CLASS, seed, steps)?;
+    let ctx = HealthContext {
+        n_blocks: world.n_blocks,
+        gamma,
+        random_global_success: Some(baseline::global_success(&classes)),
+    };
+    let lines = HealthLine::of(&health::check(metrics, &ctx), &ctx);
+    let baseline = classes
+        .into_iter()
+        .map(|c| BaselineLine {
+            class: c.class,
+            success_rate: c.success_rate,
+            episodes: c.episodes,
+        })
+        .collect();
+    Ok((lines, baseline))
+}
+
+/// Throughput panels from a training run's `timing.csv` (the last row of each epoch counts);
+/// none without the file or with a row that does not parse.
+fn throughput_panels(path: &Path) -> Vec<crate::output::viz::LineChart> {
+    use crate::output::viz::{LineChart, Series};
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Vec::new();
+    };
+    let mut rows: std::collections::BTreeMap<u32, (f64, f64)> = Default::default();
+    for line in text.lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let parsed = (|| {
+            let epoch: u32 = f.first()?.parse().ok()?;
+            let steps: f64 = f.get(3)?.parse().ok()?;
+            let updates: f64 = f.get(4)?.parse().ok()?;
+            Some((epoch, steps, updates))
+        })();
+        match parsed {
+            Some((e, a, b)) => {
+                rows.insert(e, (a, b));
+            }
+            None => return Vec::new(),
+        }
+    }
+    if rows.is_empty() {
+        return Vec::new();
+    }
+    let panel = |title: &str, pick: fn(&(f64, f64)) -> f64| LineChart {
+        title: title.into(),
+        x_label: String::new(),
+        y_label: String::new(),
+        y_range: None,
+        series: vec![Series::new(
+            "",
+            rows.iter().map(|(e, r)| (f64::from(*e), pick(r))).collect(),
+        )],
+    };
+    vec![
+        panel("env steps per second (wall)", |r| r.0),
+        panel("updates per second (wall)", |r| r.1),
+    ]
 }
 
 /// Streams the selected failure cases to rerun as `opts.rerun` says (default `default_file`);

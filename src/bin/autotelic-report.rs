@@ -32,9 +32,13 @@ const COMPARE: &str = "autotelic-report compare";
     rebuilds each episode's world from its start record, replays the recorded actions, and compares at\n\
     every step the world-state hash, the observation bits, the recomputed achieved goal and the reward.\n\
     Success per class is recomputed from the replayed states and set against the recorded one, and\n\
-    every verified failed episode is given a kind (top-first-carry, knocked-off-table, never-grasped,\n\
-    reached-then-undone, one-predicate-short, other) by rules on the replayed states, which the\n\
-    summary prints.\n\n\
+    every verified failed episode is given a kind (top-first-carry, knocked-off-table, swept-off-table,\n\
+    never-grasped, reached-then-undone, one-predicate-short, goal-blocks-untouched, held-at-end,\n\
+    stack-not-built, unwanted-stack, arrangement-off, blocks-not-placed, other) by rules on the\n\
+    replayed states, which the summary prints. A training trace is also checked for health (non-finite\n\
+    values, Q above the largest return, a growing critic loss, collapsed entropy, success at a random\n\
+    policy's level, blocks swept off the table; each rule names the epoch where it first fires), the\n\
+    random policy simulated here on the trace's world, and its training signals are plotted.\n\n\
     Writes to OUT (default reports/<trace stem>): index.html (self-contained) and report.md, summary.json,\n\
     run.json (what a comparison needs, for `autotelic-report compare`), episodes.csv, the per-epoch table epochs.csv and epochs.parquet, and plots/ (success per epoch and\n\
     class, the curriculum, failure counts; SVG and PNG), and failures.rrd: up to --rerun-cases failed\n\
@@ -99,10 +103,17 @@ enum Command {
     first evaluation epoch from which its last-step success in some class stays outside the other\n\
     seeds' (|x - mean| >= max(0.25, 2 std), two evaluations running), the classes, its first failed\n\
     episodes there with their failure kinds, the other seeds' failure kinds, and a succeeding episode\n\
-    of another seed to set beside it (one with the same goal when there is one). Writes OUT/diagnosis.json,\n\
-    OUT/diagnosis.txt and OUT/diagnosis.rrd (default OUT: reports/diagnosis): for rerun, one tab per\n\
-    departing seed with its first failed episode and the other seed's success side by side (3-D world,\n\
-    goal predicates and reward, text log; see --rerun). Exit codes as autotelic-report."
+    of another seed to set beside it (one with the same goal when there is one). For each such seed it\n\
+    ranks the signals that part with it, from that epoch on: the training signals (losses, Q, entropy,\n\
+    alpha, gradient norms, off-table share, curriculum probabilities) and the share of evaluation\n\
+    episodes failing by each failure kind, scored by the gap in units of the other seeds' std.\n\n\
+    With one or two seeds, --reference-run TRACE (repeatable; a healthy run, of any agent) takes the\n\
+    other seeds' place: every seed is compared against the reference, its departure in success if\n\
+    there is one, and its signals either way.\n\n\
+    Writes OUT/diagnosis.json, OUT/diagnosis.txt and OUT/diagnosis.rrd (default OUT: reports/diagnosis):\n\
+    for rerun, one tab per departing seed with its first failed episode and the other seed's success\n\
+    side by side (3-D world, goal predicates and reward, text log with the ranked signals; see --rerun).\n\
+    Exit codes as autotelic-report."
     )]
     Diagnose(DiagnoseArgs),
     /// Compare runs already verified, from their reports' run.json files (no re-simulation).
@@ -160,6 +171,10 @@ struct DiagnoseArgs {
     /// Directory for diagnosis.json, diagnosis.txt and diagnosis.rrd.
     #[arg(long, default_value = "reports/diagnosis")]
     out: PathBuf,
+    /// A healthy run's trace to compare every seed against, instead of the other seeds
+    /// (repeatable). Verified like the others.
+    #[arg(long = "reference-run", value_name = "TRACE")]
+    reference_runs: Vec<PathBuf>,
     #[command(flatten)]
     shared: Shared,
 }
@@ -197,6 +212,7 @@ fn diagnose(mut args: DiagnoseArgs) -> Result<Completion, Error> {
         out: args.out,
         jobs: args.shared.jobs,
         rerun,
+        reference_runs: args.reference_runs,
     };
     app::diagnose::diagnose(
         &args.traces,

@@ -40,10 +40,13 @@ enum Command {
     /// Train a SAC + MC-HER agent (semantic or continuous goals) and write its trace.
     ///
     /// Writes OUT/trace.mcap (run header, every evaluation episode in full, a sample of training
-    /// episodes, per-epoch metrics with the curriculum state), OUT/checkpoint.safetensors (the
-    /// whole learner after the last epoch), OUT/config.toml (the configuration used) and
-    /// OUT/metrics.csv (per-epoch success rates). Every evaluation episode replays bit-exactly
-    /// in `autotelic-report OUT/trace.mcap`.
+    /// episodes, per-epoch metrics: losses, alpha, entropy, Q statistics, critic targets,
+    /// gradient norms, buffer size, relabelled share, off-table share, the curriculum state),
+    /// OUT/checkpoint.safetensors (the whole learner after the last epoch), OUT/config.toml (the
+    /// configuration used), OUT/metrics.csv (the metrics as a table) and OUT/timing.csv (wall
+    /// seconds and throughput per epoch, the one file not determined by the seed). Every
+    /// evaluation episode replays bit-exactly in `autotelic-report OUT/trace.mcap`, whose
+    /// report plots the signals and checks the run's health.
     ///
     /// A run stopped at any moment (Ctrl-C, a kill, a crash) continues with
     /// `autotelic train --resume OUT`: from the last checkpoint, with the trace cut back to it,

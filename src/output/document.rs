@@ -6,7 +6,7 @@
 use std::fmt::Write as _;
 
 use crate::output::plots::Figure;
-use crate::output::report::{EpochClassRow, Summary};
+use crate::output::report::{class_label, EpochClassRow, Summary};
 
 /// At most this many failed episodes are listed one by one (all are in episodes.csv).
 pub const MAX_LISTED_FAILURES: usize = 200;
@@ -29,7 +29,7 @@ fn class_rows(s: &Summary) -> Vec<[String; 7]> {
         .iter()
         .map(|c| {
             [
-                c.class.clone(),
+                class_label(&c.class).to_string(),
                 c.phase.clone(),
                 c.episodes.to_string(),
                 pct(c.success_last_step),
@@ -144,12 +144,78 @@ pub fn markdown(
             let _ = writeln!(m, "| {} |", row.join(" | "));
         }
     }
+    health_md(&mut m, s);
     let _ = writeln!(m, "\n## Plots\n");
     for f in figures {
         let _ = writeln!(m, "![{}](plots/{}.png)\n", f.title, f.stem);
     }
     failures_md(&mut m, s);
     m
+}
+
+fn health_md(m: &mut String, s: &Summary) {
+    if s.health.is_empty() {
+        return;
+    }
+    let _ = writeln!(m, "\n## Health\n");
+    let _ = writeln!(
+        m,
+        "| rule | verdict | what it checks |\n| --- | --- | --- |"
+    );
+    for h in &s.health {
+        let verdict = if h.status == "fired" {
+            format!("**{}**", h.verdict())
+        } else {
+            h.verdict()
+        };
+        let _ = writeln!(m, "| {} | {} | {} |", h.rule, verdict, h.text);
+    }
+    if let Some(line) = baseline_line(s) {
+        let _ = writeln!(m, "\n{line}");
+    }
+}
+
+fn health_html(h: &mut String, s: &Summary) {
+    if s.health.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        h,
+        "<h2>Health</h2><table><tr><th>rule</th><th>verdict</th><th>what it checks</th></tr>"
+    );
+    for x in &s.health {
+        let class = if x.status == "fired" {
+            " class=\"bad\""
+        } else {
+            ""
+        };
+        let _ = writeln!(
+            h,
+            "<tr><td>{}</td><td{class} style=\"text-align:left\">{}</td><td style=\"text-align:left\">{}</td></tr>",
+            esc(&x.rule),
+            esc(&x.verdict()),
+            esc(&x.text)
+        );
+    }
+    let _ = writeln!(h, "</table>");
+    if let Some(line) = baseline_line(s) {
+        let _ = writeln!(h, "<p>{}</p>", esc(&line));
+    }
+}
+
+/// The random-policy baseline in one sentence.
+fn baseline_line(s: &Summary) -> Option<String> {
+    let first = s.random_baseline.first()?;
+    let cells: Vec<String> = s
+        .random_baseline
+        .iter()
+        .map(|b| format!("{} {:.3}", b.class, b.success_rate))
+        .collect();
+    Some(format!(
+        "Random policy on this run's world, {} episodes per class (last-step success): {}.",
+        first.episodes,
+        cells.join(", ")
+    ))
 }
 
 fn failures_md(m: &mut String, s: &Summary) {
@@ -179,7 +245,10 @@ fn failures_md(m: &mut String, s: &Summary) {
         let _ = writeln!(
             m,
             "| {} | {} | {} | {} |",
-            f.episode_id, f.phase, f.class, f.kind
+            f.episode_id,
+            f.phase,
+            class_label(&f.class),
+            f.kind
         );
     }
     if let Some(line) = rerun_line(s) {
@@ -270,7 +339,7 @@ pub fn html(
          td, th {{ border: 1px solid #ccc; padding: 3px 8px; text-align: right; }} \
          th {{ background: #f2f2f2; }} td:first-child {{ text-align: left; }} \
          .bad {{ color: #b00; font-weight: bold; }} pre {{ background: #f7f7f7; padding: 1em; \
-         overflow-x: auto; }} figure {{ margin: 1em 0; }}</style></head><body>\n",
+         overflow-x: auto; }} figure {{ margin: 1em 0; }} figure svg {{ max-width: 100%; height: auto; }}</style></head><body>\n",
         esc(&s.title),
         crate::output::viz::font_face_css(),
         crate::output::viz::FONT_FAMILY
@@ -356,6 +425,7 @@ pub fn html(
         }
         let _ = writeln!(h, "</table>");
     }
+    health_html(&mut h, s);
     let _ = writeln!(h, "<h2>Plots</h2>");
     for f in figures {
         // Inline SVG: drop the XML prolog if any.
@@ -388,7 +458,7 @@ pub fn html(
             "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             f.episode_id,
             esc(&f.phase),
-            esc(&f.class),
+            esc(class_label(&f.class)),
             esc(&f.kind)
         );
     }

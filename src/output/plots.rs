@@ -6,8 +6,8 @@
 use std::path::{Path, PathBuf};
 
 use crate::analysis::compare::Comparison;
-use crate::output::report::Summary;
-use crate::output::viz::{BarChart, Chart, LineChart, Series, VizError};
+use crate::output::report::{class_label, Summary};
+use crate::output::viz::{BarChart, Chart, GridChart, LineChart, Series, VizError};
 use crate::trace::EpochMetrics;
 
 /// A file-name stem from a label ("S2&S3" -> "s2-s3", "no stack" -> "no-stack").
@@ -23,13 +23,22 @@ pub fn stem(label: &str) -> String {
     s.trim_matches('-').to_string()
 }
 
-/// Global and per-class success curves.
+/// Global and per-class success curves: the global curve, the classes as one small-multiples
+/// figure in the paper's class order (`classes`), and each class alone. With a single
+/// evaluation epoch (a demo) one bar chart of the classes instead: a curve of one point says
+/// nothing.
 pub fn success_charts(c: &Comparison) -> Vec<(String, Chart)> {
     let agents: Vec<String> = {
         let mut a: Vec<String> = c.global.iter().map(|g| g.agent.clone()).collect();
         a.dedup();
         a
     };
+    let mut epochs: Vec<u32> = c.classes.iter().map(|x| x.epoch).collect();
+    epochs.sort_unstable();
+    epochs.dedup();
+    if epochs.len() == 1 {
+        return one_epoch_bars(c, &agents, epochs[0]).into_iter().collect();
+    }
     let mut out = Vec::new();
     let series: Vec<Series> = agents
         .iter()
@@ -108,7 +117,179 @@ pub fn success_charts(c: &Comparison) -> Vec<(String, Chart)> {
             }),
         ));
     }
+    let panels: Vec<LineChart> = out
+        .iter()
+        .skip(1)
+        .filter_map(|(_, chart)| match chart {
+            Chart::Lines(l) => Some(LineChart {
+                title: l.title.replace(": success rate, last step", ""),
+                y_label: String::new(),
+                x_label: String::new(),
+                ..l.clone()
+            }),
+            _ => None,
+        })
+        .collect();
+    if panels.len() > 1 {
+        let columns = if panels.len() > 6 { 4 } else { 3 };
+        out.insert(
+            1,
+            (
+                "classes".into(),
+                Chart::Grid(GridChart {
+                    title: "Success rate per class, last step (x: epoch)".into(),
+                    columns,
+                    panels,
+                }),
+            ),
+        );
+    }
     out
+}
+
+/// The classes' success at the one evaluation epoch, one bar per agent (std over seeds as
+/// error bars), in the paper's class order, with the global rate first.
+fn one_epoch_bars(c: &Comparison, agents: &[String], epoch: u32) -> Option<(String, Chart)> {
+    let mut classes: Vec<String> = Vec::new();
+    for cell in &c.classes {
+        if !classes.contains(&cell.class) {
+            classes.push(cell.class.clone());
+        }
+    }
+    classes.sort_by_key(|c| (crate::sim::goals::class_order(c), c.clone()));
+    if classes.is_empty() {
+        return None;
+    }
+    let series = agents
+        .iter()
+        .map(|agent| {
+            let global = c.global.iter().find(|g| &g.agent == agent);
+            let mut values = vec![global.map_or(0.0, |g| g.mean)];
+            let mut errors = vec![global.map_or(0.0, |g| g.std)];
+            for class in &classes {
+                let cell = c
+                    .classes
+                    .iter()
+                    .find(|x| &x.agent == agent && &x.class == class);
+                values.push(cell.map_or(0.0, |x| x.mean));
+                errors.push(cell.map_or(0.0, |x| if x.seeds > 1 { x.std } else { 0.0 }));
+            }
+            (agent.clone(), values, errors)
+        })
+        .collect();
+    let mut categories = vec!["global".to_string()];
+    categories.extend(classes);
+    Some((
+        "global-success".into(),
+        Chart::Bars(BarChart {
+            title: format!("Success rate per class, last step (epoch {epoch})"),
+            y_label: "success rate".into(),
+            categories,
+            series,
+            y_range: Some((0.0, 1.0)),
+        }),
+    ))
+}
+
+/// The training signals, one panel each (the metric, its panel title): what
+/// `autotelic-report` plots of every training run, in this order.
+pub const SIGNALS: [(&str, &str); 16] = [
+    ("global_success_rate", "global success (evaluation)"),
+    ("critic_loss", "critic loss"),
+    ("policy_loss", "policy loss"),
+    ("alpha", "entropy weight alpha"),
+    ("entropy", "policy entropy (nats)"),
+    ("q_mean", "Q mean (batches)"),
+    ("q_max", "Q max (batches)"),
+    ("q_above_bound_share", "share of Q above n/(1-gamma)"),
+    ("target_min", "critic target min"),
+    ("target_max", "critic target max"),
+    ("grad_norm/actor", "actor gradient norm"),
+    ("grad_norm/critic", "critic gradient norm"),
+    ("relabelled_share", "share of goals relabelled"),
+    ("buffer_episodes", "episodes in the buffers"),
+    ("discovered_goals", "discovered goals"),
+    ("off_table_share", "training episodes ending off table"),
+];
+
+/// The value of signal `name` in an epoch's metrics (`global_success_rate` is the record's
+/// own field).
+fn signal(m: &EpochMetrics, name: &str) -> Option<f64> {
+    if name == "global_success_rate" {
+        return m.global_success_rate.map(f64::from);
+    }
+    m.metrics
+        .iter()
+        .find(|x| x.name == name)
+        .and_then(|x| x.value)
+}
+
+/// The training signals of runs as small multiples: per panel one line per agent, its mean
+/// over the agent's seeds at each epoch with a mean +- std band where there are several.
+/// `runs` are (agent, that seed's metrics records). `extra` panels (throughput, from
+/// `timing.csv`) go last. `None` when no run has a signal.
+pub fn signals_chart(
+    runs: &[(String, &[EpochMetrics])],
+    extra: Vec<LineChart>,
+) -> Option<(String, Chart)> {
+    let mut agents: Vec<String> = Vec::new();
+    for (a, _) in runs {
+        if !agents.contains(a) {
+            agents.push(a.clone());
+        }
+    }
+    let mut panels = Vec::new();
+    for (name, title) in SIGNALS {
+        let series: Vec<Series> = agents
+            .iter()
+            .map(|agent| {
+                let mut by_epoch: std::collections::BTreeMap<u32, Vec<f64>> = Default::default();
+                for (_, metrics) in runs.iter().filter(|(a, _)| a == agent) {
+                    for m in metrics.iter() {
+                        if let Some(v) = signal(m, name) {
+                            by_epoch.entry(m.epoch).or_default().push(v);
+                        }
+                    }
+                }
+                let mut s = Series::new(agent.clone(), Vec::new());
+                for (epoch, values) in &by_epoch {
+                    let (mean, sd) = crate::analysis::stats::mean_std(values);
+                    s.points.push((f64::from(*epoch), mean));
+                    if values.len() > 1 {
+                        s.band.push((f64::from(*epoch), mean - sd, mean + sd));
+                    }
+                }
+                s
+            })
+            .collect();
+        if series.iter().all(|s| s.points.is_empty()) {
+            continue;
+        }
+        panels.push(LineChart {
+            title: title.into(),
+            x_label: String::new(),
+            y_label: String::new(),
+            y_range: None,
+            series,
+        });
+    }
+    if panels.is_empty() {
+        return None;
+    }
+    panels.extend(extra);
+    let seeds = if runs.len() > agents.len() {
+        ", mean +- std over seeds"
+    } else {
+        ""
+    };
+    Some((
+        "signals".into(),
+        Chart::Grid(GridChart {
+            title: format!("Training signals per epoch (x: epoch{seeds})"),
+            columns: 4,
+            panels,
+        }),
+    ))
 }
 
 /// The curriculum's training probabilities and learning progress per class over epochs, from
@@ -224,7 +405,17 @@ pub fn failure_chart(s: &Summary) -> Option<(String, Chart)> {
     if classes.is_empty() {
         return None;
     }
-    let kinds: Vec<String> = classes[0].failures.iter().map(|f| f.kind.clone()).collect();
+    // The kinds that some class has, in rule order (an empty kind is only a legend entry).
+    let kinds: Vec<String> = classes[0]
+        .failures
+        .iter()
+        .map(|f| f.kind.clone())
+        .filter(|k| {
+            classes
+                .iter()
+                .any(|c| c.failures.iter().any(|f| &f.kind == k && f.episodes > 0))
+        })
+        .collect();
     let series = kinds
         .iter()
         .map(|k| {
@@ -248,7 +439,7 @@ pub fn failure_chart(s: &Summary) -> Option<(String, Chart)> {
             y_label: "episodes".into(),
             categories: classes
                 .iter()
-                .map(|c| format!("{} {}", c.phase, c.class))
+                .map(|c| format!("{} {}", c.phase, class_label(&c.class)))
                 .collect(),
             series,
             y_range: None,

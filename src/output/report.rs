@@ -110,6 +110,73 @@ pub struct Summary {
     pub all_verified: bool,
     /// The failure cases streamed to rerun, when they were.
     pub rerun: Option<RerunCases>,
+    /// A training run's health checks ([`crate::analysis::health`]), in rule order; empty for
+    /// a demo.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub health: Vec<HealthLine>,
+    /// The random policy's success per class on the run's world, which the health checks
+    /// read; empty for a demo.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub random_baseline: Vec<BaselineLine>,
+}
+
+/// One health rule's verdict, as the report prints it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct HealthLine {
+    pub rule: String,
+    /// The rule in words, with the run's numbers.
+    pub text: String,
+    /// "fired", "passed" or "not checked".
+    pub status: String,
+    /// The epoch where it first fired.
+    pub epoch: Option<u32>,
+    /// What it saw there, or why it was not checked.
+    pub detail: String,
+}
+
+impl HealthLine {
+    pub fn of(
+        findings: &[crate::analysis::health::HealthFinding],
+        ctx: &crate::analysis::health::HealthContext,
+    ) -> Vec<HealthLine> {
+        use crate::analysis::health::HealthVerdict;
+        findings
+            .iter()
+            .map(|f| {
+                let (status, epoch, detail) = match &f.verdict {
+                    HealthVerdict::Fired { epoch, detail } => {
+                        ("fired", Some(*epoch), detail.clone())
+                    }
+                    HealthVerdict::Passed => ("passed", None, String::new()),
+                    HealthVerdict::NotChecked { reason } => ("not checked", None, reason.clone()),
+                };
+                HealthLine {
+                    rule: f.rule.name().to_string(),
+                    text: f.rule.rule(ctx),
+                    status: status.into(),
+                    epoch,
+                    detail,
+                }
+            })
+            .collect()
+    }
+
+    /// "FIRED at epoch 9: ...", "passed", "not checked: ...".
+    pub fn verdict(&self) -> String {
+        match (self.status.as_str(), self.epoch) {
+            ("fired", Some(e)) => format!("FIRED at epoch {e}: {}", self.detail),
+            ("passed", _) => "passed".into(),
+            _ => format!("not checked: {}", self.detail),
+        }
+    }
+}
+
+/// One class of the random-policy baseline.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct BaselineLine {
+    pub class: String,
+    pub success_rate: f64,
+    pub episodes: usize,
 }
 
 /// Failure cases sent to rerun by the report.
@@ -249,6 +316,8 @@ pub fn summarise(
         failed_episodes,
         failure_rules,
         rerun: None,
+        health: Vec::new(),
+        random_baseline: Vec::new(),
     }
 }
 
@@ -305,7 +374,7 @@ pub fn render_text(s: &Summary) -> String {
                 out,
                 "{:10} {:8} {:>8} {:>10.3} {:>8.3} {:>10.3} {:>9}",
                 c.phase,
-                c.class,
+                class_label(&c.class),
                 c.episodes,
                 c.success_last_step,
                 c.success_ever,
@@ -315,6 +384,7 @@ pub fn render_text(s: &Summary) -> String {
         }
     }
     render_failures(&mut out, s);
+    render_health(&mut out, s);
     let _ = writeln!(
         out,
         "result     {}",
@@ -330,6 +400,16 @@ pub fn render_text(s: &Summary) -> String {
 /// Failed episodes shown by id in the text, per kind; the JSON lists them all.
 const IDS_SHOWN: usize = 12;
 
+/// How a class is shown: a training goal outside every evaluation class (an empty class in
+/// the data) reads "no class".
+pub fn class_label(class: &str) -> &str {
+    if class.is_empty() {
+        "no class"
+    } else {
+        class
+    }
+}
+
 /// The failure table (kind, episodes, per class, ids) and the rules, one line per kind.
 fn render_failures(out: &mut String, s: &Summary) {
     if s.failed_episodes.is_empty() {
@@ -343,9 +423,16 @@ fn render_failures(out: &mut String, s: &Summary) {
         s.verified_episodes
     );
     let one_phase = s.classes.windows(2).all(|w| w[0].phase == w[1].phase);
+    // The kind column as wide as the longest kind's name.
+    let w = s
+        .failure_rules
+        .iter()
+        .map(|r| r.kind.len())
+        .max()
+        .unwrap_or(4);
     let _ = writeln!(
         out,
-        "  {:20} {:>8}  {:18} ids",
+        "  {:w$} {:>8}  {:18} ids",
         "kind", "episodes", "by class"
     );
     for rule in &s.failure_rules {
@@ -354,10 +441,11 @@ fn render_failures(out: &mut String, s: &Summary) {
             .iter()
             .filter_map(|c| {
                 let n = c.failures.iter().find(|f| f.kind == rule.kind)?.episodes;
+                let class = class_label(&c.class);
                 let name = if one_phase {
-                    c.class.clone()
+                    class.to_string()
                 } else {
-                    format!("{}/{}", c.phase, c.class)
+                    format!("{}/{class}", c.phase)
                 };
                 (n > 0).then(|| format!("{name} {n}"))
             })
@@ -373,7 +461,7 @@ fn render_failures(out: &mut String, s: &Summary) {
             shown.push(format!("... (+{} more)", ids.len() - IDS_SHOWN));
         }
         let line = format!(
-            "  {:20} {:>8}  {:18} {}",
+            "  {:w$} {:>8}  {:18} {}",
             rule.kind,
             ids.len(),
             by_class.join(", "),
@@ -383,7 +471,41 @@ fn render_failures(out: &mut String, s: &Summary) {
     }
     let _ = writeln!(out, "rules");
     for (i, rule) in s.failure_rules.iter().enumerate() {
-        let _ = writeln!(out, "  {} {:20} {}", i + 1, rule.kind, rule.rule);
+        let _ = writeln!(out, "  {:>2} {:w$} {}", i + 1, rule.kind, rule.rule);
+    }
+}
+
+/// The health checks, one line per rule, and the random-policy baseline they read.
+fn render_health(out: &mut String, s: &Summary) {
+    if s.health.is_empty() {
+        return;
+    }
+    let fired = s.health.iter().filter(|h| h.status == "fired").count();
+    let _ = writeln!(
+        out,
+        "health     {fired} of {} rules fired (each at the first epoch it holds)",
+        s.health.len()
+    );
+    let w = s.health.iter().map(|h| h.rule.len()).max().unwrap_or(4);
+    for h in &s.health {
+        let _ = writeln!(out, "  {:w$} {}", h.rule, h.verdict());
+    }
+    let _ = writeln!(out, "health rules");
+    for h in &s.health {
+        let _ = writeln!(out, "  {:w$} {}", h.rule, h.text);
+    }
+    if !s.random_baseline.is_empty() {
+        let cells: Vec<String> = s
+            .random_baseline
+            .iter()
+            .map(|b| format!("{} {:.3}", b.class, b.success_rate))
+            .collect();
+        let _ = writeln!(
+            out,
+            "random     random-policy success, {} episodes per class: {}",
+            s.random_baseline[0].episodes,
+            cells.join(", ")
+        );
     }
 }
 
@@ -398,7 +520,7 @@ fn yes(b: bool) -> &'static str {
 /// Per-episode CSV: one row per episode, in trace order. `failure` is the kind of a verified
 /// failed episode, empty otherwise.
 pub fn episodes_csv(outcomes: &[EpisodeOutcome]) -> String {
-    let mut out = String::from("episode_id,phase,goal_kind,goal_class,policy,epoch,steps_recorded,steps_verified,complete,verified,success_last_step,success_ever,recorded_success_last_step,recorded_success_ever,final_reward,failure,divergence\n");
+    let mut out = String::from("episode_id,phase,goal_kind,goal_class,policy,epoch,steps_recorded,steps_verified,complete,verified,success_last_step,success_ever,recorded_success_last_step,recorded_success_ever,final_reward,failure,unmet_close,unmet_far,unmet_above,unmet_not_above,unmet_not_placed,divergence\n");
     for o in outcomes {
         let v = &o.verdict;
         let opt = |b: Option<bool>| b.map(|b| b.to_string()).unwrap_or_default();
@@ -409,7 +531,7 @@ pub fn episodes_csv(outcomes: &[EpisodeOutcome]) -> String {
             .unwrap_or_default();
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},\"{}\"",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},\"{}\"",
             v.episode_id,
             v.phase,
             v.goal_kind,
@@ -426,10 +548,22 @@ pub fn episodes_csv(outcomes: &[EpisodeOutcome]) -> String {
             opt(v.recorded_success_ever),
             v.final_reward,
             o.failure.map(|k| k.name()).unwrap_or_default(),
+            unmet_fields(o.unmet),
             div
         );
     }
     out
+}
+
+/// The five unmet-entry counts of a failure (empty fields otherwise).
+fn unmet_fields(u: Option<crate::analysis::eval::UnmetEntries>) -> String {
+    match u {
+        Some(u) => format!(
+            "{},{},{},{},{}",
+            u.close, u.far, u.above, u.not_above, u.not_placed
+        ),
+        None => ",,,,".into(),
+    }
 }
 
 fn csv_field(s: &str) -> String {

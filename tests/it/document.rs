@@ -28,11 +28,20 @@ fn the_report_is_self_contained_html_markdown_and_plots() {
         md.contains("## Failure cases") && md.contains("| S4 | demo | 2 |"),
         "{md}"
     );
-    for stem in ["global-success", "class-s4", "failures"] {
+    for stem in ["global-success", "failures"] {
         for ext in ["svg", "png"] {
             let p = dir.join(format!("out/plots/{stem}.{ext}"));
             assert!(p.is_file(), "{} missing", p.display());
         }
         assert!(md.contains(&format!("plots/{stem}.png")));
     }
+    // One evaluation epoch (a demo): bars per class, not curves of one point.
+    assert!(
+        md.contains("![Success rate per class, last step (epoch 0)](plots/global-success.png)"),
+        "{md}"
+    );
+    assert!(!dir.join("out/plots/class-s4.svg").exists());
+    assert!(!dir.join("out/plots/classes.svg").exists());
+    // A demo has no training signals and no health checks.
+    assert!(!md.contains("## Health") && !dir.join("out/plots/signals.svg").exists());
 }

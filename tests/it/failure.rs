@@ -168,8 +168,13 @@ fn text_summary_prints_the_failure_table_and_the_rules() {
         ["top-first-carry", "2", "S4", "2", "0", "1"],
         "{row}"
     );
+    let w = FailureKind::ALL
+        .iter()
+        .map(|k| k.name().len())
+        .max()
+        .unwrap();
     for (i, k) in FailureKind::ALL.iter().enumerate() {
-        let line = format!("  {} {:20} {}", i + 1, k.name(), k.rule());
+        let line = format!("  {:>2} {:w$} {}", i + 1, k.name(), k.rule());
         assert!(run.stdout.contains(&line), "rule line {line:?}");
     }
     let s2 = report(

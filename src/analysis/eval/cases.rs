@@ -120,6 +120,7 @@ mod tests {
             EpisodeOutcome {
                 verdict,
                 failure: kind,
+                unmet: None,
             },
             episode,
         )

@@ -10,14 +10,31 @@
 //!    stack has collapsed: some rider is no longer directly above the block it rode on. The
 //!    greedy top-first failure: an upper part built first, then carried, then toppled.
 //! 2. **knocked-off-table**: at the last step some block's centre is below the table top
-//!    ([`world::is_fallen`]).
-//! 3. **never-grasped**: the goal puts some block off the table (it [needs a
+//!    ([`world::is_fallen`]), and some block was grasped before the first step at which a
+//!    block that ends off the table went below it: knocked off while carrying, or dropped.
+//! 3. **swept-off-table**: a block ends off the table, and nothing was grasped before it went
+//!    off: pushed off by the hand.
+//! 4. **never-grasped**: the goal puts some block off the table (it [needs a
 //!    lift](goal_needs_a_lift)) and no block was grasped at any step. A goal that only moves
 //!    blocks across the table can be met by pushing, so its failures go on to the next rules.
-//! 4. **reached-then-undone**: the goal held at some step but not at the last.
-//! 5. **one-predicate-short**: at the last step exactly one goal entry is unmet (semantic: one
+//! 5. **reached-then-undone**: the goal held at some step but not at the last.
+//! 6. **one-predicate-short**: at the last step exactly one goal entry is unmet (semantic: one
 //!    close or above predicate differs; continuous: one block is not placed).
-//! 6. **other**: none of the above.
+//! 7. **goal-blocks-untouched**: no block that an unmet entry of the last step names moved
+//!    more than [`TOUCH_M`] from where it started, at any step: the agent never worked on
+//!    what was missing.
+//! 8. **held-at-end**: a block is still grasped at the last step: carried, never released at
+//!    its target.
+//! 9. **stack-not-built**: at the last step some wanted above entry is unmet (semantic).
+//! 10. **unwanted-stack**: at the last step some block is above another the goal wants it not
+//!     above (semantic).
+//! 11. **arrangement-off**: only close and far entries are unmet at the last step (semantic).
+//! 12. **blocks-not-placed**: two or more blocks are off their targets (continuous).
+//! 13. **other**: none of the above (an episode with no state to read, for one).
+//!
+//! Every failure also carries its [`UnmetEntries`] at the last step, by kind (close wanted but
+//! far, far wanted but close, above wanted but not, not-above wanted but above; continuous:
+//! blocks not placed), in the report's episode table.
 //!
 //! The words used by the rules:
 //!
@@ -52,14 +69,24 @@ pub const HELD_GAP_M: f32 = 0.055;
 /// The fewest riders that make a carried stack of three.
 pub const CARRIED_STACK_RIDERS: usize = 2;
 
+/// How far a block's centre must move from where it started to count as touched (m).
+pub const TOUCH_M: f32 = 0.01;
+
 /// The kinds of failure, in the priority order [`classify`] checks them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum FailureKind {
     TopFirstCarryCollapse,
     KnockedOffTable,
+    SweptOffTable,
     NeverGrasped,
     ReachedThenUndone,
     OnePredicateShort,
+    GoalBlocksUntouched,
+    HeldAtEnd,
+    StackNotBuilt,
+    UnwantedStack,
+    ArrangementOff,
+    BlocksNotPlaced,
     Other,
 }
 
@@ -67,20 +94,34 @@ pub enum FailureKind {
 crate::named_enum!(FailureKind, "failure kind", {
     TopFirstCarryCollapse => "top-first-carry",
     KnockedOffTable => "knocked-off-table",
+    SweptOffTable => "swept-off-table",
     NeverGrasped => "never-grasped",
     ReachedThenUndone => "reached-then-undone",
     OnePredicateShort => "one-predicate-short",
+    GoalBlocksUntouched => "goal-blocks-untouched",
+    HeldAtEnd => "held-at-end",
+    StackNotBuilt => "stack-not-built",
+    UnwantedStack => "unwanted-stack",
+    ArrangementOff => "arrangement-off",
+    BlocksNotPlaced => "blocks-not-placed",
     Other => "other",
 });
 
 impl FailureKind {
     /// Every kind, in priority order.
-    pub const ALL: [FailureKind; 6] = [
+    pub const ALL: [FailureKind; 13] = [
         FailureKind::TopFirstCarryCollapse,
         FailureKind::KnockedOffTable,
+        FailureKind::SweptOffTable,
         FailureKind::NeverGrasped,
         FailureKind::ReachedThenUndone,
         FailureKind::OnePredicateShort,
+        FailureKind::GoalBlocksUntouched,
+        FailureKind::HeldAtEnd,
+        FailureKind::StackNotBuilt,
+        FailureKind::UnwantedStack,
+        FailureKind::ArrangementOff,
+        FailureKind::BlocksNotPlaced,
         FailureKind::Other,
     ];
 
@@ -92,7 +133,12 @@ impl FailureKind {
                  rider is no longer directly above the block it rode on"
             }
             FailureKind::KnockedOffTable => {
-                "at the last step a block's centre is below the table top (z < 0.40 m)"
+                "at the last step a block's centre is below the table top (z < 0.40 m), and a \
+                 block was grasped before it went off (knocked off while carrying, or dropped)"
+            }
+            FailureKind::SweptOffTable => {
+                "at the last step a block's centre is below the table top, and nothing was \
+                 grasped before it went off (pushed off)"
             }
             FailureKind::NeverGrasped => {
                 "the goal puts a block on another, and no block was ever held between closed pads \
@@ -103,8 +149,86 @@ impl FailureKind {
                 "at the last step exactly one goal entry is unmet (one predicate, or one block \
                  not placed)"
             }
+            FailureKind::GoalBlocksUntouched => {
+                "no block named by an unmet entry ever moved more than 1 cm from its start"
+            }
+            FailureKind::HeldAtEnd => {
+                "a block is still grasped at the last step (never released at its target)"
+            }
+            FailureKind::StackNotBuilt => "at the last step a wanted above entry is unmet",
+            FailureKind::UnwantedStack => {
+                "at the last step a block is above another that the goal wants it not above"
+            }
+            FailureKind::ArrangementOff => "at the last step only close and far entries are unmet",
+            FailureKind::BlocksNotPlaced => {
+                "at the last step two or more blocks are off their targets (continuous goals)"
+            }
             FailureKind::Other => "none of the above",
         }
+    }
+}
+
+/// The goal entries the last step leaves unmet, by kind. Semantic goals fill the first four,
+/// continuous goals `not_placed`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct UnmetEntries {
+    /// Close wanted, the pair far apart.
+    pub close: u8,
+    /// Far wanted, the pair close.
+    pub far: u8,
+    /// Above wanted, not above.
+    pub above: u8,
+    /// Not above wanted, above.
+    pub not_above: u8,
+    /// Continuous: blocks not within reach of their targets.
+    pub not_placed: u8,
+}
+
+impl UnmetEntries {
+    /// The unmet entries of `achieved` against `goal`.
+    pub fn of(layout: GoalLayout, kind: GoalKind, achieved: &[f32], goal: &[f32]) -> UnmetEntries {
+        let mut u = UnmetEntries::default();
+        let count = |n: usize| n.min(usize::from(u8::MAX)) as u8;
+        match kind {
+            GoalKind::Semantic => {
+                let (mut c, mut f, mut a, mut na) = (0, 0, 0, 0);
+                for (i, (ach, want)) in achieved.iter().zip(goal).enumerate() {
+                    let (ach, want) = (*ach > 0.0, *want > 0.0);
+                    if ach == want {
+                        continue;
+                    }
+                    match (i < layout.n_close(), want) {
+                        (true, true) => c += 1,
+                        (true, false) => f += 1,
+                        (false, true) => a += 1,
+                        (false, false) => na += 1,
+                    }
+                }
+                (u.close, u.far, u.above, u.not_above) = (count(c), count(f), count(a), count(na));
+            }
+            GoalKind::Continuous => {
+                let n = goals::blocks_satisfied(kind, layout, achieved, goal)
+                    .iter()
+                    .filter(|placed| !**placed)
+                    .count();
+                u.not_placed = count(n);
+            }
+        }
+        u
+    }
+
+    /// All unmet entries.
+    pub fn total(&self) -> usize {
+        [
+            self.close,
+            self.far,
+            self.above,
+            self.not_above,
+            self.not_placed,
+        ]
+        .iter()
+        .map(|&n| usize::from(n))
+        .sum()
     }
 }
 
@@ -122,24 +246,123 @@ pub fn classify(
         return None;
     }
     let last = trajectory.steps.last();
+    let unmet = last.map(|s| UnmetEntries::of(layout, trajectory.goal_kind, &s.achieved, goal));
     let kind = if carried_stack_collapsed(trajectory) {
         FailureKind::TopFirstCarryCollapse
     } else if last.is_some_and(|s| s.blocks.iter().any(|&p| world::is_fallen(p))) {
-        FailureKind::KnockedOffTable
+        if grasped_before_a_fall(trajectory) {
+            FailureKind::KnockedOffTable
+        } else {
+            FailureKind::SweptOffTable
+        }
     } else if goal_needs_a_lift(layout, trajectory.goal_kind, goal)
         && trajectory.steps.iter().all(|s| grasped_block(s).is_none())
     {
         FailureKind::NeverGrasped
     } else if success_ever {
         FailureKind::ReachedThenUndone
-    } else if last
-        .is_some_and(|s| unmet_entries(layout, trajectory.goal_kind, &s.achieved, goal) == 1)
-    {
+    } else if unmet.is_some_and(|u| u.total() == 1) {
         FailureKind::OnePredicateShort
+    } else if let (Some(u), Some(s)) = (unmet, last) {
+        let unmet_blocks = unmet_blocks(layout, trajectory.goal_kind, &s.achieved, goal);
+        if !unmet_blocks.is_empty()
+            && unmet_blocks
+                .iter()
+                .all(|&b| !block_ever_moved(trajectory, b))
+        {
+            FailureKind::GoalBlocksUntouched
+        } else if grasped_block(s).is_some() {
+            FailureKind::HeldAtEnd
+        } else if u.above > 0 {
+            FailureKind::StackNotBuilt
+        } else if u.not_above > 0 {
+            FailureKind::UnwantedStack
+        } else if u.close + u.far > 0 {
+            FailureKind::ArrangementOff
+        } else if u.not_placed > 1 {
+            FailureKind::BlocksNotPlaced
+        } else {
+            FailureKind::Other
+        }
     } else {
         FailureKind::Other
     };
     Some(kind)
+}
+
+/// Whether some block was grasped before the first step at which a block that ends off the
+/// table was below the table top.
+fn grasped_before_a_fall(trajectory: &Trajectory) -> bool {
+    let Some(last) = trajectory.steps.last() else {
+        return false;
+    };
+    let fallen: Vec<usize> = (0..last.blocks.len())
+        .filter(|&b| world::is_fallen(last.blocks[b]))
+        .collect();
+    for step in &trajectory.steps {
+        if fallen.iter().any(|&b| world::is_fallen(step.blocks[b])) {
+            return false;
+        }
+        if grasped_block(step).is_some() {
+            return true;
+        }
+    }
+    false
+}
+
+/// The blocks that the entries `achieved` leaves unmet name, in index order: both blocks of a
+/// semantic pair, or the block of a continuous target.
+pub fn unmet_blocks(
+    layout: GoalLayout,
+    kind: GoalKind,
+    achieved: &[f32],
+    goal: &[f32],
+) -> Vec<usize> {
+    let mut named = vec![false; layout.n_blocks];
+    match kind {
+        GoalKind::Semantic => {
+            for (i, (a, d)) in achieved.iter().zip(goal).enumerate() {
+                if (*a > 0.0) == (*d > 0.0) {
+                    continue;
+                }
+                let (x, y) = if i < layout.n_close() {
+                    layout.close_pair(i)
+                } else {
+                    layout.above_pair(i)
+                };
+                named[x] = true;
+                named[y] = true;
+            }
+        }
+        GoalKind::Continuous => {
+            for (b, placed) in goals::blocks_satisfied(kind, layout, achieved, goal)
+                .iter()
+                .enumerate()
+            {
+                named[b] |= !placed;
+            }
+        }
+    }
+    (0..layout.n_blocks).filter(|&b| named[b]).collect()
+}
+
+/// Whether block `b`'s centre was ever more than [`TOUCH_M`] from where it started (the
+/// trajectory's start state, or its first step when the start did not replay).
+fn block_ever_moved(trajectory: &Trajectory, b: usize) -> bool {
+    let Some(origin) = trajectory
+        .start
+        .as_ref()
+        .or(trajectory.steps.first())
+        .map(|s| s.blocks[b])
+    else {
+        return false;
+    };
+    trajectory.steps.iter().any(|s| {
+        let p = s.blocks[b];
+        let d2 =
+            (p[0] - origin[0]).powi(2) + (p[1] - origin[1]).powi(2) + (p[2] - origin[2]).powi(2);
+        d2 > TOUCH_M * TOUCH_M
+    })
 }
 
 /// Whether `goal` (of `kind`) puts some block off the table, so that it cannot be met by
@@ -333,9 +556,16 @@ mod tests {
             [
                 "top-first-carry",
                 "knocked-off-table",
+                "swept-off-table",
                 "never-grasped",
                 "reached-then-undone",
                 "one-predicate-short",
+                "goal-blocks-untouched",
+                "held-at-end",
+                "stack-not-built",
+                "unwanted-stack",
+                "arrangement-off",
+                "blocks-not-placed",
                 "other"
             ]
         );
@@ -405,9 +635,10 @@ mod tests {
         let t = trajectory(vec![idle(row()), carried.clone(), carried]);
         assert!(!carried_stack_collapsed(&t));
         let g = goal_of(&t, &[0, 5, 9]);
+        // Still carried at the end.
         assert_eq!(
             classify(layout(), &g, &t, false, false),
-            Some(FailureKind::Other)
+            Some(FailureKind::HeldAtEnd)
         );
     }
 
@@ -421,7 +652,7 @@ mod tests {
         let g = goal_of(&t, &[0, 5, 9]);
         assert_eq!(
             classify(layout(), &g, &t, false, false),
-            Some(FailureKind::Other)
+            Some(FailureKind::HeldAtEnd)
         );
     }
 
@@ -429,12 +660,25 @@ mod tests {
     fn a_block_below_the_table_top_is_knocked_off() {
         let mut end = row();
         end[3] = [1.6, 0.75, 0.025];
-        let t = trajectory(vec![lift_one(), idle(end)]);
+        let t = trajectory(vec![lift_one(), idle(end.clone())]);
         let g = goal_of(&t, &[0, 5, 9]);
         assert_eq!(
             classify(layout(), &g, &t, false, true),
             Some(FailureKind::KnockedOffTable)
         );
+        // The same fall with nothing grasped before it was a push: swept off.
+        let t = trajectory(vec![idle(row()), idle(end.clone()), lift_one_after(&end)]);
+        assert_eq!(
+            classify(layout(), &g, &t, false, true),
+            Some(FailureKind::SweptOffTable)
+        );
+    }
+
+    /// `blocks` with block 0 then lifted, 10 cm up.
+    fn lift_one_after(blocks: &[[f32; 3]]) -> TrajectoryStep {
+        let mut b = blocks.to_vec();
+        b[0] = [1.1, 0.75, Z0 + 0.1];
+        step(b, [1.1, 0.75, Z0 + 0.1], CLOSED)
     }
 
     #[test]
@@ -519,8 +763,66 @@ mod tests {
             classify(l, &g, &t, false, false),
             Some(FailureKind::OnePredicateShort)
         );
+        // Two entries unmet, on blocks nothing moved.
         let g = goal_of(&t, &[l.above_index(2, 3), l.close_index(2, 3)]);
-        assert_eq!(classify(l, &g, &t, false, false), Some(FailureKind::Other));
+        assert_eq!(
+            classify(l, &g, &t, false, false),
+            Some(FailureKind::GoalBlocksUntouched)
+        );
+        let last = &t.steps.last().unwrap().achieved;
+        let u = UnmetEntries::of(l, GoalKind::Semantic, last, &g);
+        assert_eq!(
+            (u.close, u.far, u.above, u.not_above, u.total()),
+            (1, 0, 1, 0, 2)
+        );
+        assert_eq!(unmet_blocks(l, GoalKind::Semantic, last, &g), vec![2, 3]);
+    }
+
+    /// A grasp of block 0 first, then the row with block 2 pushed 3 cm towards block 3.
+    fn grasp_then_push_block_2() -> Trajectory {
+        let mut pushed = row();
+        pushed[2][0] += 0.03;
+        trajectory(vec![idle(row()), lift_one(), idle(pushed)])
+    }
+
+    #[test]
+    fn a_wanted_stack_missing_on_worked_blocks_is_stack_not_built() {
+        let t = grasp_then_push_block_2();
+        let l = layout();
+        let g = goal_of(&t, &[l.above_index(2, 3), l.close_index(2, 3)]);
+        assert_eq!(
+            classify(l, &g, &t, false, false),
+            Some(FailureKind::StackNotBuilt)
+        );
+    }
+
+    #[test]
+    fn a_stack_the_goal_does_not_want_is_unwanted_stack() {
+        // Block 2 ends on block 3; the goal wants it not above, and block 0 close to block 4.
+        let mut stacked = row();
+        stacked[2] = [stacked[3][0], stacked[3][1], Z0 + H];
+        let t = trajectory(vec![idle(row()), lift_one(), idle(stacked)]);
+        let l = layout();
+        let g = goal_of(&t, &[l.above_index(2, 3), l.close_index(0, 4)]);
+        assert!(!goal_needs_a_lift(l, GoalKind::Semantic, &g));
+        let u = UnmetEntries::of(l, GoalKind::Semantic, &t.steps[2].achieved, &g);
+        assert_eq!((u.close, u.not_above), (1, 1));
+        assert_eq!(
+            classify(l, &g, &t, false, false),
+            Some(FailureKind::UnwantedStack)
+        );
+    }
+
+    #[test]
+    fn close_and_far_entries_alone_unmet_are_arrangement_off() {
+        let t = grasp_then_push_block_2();
+        let l = layout();
+        // Blocks 2 and 3 wanted close (they are not), 1 and 2 wanted close too.
+        let g = goal_of(&t, &[l.close_index(2, 3), l.close_index(1, 2)]);
+        assert_eq!(
+            classify(l, &g, &t, false, false),
+            Some(FailureKind::ArrangementOff)
+        );
     }
 
     #[test]
@@ -538,6 +840,19 @@ mod tests {
             Some(FailureKind::OnePredicateShort)
         );
         g[5] += 0.1; // and block 1's
-        assert_eq!(classify(l, &g, &t, false, false), Some(FailureKind::Other));
+        assert_eq!(
+            classify(l, &g, &t, false, false),
+            Some(FailureKind::BlocksNotPlaced)
+        );
+        let u = UnmetEntries::of(l, GoalKind::Continuous, &t.steps[1].achieved, &g);
+        assert_eq!((u.not_placed, u.total()), (2, 2));
+        // Nothing in the trajectory, and a goal a push could meet: no state to read.
+        let row_goal = goals::semantic_achieved(l, &row());
+        let mut push_goal = row_goal.clone();
+        push_goal[l.close_index(3, 4)] = 1.0;
+        assert_eq!(
+            classify(l, &push_goal, &trajectory(vec![]), false, false),
+            Some(FailureKind::Other)
+        );
     }
 }

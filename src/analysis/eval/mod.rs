@@ -7,7 +7,7 @@
 pub mod cases;
 pub mod failure;
 
-pub use failure::{classify, FailureKind};
+pub use failure::{classify, FailureKind, UnmetEntries};
 
 use crate::analysis::replay::{replay_episode_with, EpisodeVerdict};
 use crate::sim::goals::GoalLayout;
@@ -20,6 +20,8 @@ pub struct EpisodeOutcome {
     pub verdict: EpisodeVerdict,
     /// `None` for a success, and for an episode that did not verify.
     pub failure: Option<FailureKind>,
+    /// A verified failure's goal entries unmet at its last step, by kind.
+    pub unmet: Option<UnmetEntries>,
 }
 
 /// Replays `episode` keeping its trajectory, classifies it if it verified and failed, and drops
@@ -27,15 +29,27 @@ pub struct EpisodeOutcome {
 /// of a world that is stepped anyway), so every episode is replayed once.
 pub fn evaluate_episode(config: &WorldConfig, episode: &Episode) -> EpisodeOutcome {
     let (verdict, trajectory) = replay_episode_with(config, episode, true);
-    let failure = match (&trajectory, GoalLayout::new(config.n_blocks)) {
-        (Some(t), Ok(layout)) if verdict.verified() => classify(
-            layout,
-            &episode.start.desired_goal,
-            t,
-            verdict.success_last_step,
-            verdict.success_ever,
-        ),
-        _ => None,
+    let goal = &episode.start.desired_goal;
+    let (failure, unmet) = match (&trajectory, GoalLayout::new(config.n_blocks)) {
+        (Some(t), Ok(layout)) if verdict.verified() => {
+            let failure = classify(
+                layout,
+                goal,
+                t,
+                verdict.success_last_step,
+                verdict.success_ever,
+            );
+            let unmet = failure
+                .and(t.steps.last())
+                .filter(|s| s.achieved.len() == goal.len())
+                .map(|s| UnmetEntries::of(layout, t.goal_kind, &s.achieved, goal));
+            (failure, unmet)
+        }
+        _ => (None, None),
     };
-    EpisodeOutcome { verdict, failure }
+    EpisodeOutcome {
+        verdict,
+        failure,
+        unmet,
+    }
 }

@@ -72,7 +72,9 @@ pub use in_shared::InSharedActor;
 pub use nets::{layouts, param_counts, parameter_table};
 pub use pool::Pooling;
 pub use rn::{RnActor, RnCritic};
-pub use sac::{part_ranges, split_parts, AnySac, Batch, Sac, SacConfig, StepPart, UpdateStats};
+pub use sac::{
+    part_ranges, split_parts, AnySac, Batch, Combine, Sac, SacConfig, StepPart, UpdateStats,
+};
 
 use crate::learn::nn::Layout;
 use crate::sim::goals::GoalKind;

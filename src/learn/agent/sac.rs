@@ -164,13 +164,138 @@ impl Batch<'_> {
     }
 }
 
-/// The two losses of an update, before its steps.
+/// What one update's batch says about the learner, before its steps: the two losses and the
+/// signals a failed run is diagnosed by. Workers combine them field by field as
+/// [`UpdateStats::COMBINE`] says (the mean over workers, or the largest or smallest).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct UpdateStats {
     /// mse(q1, y) + mse(q2, y).
     pub critic_loss: f32,
     /// mean(alpha log pi - min(q1_pi, q2_pi)).
     pub policy_loss: f32,
+    /// The policy's entropy estimate on the batch: -mean log pi(a|s) of its samples (nats,
+    /// tanh correction included).
+    pub entropy: f32,
+    /// Mean of Q1 and Q2 on the batch's stored actions.
+    pub q_mean: f32,
+    /// Largest of Q1 and Q2 on the stored actions.
+    pub q_max: f32,
+    /// Share of those Q values (both critics) above the largest possible return,
+    /// n_blocks / (1 - gamma): the reward of a step is at most the number of blocks.
+    pub q_above_bound: f32,
+    /// Smallest and largest critic target y.
+    pub target_min: f32,
+    pub target_max: f32,
+    /// Share of (transition, block) goal entries MC-HER relabelled in the batch (set by the
+    /// sampler; 0 from [`Sac::gradients`]).
+    pub relabelled_share: f32,
+}
+
+/// How a field of [`UpdateStats`] combines over workers.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Combine {
+    /// Summed in worker order, then divided by the workers with data.
+    Mean,
+    Max,
+    Min,
+}
+
+impl Combine {
+    /// The value a worker without data contributes.
+    pub fn identity(self) -> f32 {
+        match self {
+            Combine::Mean => -0.0,
+            Combine::Max => f32::NEG_INFINITY,
+            Combine::Min => f32::INFINITY,
+        }
+    }
+
+    /// `acc` combined with `v` (a NaN wins a max or min: it must not hide).
+    pub fn fold(self, acc: f32, v: f32) -> f32 {
+        match self {
+            Combine::Mean => acc + v,
+            Combine::Max if acc.is_nan() || v.is_nan() => f32::NAN,
+            Combine::Max => acc.max(v),
+            Combine::Min if acc.is_nan() || v.is_nan() => f32::NAN,
+            Combine::Min => acc.min(v),
+        }
+    }
+}
+
+impl UpdateStats {
+    /// Number of fields.
+    pub const LEN: usize = 9;
+    /// How each field, in [`UpdateStats::to_array`]'s order, combines over workers.
+    pub const COMBINE: [Combine; UpdateStats::LEN] = [
+        Combine::Mean,
+        Combine::Mean,
+        Combine::Mean,
+        Combine::Mean,
+        Combine::Max,
+        Combine::Mean,
+        Combine::Min,
+        Combine::Max,
+        Combine::Mean,
+    ];
+
+    pub fn to_array(&self) -> [f32; UpdateStats::LEN] {
+        [
+            self.critic_loss,
+            self.policy_loss,
+            self.entropy,
+            self.q_mean,
+            self.q_max,
+            self.q_above_bound,
+            self.target_min,
+            self.target_max,
+            self.relabelled_share,
+        ]
+    }
+
+    pub fn from_array(a: [f32; UpdateStats::LEN]) -> UpdateStats {
+        UpdateStats {
+            critic_loss: a[0],
+            policy_loss: a[1],
+            entropy: a[2],
+            q_mean: a[3],
+            q_max: a[4],
+            q_above_bound: a[5],
+            target_min: a[6],
+            target_max: a[7],
+            relabelled_share: a[8],
+        }
+    }
+
+    /// What a worker without data contributes to the combination.
+    pub fn identity_array() -> [f32; UpdateStats::LEN] {
+        UpdateStats::COMBINE.map(Combine::identity)
+    }
+
+    /// The combination of the workers' stats, `None` for a worker without data, in worker
+    /// order: the combined sums and extremes, and how many workers had data.
+    pub fn combine(stats: &[Option<UpdateStats>]) -> ([f32; UpdateStats::LEN], usize) {
+        let mut acc = UpdateStats::identity_array();
+        let mut with_data = 0;
+        for s in stats.iter().flatten() {
+            for (i, v) in s.to_array().into_iter().enumerate() {
+                acc[i] = UpdateStats::COMBINE[i].fold(acc[i], v);
+            }
+            with_data += 1;
+        }
+        (acc, with_data)
+    }
+
+    /// The run's stats from the combined values of `with_data` workers: the sums divided.
+    pub fn finish(acc: [f32; UpdateStats::LEN], with_data: f32) -> UpdateStats {
+        let k = with_data.max(1.0);
+        let mut a = acc;
+        for (v, c) in a.iter_mut().zip(UpdateStats::COMBINE) {
+            if c == Combine::Mean {
+                *v /= k;
+            }
+        }
+        UpdateStats::from_array(a)
+    }
 }
 
 /// Tapes and scratch of one update, allocated on the first update and reused.
@@ -342,6 +467,21 @@ impl<A: Actor, C: Critic> Sac<A, C> {
             .forward(&self.critic_params, &now, b.actions, &mut ws.critic_data);
         let (q1, q2) = self.critic.q(&ws.critic_data, n);
         let critic_loss = mse(q1, &ws.y[..n]) + mse(q2, &ws.y[..n]);
+        // The batch's signals, read before any backward pass (nothing depends on them).
+        let bound = self.actor.dims().n_obj as f32 / (1.0 - gamma);
+        let (mut q_sum, mut q_max, mut above) = (0.0f64, f32::NEG_INFINITY, 0usize);
+        for &q in q1.iter().chain(q2.iter()) {
+            q_sum += f64::from(q);
+            q_max = Combine::Max.fold(q_max, q);
+            above += usize::from(q > bound);
+        }
+        let y = &ws.y[..n];
+        let target_min = y
+            .iter()
+            .fold(f32::INFINITY, |a, &v| Combine::Min.fold(a, v));
+        let target_max = y
+            .iter()
+            .fold(f32::NEG_INFINITY, |a, &v| Combine::Max.fold(a, v));
 
         // 4. Actor gradient. d(policy loss) flows into the actor through the critic's input
         //    gradient only: the critic's parameters get no gradient and no step from it.
@@ -407,9 +547,21 @@ impl<A: Actor, C: Critic> Sac<A, C> {
         } else {
             0.0
         };
+        let entropy = -(ws.sample_pi.logp[..n]
+            .iter()
+            .map(|&v| f64::from(v))
+            .sum::<f64>()
+            / n as f64) as f32;
         UpdateStats {
             critic_loss,
             policy_loss,
+            entropy,
+            q_mean: (q_sum / (2 * n) as f64) as f32,
+            q_max,
+            q_above_bound: above as f32 / (2 * n) as f32,
+            target_min,
+            target_max,
+            relabelled_share: 0.0,
         }
     }
 

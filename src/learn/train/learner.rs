@@ -130,6 +130,15 @@ impl Learner {
             rewards: &b.rewards,
             batch: n,
         };
-        self.sac.gradients(&batch, &eps_next, &eps_pi)
+        let mut stats = self.sac.gradients(&batch, &eps_next, &eps_pi);
+        let entries = b.relabel_steps.iter().map(Vec::len).sum::<usize>();
+        let relabelled = b
+            .relabel_steps
+            .iter()
+            .flatten()
+            .filter(|t| t.is_some())
+            .count();
+        stats.relabelled_share = relabelled as f32 / entries.max(1) as f32;
+        stats
     }
 }

@@ -32,7 +32,7 @@
 use std::io::{Seek, Write};
 use std::time::Instant;
 
-use crate::learn::agent::{part_ranges, split_parts, AnySac, UpdateStats};
+use crate::learn::agent::{part_ranges, split_parts, AnySac, Combine, UpdateStats};
 use crate::learn::nn::matmul_kernel;
 use crate::learn::train::buffer::{EpisodeShape, ReplayBuffer, StoredEpisode};
 use crate::learn::train::collective::{Collective, SingleProcess};
@@ -45,7 +45,9 @@ use crate::learn::train::learner::Learner;
 use crate::learn::train::normalizer::Normalizer;
 use crate::sim::goals::{self, GoalKind, GoalLayout};
 use crate::sim::rng::Rng;
-use crate::sim::world::{is_fallen, ResetKind, World, WorldConfig, ACTION_LEN};
+use crate::sim::world::{
+    is_fallen, ResetKind, World, WorldConfig, ACTION_LEN, BLOCK_OBS_LEN, BODY_OBS_LEN,
+};
 use crate::trace::rollout::{
     achieved_goal, run_episode_in, run_header, EpisodeSpec, RecordSink, Recorded,
 };
@@ -62,7 +64,17 @@ pub struct EpochReport {
     pub policy_loss: f32,
     /// Entropy weight after the epoch.
     pub alpha: f32,
+    /// The epoch's update signals (`None` when it made no update).
+    pub signals: Option<UpdateSignals>,
+    /// Environment steps of the epoch's cycles (evaluation not counted) and updates made.
+    pub env_steps: u64,
+    pub updates: u64,
     pub train_episodes: u64,
+    /// Training episodes (self-evaluations not counted) that ended with a block below the
+    /// table top.
+    pub off_table_episodes: u64,
+    /// Episodes in the replay buffers of all the run's workers after the epoch.
+    pub buffer_episodes: u64,
     pub self_eval_episodes: u64,
     pub held_out_dropped: u64,
     pub discovered_goals: usize,
@@ -531,8 +543,9 @@ impl Trainer {
         Ok(out.into_iter().map(|r| r.expect("every job ran")).collect())
     }
 
-    /// Step 3 of a cycle: one synchronous update of every worker's replica.
-    fn update(&mut self) -> Option<UpdateStats> {
+    /// Step 3 of a cycle: one synchronous update of every worker's replica, and what its
+    /// batches said (`None` when no worker of the run had data).
+    fn update(&mut self) -> Option<UpdateSignals> {
         let n = self.config.batch_size;
         let p = self.config.her_future_p;
         let class_p = (self.kind == GoalKind::Continuous && self.config.curriculum)
@@ -575,16 +588,20 @@ impl Trainer {
             } else {
                 self.sum_and_step(&stats);
             }
-            let done: Vec<&UpdateStats> = stats.iter().flatten().collect();
-            let k = done.len().max(1) as f32;
-            // A fold from -0.0 (the identity of addition), as the chain across processes.
-            Some(UpdateStats {
-                critic_loss: done.iter().fold(-0.0f32, |a, s| a + s.critic_loss) / k,
-                policy_loss: done.iter().fold(-0.0f32, |a, s| a + s.policy_loss) / k,
-            })
+            // Sums from -0.0 (the identity of addition), as the chain across processes.
+            let (acc, with_data) = UpdateStats::combine(&stats);
+            Some(UpdateStats::finish(acc, with_data as f32))
         };
         self.update_timing.step_secs += step_started.elapsed().as_secs_f64();
-        result
+        result.map(|stats| {
+            // The gradient the step took (the lead holds the sum over the run's workers).
+            let (ga, gc) = self.workers[0].learner.sac.grads_mut();
+            UpdateSignals {
+                stats,
+                actor_grad_norm: l2_norm(ga),
+                critic_grad_norm: l2_norm(gc),
+            }
+        })
     }
 
     /// The gradients of every worker summed into worker 0's, one step of worker 0 and its
@@ -633,9 +650,9 @@ impl Trainer {
             (ga.len(), gc.len())
         };
         // [actor gradients | critic gradients | alpha gradient, workers with data,
-        //  critic loss sum, policy loss sum]
+        //  the update stats (sums, or extremes: UpdateStats::COMBINE)]
         let tail = na + nc;
-        let mut acc = vec![-0.0f32; tail + 4];
+        let mut acc = vec![-0.0f32; tail + 2 + UpdateStats::LEN];
         let starts_the_run = self.collective.rank() == 0;
         let workers = &mut self.workers;
         self.collective
@@ -643,10 +660,14 @@ impl Trainer {
                 for (w, (worker, st)) in workers.iter_mut().zip(stats).enumerate() {
                     let first_of_run = starts_the_run && w == 0;
                     let sac = &mut worker.learner.sac;
-                    let scalars = match st {
-                        Some(s) => [*sac.alpha_grad_mut(), 1.0, s.critic_loss, s.policy_loss],
-                        None => [0.0, 0.0, -0.0, -0.0],
-                    };
+                    let mut scalars = [0.0f32; 2 + UpdateStats::LEN];
+                    match st {
+                        Some(s) => {
+                            scalars[..2].copy_from_slice(&[*sac.alpha_grad_mut(), 1.0]);
+                            scalars[2..].copy_from_slice(&s.to_array());
+                        }
+                        None => scalars[2..].copy_from_slice(&UpdateStats::identity_array()),
+                    }
                     let (ga, gc) = sac.grads_mut();
                     let parts: [(usize, &[f32]); 3] = [(0, ga), (na, gc), (tail, &scalars)];
                     for (start, values) in parts {
@@ -667,6 +688,15 @@ impl Trainer {
                                 dst.copy_from_slice(src);
                             } else {
                                 dst.fill(0.0);
+                            }
+                        } else if st.is_some() && start == tail {
+                            // The scalars: sums, then each stat as it combines.
+                            for (i, (d, &v)) in dst.iter_mut().zip(src).enumerate() {
+                                let k = lo - tail + i;
+                                *d = match k.checked_sub(2) {
+                                    None => *d + v,
+                                    Some(f) => UpdateStats::COMBINE[f].fold(*d, v),
+                                };
                             }
                         } else if st.is_some() {
                             for (d, &v) in dst.iter_mut().zip(src) {
@@ -689,11 +719,8 @@ impl Trainer {
         *lead.alpha_grad_mut() = acc[tail];
         lead.step();
         sync_replicas(&mut self.workers);
-        let k = with_data.max(1.0);
-        Some(UpdateStats {
-            critic_loss: acc[tail + 2] / k,
-            policy_loss: acc[tail + 3] / k,
-        })
+        let stats: [f32; UpdateStats::LEN] = acc[tail + 2..].try_into().expect("the stats");
+        Some(UpdateStats::finish(stats, with_data))
     }
 
     /// Makes every worker's replica match worker 0's parameters and the run's normalisers
@@ -810,6 +837,7 @@ impl Trainer {
                 counts.self_eval_episodes += 1;
             } else {
                 counts.train_episodes += 1;
+                counts.off_table_episodes += u64::from(ended_off_table(&rec));
             }
             if job.traced {
                 traced.push(rec);
@@ -911,6 +939,7 @@ impl Trainer {
         }
         acc.env_steps += totals.env_steps;
         acc.train_episodes += totals.train_episodes;
+        acc.off_table_episodes += totals.off_table_episodes;
         acc.self_eval_episodes += totals.self_eval_episodes;
         self.held_out_dropped += totals.held_out_dropped;
         for k in kept {
@@ -923,9 +952,8 @@ impl Trainer {
         acc.env_secs += t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         for _ in 0..self.config.updates_per_cycle {
-            if let Some(st) = self.update() {
-                acc.critic_loss += f64::from(st.critic_loss);
-                acc.policy_loss += f64::from(st.policy_loss);
+            if let Some(signals) = self.update() {
+                acc.signals.add(&signals);
                 acc.updates += 1;
             }
         }
@@ -1098,6 +1126,14 @@ impl Trainer {
         };
         let global = (!class_rates.is_empty())
             .then(|| class_rates.iter().map(|(_, r)| r).sum::<f32>() / class_rates.len() as f32);
+        let buffer_episodes = {
+            let mut sum = [0.0f64];
+            let workers = &self.workers;
+            self.collective.ordered_fold_f64(&mut sum, &mut |sum| {
+                sum[0] += workers.iter().map(|w| w.buffer.len() as f64).sum::<f64>();
+            });
+            sum[0] as u64
+        };
         let curriculum = if self.kind == GoalKind::Continuous {
             let p = self.curriculum.probabilities();
             (0..self.curriculum.n_classes())
@@ -1116,8 +1152,13 @@ impl Trainer {
         let report = EpochReport {
             epoch,
             global_success_rate: global,
-            critic_loss: (acc.critic_loss / acc.updates.max(1) as f64) as f32,
-            policy_loss: (acc.policy_loss / acc.updates.max(1) as f64) as f32,
+            critic_loss: (acc.signals.stats[0] / acc.updates.max(1) as f64) as f32,
+            policy_loss: (acc.signals.stats[1] / acc.updates.max(1) as f64) as f32,
+            signals: acc.signals.finish(acc.updates),
+            env_steps: acc.env_steps,
+            updates: acc.updates,
+            off_table_episodes: acc.off_table_episodes,
+            buffer_episodes,
             alpha: self.sac().alpha(),
             train_episodes: acc.train_episodes,
             self_eval_episodes: acc.self_eval_episodes,
@@ -1144,10 +1185,88 @@ struct EpochAccumulator {
     env_secs: f64,
     update_secs: f64,
     updates: u64,
-    critic_loss: f64,
-    policy_loss: f64,
+    signals: SignalAccumulator,
     train_episodes: u64,
+    off_table_episodes: u64,
     self_eval_episodes: u64,
+}
+
+/// One update's signals: its combined [`UpdateStats`] and the norms of the gradient its step
+/// took.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct UpdateSignals {
+    pub stats: UpdateStats,
+    /// L2 norms of the summed gradient over the run's workers, as the optimiser took it.
+    pub actor_grad_norm: f32,
+    pub critic_grad_norm: f32,
+}
+
+/// The updates of an epoch: sums (in f64, update order) of the fields that average and the
+/// extremes of those that do not.
+#[derive(Clone, Debug)]
+struct SignalAccumulator {
+    stats: [f64; UpdateStats::LEN],
+    extremes: [f32; UpdateStats::LEN],
+    grad_norms: [f64; 2],
+}
+
+impl Default for SignalAccumulator {
+    fn default() -> SignalAccumulator {
+        SignalAccumulator {
+            stats: [0.0; UpdateStats::LEN],
+            extremes: UpdateStats::identity_array(),
+            grad_norms: [0.0; 2],
+        }
+    }
+}
+
+impl SignalAccumulator {
+    fn add(&mut self, u: &UpdateSignals) {
+        for (i, v) in u.stats.to_array().into_iter().enumerate() {
+            match UpdateStats::COMBINE[i] {
+                Combine::Mean => self.stats[i] += f64::from(v),
+                c => self.extremes[i] = c.fold(self.extremes[i], v),
+            }
+        }
+        self.grad_norms[0] += f64::from(u.actor_grad_norm);
+        self.grad_norms[1] += f64::from(u.critic_grad_norm);
+    }
+
+    /// The epoch's signals over `updates` updates (`None` without any).
+    fn finish(&self, updates: u64) -> Option<UpdateSignals> {
+        if updates == 0 {
+            return None;
+        }
+        let k = updates as f64;
+        let mut a = [0.0f32; UpdateStats::LEN];
+        for (i, v) in a.iter_mut().enumerate() {
+            *v = match UpdateStats::COMBINE[i] {
+                Combine::Mean => (self.stats[i] / k) as f32,
+                _ => self.extremes[i],
+            };
+        }
+        Some(UpdateSignals {
+            stats: UpdateStats::from_array(a),
+            actor_grad_norm: (self.grad_norms[0] / k) as f32,
+            critic_grad_norm: (self.grad_norms[1] / k) as f32,
+        })
+    }
+}
+
+/// The L2 norm of `v`, summed in f64 in four fixed lanes (the same bytes whatever the threads).
+pub fn l2_norm(v: &[f32]) -> f32 {
+    let mut lanes = [0.0f64; 4];
+    let chunks = v.chunks_exact(4);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (l, &x) in lanes.iter_mut().zip(c) {
+            *l += f64::from(x) * f64::from(x);
+        }
+    }
+    for (l, &x) in lanes.iter_mut().zip(rest) {
+        *l += f64::from(x) * f64::from(x);
+    }
+    ((lanes[0] + lanes[1]) + (lanes[2] + lanes[3])).sqrt() as f32
 }
 
 /// [`Trainer::sum_and_step`] in one process, on one thread per worker: the parameters are cut
@@ -1324,10 +1443,11 @@ struct CycleCounts {
     train_episodes: u64,
     self_eval_episodes: u64,
     held_out_dropped: u64,
+    off_table_episodes: u64,
 }
 
 impl CycleCounts {
-    const LEN: usize = 4;
+    const LEN: usize = 5;
 
     fn add_to(&self, sums: &mut [f64]) {
         let mine = [
@@ -1335,6 +1455,7 @@ impl CycleCounts {
             self.train_episodes,
             self.self_eval_episodes,
             self.held_out_dropped,
+            self.off_table_episodes,
         ];
         for (s, v) in sums.iter_mut().zip(mine) {
             *s += v as f64;
@@ -1347,8 +1468,24 @@ impl CycleCounts {
             train_episodes: sums[1] as u64,
             self_eval_episodes: sums[2] as u64,
             held_out_dropped: sums[3] as u64,
+            off_table_episodes: sums[4] as u64,
         }
     }
+}
+
+/// Whether the episode's last observation has a block's centre below the table top.
+fn ended_off_table(rec: &Recorded) -> bool {
+    let last = match rec.steps.last() {
+        Some(s) => &s.observation,
+        None => match &rec.start {
+            Some(s) => &s.initial_observation,
+            None => return false,
+        },
+    };
+    last.get(BODY_OBS_LEN..)
+        .unwrap_or_default()
+        .chunks_exact(BLOCK_OBS_LEN)
+        .any(|b| is_fallen([b[0], b[1], b[2]]))
 }
 
 /// Episode records as bytes, for another process: per record its start, step count, steps
@@ -1436,6 +1573,30 @@ pub(crate) fn metrics_record(r: &EpochReport, per_class: usize) -> pb::EpochMetr
                 metric("held_out_dropped", r.held_out_dropped as f64),
                 metric("discovered_goals", r.discovered_goals as f64),
             ];
+            // The training signals (names in schemas/autotelic.proto, EpochMetrics).
+            if let Some(u) = &r.signals {
+                let st = &u.stats;
+                for (name, v) in [
+                    ("entropy", st.entropy),
+                    ("q_mean", st.q_mean),
+                    ("q_max", st.q_max),
+                    ("q_above_bound_share", st.q_above_bound),
+                    ("target_min", st.target_min),
+                    ("target_max", st.target_max),
+                    ("grad_norm/actor", u.actor_grad_norm),
+                    ("grad_norm/critic", u.critic_grad_norm),
+                    ("relabelled_share", st.relabelled_share),
+                ] {
+                    m.push(metric(name, f64::from(v)));
+                }
+            }
+            m.push(metric("buffer_episodes", r.buffer_episodes as f64));
+            m.push(metric(
+                "off_table_share",
+                r.off_table_episodes as f64 / r.train_episodes.max(1) as f64,
+            ));
+            m.push(metric("env_steps", r.env_steps as f64));
+            m.push(metric("updates", r.updates as f64));
             // The curriculum state: per class, learning progress, competence, probability.
             for (class, lp, competence, p) in &r.curriculum {
                 m.push(metric(&format!("curriculum/lp/{class}"), *lp));
@@ -1529,6 +1690,92 @@ pub(crate) mod tests {
                 assert!(v.verified(), "{arch}: {:?}", v.divergence);
             }
         }
+    }
+
+    #[test]
+    fn every_epoch_records_the_training_signals_within_their_ranges() {
+        let config = TrainConfig {
+            epochs: 2,
+            ..tiny("rn")
+        };
+        let mut trainer = Trainer::new(config.clone(), 3).unwrap();
+        let mut writer = TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
+        writer.write_header(&trainer.header("test")).unwrap();
+        for epoch in 0..2 {
+            trainer.epoch(epoch, &mut writer, |_| {}).unwrap();
+        }
+        let trace = read_trace(&writer.finish().unwrap().into_inner()).unwrap();
+        let bound = config.n_blocks as f64 / (1.0 - config.gamma);
+        for m in &trace.metrics {
+            let get = |name: &str| {
+                m.metrics
+                    .iter()
+                    .find(|x| x.name == name)
+                    .and_then(|x| x.value)
+                    .unwrap_or_else(|| panic!("epoch {}: no {name}", m.epoch))
+            };
+            for name in [
+                "critic_loss",
+                "policy_loss",
+                "alpha",
+                "entropy",
+                "q_mean",
+                "q_max",
+                "target_min",
+                "target_max",
+                "grad_norm/actor",
+                "grad_norm/critic",
+            ] {
+                assert!(get(name).is_finite(), "{name}");
+            }
+            for share in ["q_above_bound_share", "relabelled_share", "off_table_share"] {
+                assert!((0.0..=1.0).contains(&get(share)), "{share}: {}", get(share));
+            }
+            assert!(get("q_mean") <= get("q_max"));
+            assert!(get("target_min") <= get("target_max"));
+            assert!(get("grad_norm/actor") > 0.0 && get("grad_norm/critic") > 0.0);
+            // MC-HER relabels each block's entries with probability 0.8 (16 x 3 draws).
+            assert!((0.5..=1.0).contains(&get("relabelled_share")));
+            // A fresh network sits far below the largest return.
+            assert!(get("q_max") < bound, "q_max {} bound {bound}", get("q_max"));
+            assert_eq!(get("updates"), f64::from(config.updates_per_cycle * 2));
+            let train = get("train_episodes");
+            assert_eq!(get("env_steps"), train * config.episode_steps as f64);
+            // One worker: its buffer holds every training episode so far (below capacity).
+            assert_eq!(
+                get("buffer_episodes"),
+                train * f64::from(m.epoch + 1),
+                "epoch {}",
+                m.epoch
+            );
+        }
+    }
+
+    #[test]
+    fn the_l2_norm_sums_in_fixed_lanes() {
+        assert_eq!(l2_norm(&[]), 0.0);
+        assert_eq!(l2_norm(&[3.0, 4.0]), 5.0);
+        assert_eq!(l2_norm(&[1.0; 9]), 3.0);
+        let v: Vec<f32> = (0..1001).map(|i| (i as f32 * 0.37).sin()).collect();
+        let serial = v.iter().map(|&x| f64::from(x).powi(2)).sum::<f64>().sqrt() as f32;
+        assert!((l2_norm(&v) - serial).abs() <= 1e-6 * serial);
+    }
+
+    #[test]
+    fn update_stats_combine_means_and_extremes_over_the_workers_with_data() {
+        let s = |x: f32| UpdateStats::from_array([x, x, x, x, x, x / 10.0, x, x, 0.5]);
+        let (acc, k) = UpdateStats::combine(&[Some(s(1.0)), None, Some(s(3.0))]);
+        assert_eq!(k, 2);
+        let done = UpdateStats::finish(acc, k as f32);
+        assert_eq!(done.critic_loss, 2.0);
+        assert_eq!(done.q_max, 3.0);
+        assert_eq!(done.target_min, 1.0);
+        assert_eq!(done.target_max, 3.0);
+        assert_eq!(done.q_above_bound, 0.2);
+        assert_eq!(done.relabelled_share, 0.5);
+        // A NaN is never hidden by an extreme.
+        let (acc, _) = UpdateStats::combine(&[Some(s(f32::NAN)), Some(s(1.0))]);
+        assert!(UpdateStats::finish(acc, 2.0).q_max.is_nan());
     }
 
     /// The training episodes of a trace, in order.

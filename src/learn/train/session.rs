@@ -4,7 +4,10 @@
 //!   per-epoch metrics (with the curriculum state); flushed at the end of every epoch;
 //! - `checkpoint.safetensors`: the whole trainer after the last completed epoch
 //!   ([`crate::learn::train::checkpoint`]);
-//! - `config.toml`: the configuration; `metrics.csv`: per-epoch success rates and losses.
+//! - `config.toml`: the configuration; `metrics.csv`: per-epoch success rates and losses;
+//! - `timing.csv`: per-epoch wall-clock seconds and throughput, appended as epochs end (a
+//!   resumed run appends again the epochs it redoes; the last row of an epoch counts). The only
+//!   file of a run that is not a function of its seed, so it is kept out of the trace.
 //!
 //! Resuming reads the checkpoint, copies the trace's records of the epochs the checkpoint
 //! covers into a fresh trace (dropping whatever a killed run wrote after it), replaces the old
@@ -23,6 +26,35 @@ pub const TRACE_FILE: &str = "trace.mcap";
 pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
 pub const CONFIG_FILE: &str = "config.toml";
 pub const METRICS_FILE: &str = "metrics.csv";
+pub const TIMING_FILE: &str = "timing.csv";
+/// The header of `timing.csv`.
+pub const TIMING_HEADER: &str =
+    "epoch,collect_secs,update_secs,env_steps_per_sec,updates_per_sec\n";
+
+/// One epoch's row of `timing.csv`.
+pub fn timing_row(r: &EpochReport) -> String {
+    format!(
+        "{},{:.3},{:.3},{:.1},{:.3}\n",
+        r.epoch, r.collect_secs, r.update_secs, r.env_steps_per_sec, r.updates_per_sec
+    )
+}
+
+/// Appends `row` to the run's `timing.csv`, writing the header first into a new file.
+fn append_timing(path: &Path, row: &str) -> Result<(), SessionError> {
+    use std::io::Write as _;
+    let fresh = !path.exists();
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)
+        .map_err(io(path))?;
+    let text = if fresh {
+        format!("{TIMING_HEADER}{row}")
+    } else {
+        row.to_string()
+    };
+    f.write_all(text.as_bytes()).map_err(io(path))
+}
 
 #[derive(Debug, thiserror::Error)]
 pub enum SessionError {
@@ -97,6 +129,9 @@ pub fn start_with(
         std::fs::create_dir_all(out).map_err(io(out))?;
         let config_path = out.join(CONFIG_FILE);
         std::fs::write(&config_path, config.to_toml()).map_err(io(&config_path))?;
+        // A fresh run's timings start empty (an earlier run's would be appended to).
+        let timing_path = out.join(TIMING_FILE);
+        std::fs::write(&timing_path, TIMING_HEADER).map_err(io(&timing_path))?;
     }
     let trainer = Trainer::with_collective(config, seed, collective)?;
     let writer = if root {
@@ -197,6 +232,7 @@ fn run_epochs(
     let config = trainer.config.clone();
     let ckpt = out.join(CHECKPOINT_FILE);
     let csv_path = out.join(METRICS_FILE);
+    let timing_path = out.join(TIMING_FILE);
     progress.begin(trainer.epochs_done, config.epochs, config.cycles_per_epoch);
     let updates_before = trainer.sac().updates();
     for epoch in trainer.epochs_done..config.epochs {
@@ -210,6 +246,7 @@ fn run_epochs(
                 config.eval_goals_per_class,
             ));
             std::fs::write(&csv_path, metrics_csv(&metrics)).map_err(io(&csv_path))?;
+            append_timing(&timing_path, &timing_row(&report))?;
         }
         let every = config.checkpoint_every_epochs;
         if (every > 0 && (epoch + 1) % every == 0) || epoch + 1 == config.epochs {

@@ -70,8 +70,9 @@ pub struct BarChart {
     pub y_range: Option<(f64, f64)>,
 }
 
-/// A colour-blind-friendly palette (Okabe and Ito).
-const PALETTE: [RGBColor; 8] = [
+/// A colour-blind-friendly palette: Okabe and Ito's eight, then five of Paul Tol's muted
+/// scheme, for the failure kinds (thirteen).
+const PALETTE: [RGBColor; 13] = [
     RGBColor(0, 114, 178),
     RGBColor(213, 94, 0),
     RGBColor(0, 158, 115),
@@ -80,6 +81,11 @@ const PALETTE: [RGBColor; 8] = [
     RGBColor(86, 180, 233),
     RGBColor(120, 120, 120),
     RGBColor(240, 228, 66),
+    RGBColor(51, 34, 136),
+    RGBColor(136, 34, 85),
+    RGBColor(68, 170, 153),
+    RGBColor(153, 153, 51),
+    RGBColor(170, 68, 153),
 ];
 
 fn colour(i: usize) -> RGBColor {
@@ -173,11 +179,50 @@ fn bounds(chart: &LineChart) -> ((f64, f64), (f64, f64)) {
         if !y0.is_finite() {
             (y0, y1) = (0.0, 1.0);
         }
-        let pad = ((y1 - y0) * 0.05).max(1e-6);
+        // A flat line gets a range around its value (a padding of nothing would print one
+        // tick label many times).
+        let flat = (y1 - y0) <= 1e-9 * y0.abs().max(y1.abs()).max(1.0);
+        let pad = if flat {
+            (y0.abs() * 0.1).max(0.05)
+        } else {
+            (y1 - y0) * 0.05
+        };
         (y0 - pad, y1 + pad)
     });
     ((x0, x1), y)
 }
+
+/// Font sizes and margins of a line chart: a whole figure, or one panel of a grid.
+#[derive(Clone, Copy)]
+struct LineStyle {
+    caption: u32,
+    label: u32,
+    desc: u32,
+    margin: u32,
+    x_area: u32,
+    y_area: u32,
+    legend: bool,
+}
+
+const FULL: LineStyle = LineStyle {
+    caption: 22,
+    label: 14,
+    desc: 16,
+    margin: 12,
+    x_area: 42,
+    y_area: 56,
+    legend: true,
+};
+
+const PANEL: LineStyle = LineStyle {
+    caption: 16,
+    label: 11,
+    desc: 12,
+    margin: 8,
+    x_area: 30,
+    y_area: 52,
+    legend: false,
+};
 
 fn draw_lines<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
@@ -185,20 +230,74 @@ fn draw_lines<DB: DrawingBackend>(
 ) -> Result<(), VizError> {
     let e = draw_err(&chart.title);
     root.fill(&WHITE).map_err(&e)?;
+    draw_lines_in(root, chart, FULL)?;
+    root.present().map_err(&e)?;
+    Ok(())
+}
+
+/// Panels in a grid under one title, with one legend of the series names (the first panel's).
+fn draw_grid<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    grid: &GridChart,
+) -> Result<(), VizError> {
+    let e = draw_err(&grid.title);
+    root.fill(&WHITE).map_err(&e)?;
+    let titled = root.titled(&grid.title, (FONT_FAMILY, 22)).map_err(&e)?;
+    let names: Vec<&str> = grid
+        .panels
+        .first()
+        .map(|p| p.series.iter().map(|s| s.name.as_str()).collect())
+        .unwrap_or_default();
+    let (legend, body) = if names.len() > 1 || names.iter().any(|n| !n.is_empty()) {
+        titled.split_vertically(28)
+    } else {
+        titled.split_vertically(0)
+    };
+    let mut x = 20;
+    for (i, name) in names.iter().enumerate() {
+        let col = colour(i);
+        legend
+            .draw(&Rectangle::new([(x, 8), (x + 18, 18)], col.filled()))
+            .map_err(&e)?;
+        legend
+            .draw(&Text::new(
+                name.to_string(),
+                (x + 24, 6),
+                (FONT_FAMILY, 14).into_font(),
+            ))
+            .map_err(&e)?;
+        x += 40 + 9 * name.len() as i32;
+    }
+    let cols = grid.columns.max(1);
+    let rows = grid.panels.len().div_ceil(cols).max(1);
+    for (area, panel) in body.split_evenly((rows, cols)).iter().zip(&grid.panels) {
+        draw_lines_in(area, panel, PANEL)?;
+    }
+    root.present().map_err(&e)?;
+    Ok(())
+}
+
+fn draw_lines_in<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    chart: &LineChart,
+    style: LineStyle,
+) -> Result<(), VizError> {
+    let e = draw_err(&chart.title);
     let ((x0, x1), (y0, y1)) = bounds(chart);
     let mut c = ChartBuilder::on(root)
-        .caption(&chart.title, (FONT_FAMILY, 22))
-        .margin(12)
-        .x_label_area_size(42)
-        .y_label_area_size(56)
+        .caption(&chart.title, (FONT_FAMILY, style.caption))
+        .margin(style.margin)
+        .x_label_area_size(style.x_area)
+        .y_label_area_size(style.y_area)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(&e)?;
     c.configure_mesh()
         .x_label_formatter(&|x| tick(*x))
+        .y_label_formatter(&|y| short_number(*y))
         .x_desc(&chart.x_label)
         .y_desc(&chart.y_label)
-        .label_style((FONT_FAMILY, 14))
-        .axis_desc_style((FONT_FAMILY, 16))
+        .label_style((FONT_FAMILY, style.label))
+        .axis_desc_style((FONT_FAMILY, style.desc))
         .light_line_style(RGBColor(235, 235, 235))
         .draw()
         .map_err(&e)?;
@@ -228,7 +327,7 @@ fn draw_lines<DB: DrawingBackend>(
         )
         .map_err(&e)?;
     }
-    if chart.series.len() > 1 || chart.series.iter().any(|s| !s.name.is_empty()) {
+    if style.legend && (chart.series.len() > 1 || chart.series.iter().any(|s| !s.name.is_empty())) {
         c.configure_series_labels()
             .background_style(WHITE.mix(0.85))
             .border_style(RGBColor(200, 200, 200))
@@ -237,8 +336,23 @@ fn draw_lines<DB: DrawingBackend>(
             .draw()
             .map_err(&e)?;
     }
-    root.present().map_err(&e)?;
     Ok(())
+}
+
+/// A y-axis label: at most four significant digits, large and small values in exponent form.
+fn short_number(y: f64) -> String {
+    let a = y.abs();
+    if a == 0.0 {
+        "0".into()
+    } else if !(1e-3..1e5).contains(&a) {
+        format!("{y:.1e}")
+    } else if a >= 100.0 {
+        format!("{y:.0}")
+    } else if a >= 1.0 {
+        format!("{y:.2}")
+    } else {
+        format!("{y:.3}")
+    }
 }
 
 fn draw_bars<DB: DrawingBackend>(
@@ -321,11 +435,20 @@ fn draw_bars<DB: DrawingBackend>(
     Ok(())
 }
 
-/// A chart of either kind.
+/// Small multiples: line charts in a grid of `columns`, sharing one legend.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GridChart {
+    pub title: String,
+    pub columns: usize,
+    pub panels: Vec<LineChart>,
+}
+
+/// A chart of any kind.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Chart {
     Lines(LineChart),
     Bars(BarChart),
+    Grid(GridChart),
 }
 
 impl Chart {
@@ -333,6 +456,19 @@ impl Chart {
         match self {
             Chart::Lines(c) => &c.title,
             Chart::Bars(c) => &c.title,
+            Chart::Grid(c) => &c.title,
+        }
+    }
+
+    /// Width and height in pixels: [`SIZE`], or 340 x 250 per panel of a grid.
+    pub fn size(&self) -> (u32, u32) {
+        match self {
+            Chart::Grid(g) => {
+                let cols = g.columns.max(1) as u32;
+                let rows = g.panels.len().div_ceil(g.columns.max(1)).max(1) as u32;
+                (cols * 340, rows * 250 + 60)
+            }
+            _ => SIZE,
         }
     }
 
@@ -341,10 +477,11 @@ impl Chart {
         register_font();
         let mut out = String::new();
         {
-            let root = SVGBackend::with_string(&mut out, SIZE).into_drawing_area();
+            let root = SVGBackend::with_string(&mut out, self.size()).into_drawing_area();
             match self {
                 Chart::Lines(c) => draw_lines(&root, c)?,
                 Chart::Bars(c) => draw_bars(&root, c)?,
+                Chart::Grid(c) => draw_grid(&root, c)?,
             }
         }
         Ok(out)
@@ -353,13 +490,14 @@ impl Chart {
     /// The chart as a PNG file's bytes, drawn with the embedded font.
     pub fn png(&self) -> Result<Vec<u8>, VizError> {
         register_font();
-        let (w, h) = SIZE;
+        let (w, h) = self.size();
         let mut rgb = vec![0u8; (w * h * 3) as usize];
         {
-            let root = BitMapBackend::with_buffer(&mut rgb, SIZE).into_drawing_area();
+            let root = BitMapBackend::with_buffer(&mut rgb, (w, h)).into_drawing_area();
             match self {
                 Chart::Lines(c) => draw_lines(&root, c)?,
                 Chart::Bars(c) => draw_bars(&root, c)?,
+                Chart::Grid(c) => draw_grid(&root, c)?,
             }
         }
         let mut out = Vec::new();

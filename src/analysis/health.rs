@@ -1,0 +1,496 @@
+//! Health checks on a training run's per-epoch metrics: rules written here, printed in every
+//! report of a training trace, each naming the epoch where it first fires.
+//!
+//! 1. **non-finite**: a metric or success rate of the epoch is NaN or infinite.
+//! 2. **q-above-bound**: the largest Q value on an epoch's update batches exceeds the largest
+//!    possible return, n_blocks / (1 - gamma) (a step's reward is at most the number of blocks):
+//!    the critic has left the values any policy can earn.
+//! 3. **critic-loss-growing**: the critic loss grew at each of [`CRITIC_GROWTH_EPOCHS`] epochs
+//!    running, to at least [`CRITIC_GROWTH_FACTOR`] times its value before them.
+//! 4. **entropy-collapsed**: the policy's entropy on the update batches fell below
+//!    [`ENTROPY_FLOOR_PER_DIM`] nats per action dimension (a standard deviation under about
+//!    0.015 of the action range in every dimension): exploration has stopped.
+//! 5. **stuck-at-random**: at an evaluation after [`STUCK_AFTER_EPOCHS`] epochs, the global
+//!    success rate is within [`STUCK_MARGIN`] of the random policy's on the run's world and
+//!    classes ([`crate::analysis::baseline`], computed by the report from episodes it
+//!    simulates).
+//! 6. **blocks-swept**: in an epoch, most training episodes ([`SWEPT_SHARE`] or more) end with a
+//!    block off the table.
+//!
+//! Pure functions of the metrics records and a [`HealthContext`]; a rule whose metric a trace
+//! lacks (older traces record only the losses and alpha) is reported as not checked.
+
+use crate::trace::EpochMetrics;
+
+/// Epochs of growth in a row that make the critic loss "growing".
+pub const CRITIC_GROWTH_EPOCHS: usize = 5;
+/// How much the critic loss must have grown over those epochs.
+pub const CRITIC_GROWTH_FACTOR: f64 = 2.0;
+/// The entropy floor, per action dimension (nats).
+pub const ENTROPY_FLOOR_PER_DIM: f64 = -3.0;
+/// Epochs before a run may be called stuck.
+pub const STUCK_AFTER_EPOCHS: u32 = 10;
+/// How close to the random policy's global success counts as stuck.
+pub const STUCK_MARGIN: f64 = 0.05;
+/// The share of training episodes ending off the table that counts as "most".
+pub const SWEPT_SHARE: f64 = 0.5;
+
+/// The action's dimensions (dx, dy, dz, fingers).
+const ACTION_DIMS: f64 = 4.0;
+
+/// The health rules, in the order they are printed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum HealthRule {
+    NonFinite,
+    QAboveBound,
+    CriticLossGrowing,
+    EntropyCollapsed,
+    StuckAtRandom,
+    BlocksSwept,
+}
+
+crate::named_enum!(HealthRule, "health rule", {
+    NonFinite => "non-finite",
+    QAboveBound => "q-above-bound",
+    CriticLossGrowing => "critic-loss-growing",
+    EntropyCollapsed => "entropy-collapsed",
+    StuckAtRandom => "stuck-at-random",
+    BlocksSwept => "blocks-swept",
+});
+
+impl HealthRule {
+    pub const ALL: [HealthRule; 6] = [
+        HealthRule::NonFinite,
+        HealthRule::QAboveBound,
+        HealthRule::CriticLossGrowing,
+        HealthRule::EntropyCollapsed,
+        HealthRule::StuckAtRandom,
+        HealthRule::BlocksSwept,
+    ];
+
+    /// The rule in one line, with the run's numbers.
+    pub fn rule(&self, ctx: &HealthContext) -> String {
+        match self {
+            HealthRule::NonFinite => "a metric or success rate is NaN or infinite".into(),
+            HealthRule::QAboveBound => format!(
+                "the largest Q on the update batches exceeds the largest possible return, \
+                 n_blocks / (1 - gamma) = {:.1}",
+                ctx.largest_return()
+            ),
+            HealthRule::CriticLossGrowing => format!(
+                "the critic loss grew at each of {CRITIC_GROWTH_EPOCHS} epochs running, to \
+                 {CRITIC_GROWTH_FACTOR}x or more"
+            ),
+            HealthRule::EntropyCollapsed => format!(
+                "the policy's entropy is below {:.0} nats ({ENTROPY_FLOOR_PER_DIM} per action \
+                 dimension)",
+                ENTROPY_FLOOR_PER_DIM * ACTION_DIMS
+            ),
+            HealthRule::StuckAtRandom => match ctx.random_global_success {
+                Some(r) => format!(
+                    "after {STUCK_AFTER_EPOCHS} epochs the global success is within \
+                     {STUCK_MARGIN} of a random policy's ({r:.3})"
+                ),
+                None => format!(
+                    "after {STUCK_AFTER_EPOCHS} epochs the global success is within \
+                     {STUCK_MARGIN} of a random policy's"
+                ),
+            },
+            HealthRule::BlocksSwept => format!(
+                "{:.0}% or more of an epoch's training episodes end with a block off the table",
+                SWEPT_SHARE * 100.0
+            ),
+        }
+    }
+
+    /// The metric a rule reads (`None`: the success rates, or every value).
+    fn needs(&self) -> Option<&'static str> {
+        match self {
+            HealthRule::NonFinite | HealthRule::StuckAtRandom => None,
+            HealthRule::QAboveBound => Some("q_max"),
+            HealthRule::CriticLossGrowing => Some("critic_loss"),
+            HealthRule::EntropyCollapsed => Some("entropy"),
+            HealthRule::BlocksSwept => Some("off_table_share"),
+        }
+    }
+}
+
+/// What the rules need to know of the run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HealthContext {
+    pub n_blocks: usize,
+    pub gamma: f64,
+    /// The random policy's global success on the run's world and classes, when computed.
+    pub random_global_success: Option<f64>,
+}
+
+impl HealthContext {
+    /// The largest possible discounted return: n_blocks per step, forever.
+    pub fn largest_return(&self) -> f64 {
+        self.n_blocks as f64 / (1.0 - self.gamma)
+    }
+}
+
+/// One rule's verdict on a run.
+#[derive(Clone, Debug, PartialEq)]
+pub enum HealthVerdict {
+    /// Fired first at `epoch`, with what it saw.
+    Fired { epoch: u32, detail: String },
+    /// Held at every epoch.
+    Passed,
+    /// The trace lacks what the rule reads (named).
+    NotChecked { reason: String },
+}
+
+/// One rule and its verdict.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HealthFinding {
+    pub rule: HealthRule,
+    pub verdict: HealthVerdict,
+}
+
+/// A metric of an epoch by name.
+pub fn metric(m: &EpochMetrics, name: &str) -> Option<f64> {
+    m.metrics
+        .iter()
+        .find(|x| x.name == name)
+        .and_then(|x| x.value)
+}
+
+/// Every rule's verdict on `metrics` (in epoch order), in [`HealthRule::ALL`]'s order.
+pub fn check(metrics: &[EpochMetrics], ctx: &HealthContext) -> Vec<HealthFinding> {
+    HealthRule::ALL
+        .iter()
+        .map(|&rule| HealthFinding {
+            rule,
+            verdict: verdict(rule, metrics, ctx),
+        })
+        .collect()
+}
+
+fn verdict(rule: HealthRule, metrics: &[EpochMetrics], ctx: &HealthContext) -> HealthVerdict {
+    if metrics.is_empty() {
+        return HealthVerdict::NotChecked {
+            reason: "no epoch metrics in the trace".into(),
+        };
+    }
+    if let Some(name) = rule.needs() {
+        if metrics.iter().all(|m| metric(m, name).is_none()) {
+            return HealthVerdict::NotChecked {
+                reason: format!("the trace records no {name}"),
+            };
+        }
+    }
+    let fired = |epoch: u32, detail: String| HealthVerdict::Fired { epoch, detail };
+    match rule {
+        HealthRule::NonFinite => {
+            for m in metrics {
+                let values =
+                    m.metrics
+                        .iter()
+                        .filter_map(|x| x.value.map(|v| (x.name.clone(), v)))
+                        .chain(m.class_rates.iter().filter(|c| c.n > 0).filter_map(|c| {
+                            c.success_rate.map(|v| (c.class_name.clone(), v.into()))
+                        }))
+                        .chain(
+                            m.global_success_rate
+                                .map(|v| ("global".to_string(), v.into())),
+                        );
+                let bad: Vec<String> = values
+                    .filter(|(_, v)| !v.is_finite())
+                    .map(|(n, v)| format!("{n} = {v}"))
+                    .collect();
+                if !bad.is_empty() {
+                    return fired(m.epoch, bad.join(", "));
+                }
+            }
+            HealthVerdict::Passed
+        }
+        HealthRule::QAboveBound => {
+            let bound = ctx.largest_return();
+            for m in metrics {
+                if let Some(q) = metric(m, "q_max").filter(|q| *q > bound) {
+                    let share = metric(m, "q_above_bound_share").unwrap_or(f64::NAN);
+                    return fired(
+                        m.epoch,
+                        format!(
+                            "q_max {q:.1} > {bound:.1}; {:.1}% of Q values above it",
+                            share * 100.0
+                        ),
+                    );
+                }
+            }
+            HealthVerdict::Passed
+        }
+        HealthRule::CriticLossGrowing => {
+            let losses: Vec<(u32, f64)> = metrics
+                .iter()
+                .filter_map(|m| metric(m, "critic_loss").map(|v| (m.epoch, v)))
+                .collect();
+            let k = CRITIC_GROWTH_EPOCHS;
+            for end in k..losses.len() {
+                let window = &losses[end - k..=end];
+                let grew = window.windows(2).all(|w| w[1].1 > w[0].1);
+                let (first, last) = (window[0].1, window[k].1);
+                if grew && last >= CRITIC_GROWTH_FACTOR * first {
+                    return fired(
+                        losses[end].0,
+                        format!(
+                            "critic loss {first:.4} at epoch {} to {last:.4} at epoch {}",
+                            window[0].0, losses[end].0
+                        ),
+                    );
+                }
+            }
+            HealthVerdict::Passed
+        }
+        HealthRule::EntropyCollapsed => {
+            let floor = ENTROPY_FLOOR_PER_DIM * ACTION_DIMS;
+            for m in metrics {
+                if let Some(h) = metric(m, "entropy").filter(|h| *h < floor) {
+                    let alpha = metric(m, "alpha").unwrap_or(f64::NAN);
+                    return fired(
+                        m.epoch,
+                        format!("entropy {h:.2} nats < {floor:.0}; alpha {alpha:.2e}"),
+                    );
+                }
+            }
+            HealthVerdict::Passed
+        }
+        HealthRule::StuckAtRandom => {
+            let Some(random) = ctx.random_global_success else {
+                return HealthVerdict::NotChecked {
+                    reason: "no random-policy baseline".into(),
+                };
+            };
+            let evaluated: Vec<(u32, f64)> = metrics
+                .iter()
+                .filter_map(|m| m.global_success_rate.map(|g| (m.epoch, f64::from(g))))
+                .collect();
+            if evaluated
+                .last()
+                .is_none_or(|(e, _)| e + 1 < STUCK_AFTER_EPOCHS)
+            {
+                return HealthVerdict::NotChecked {
+                    reason: format!("fewer than {STUCK_AFTER_EPOCHS} epochs evaluated"),
+                };
+            }
+            for &(epoch, g) in &evaluated {
+                if epoch + 1 >= STUCK_AFTER_EPOCHS && g <= random + STUCK_MARGIN {
+                    let last = evaluated.last().expect("not empty");
+                    return fired(
+                        epoch,
+                        format!(
+                            "global success {g:.3} against the random policy's {random:.3}; \
+                             {:.3} at the last evaluation (epoch {})",
+                            last.1, last.0
+                        ),
+                    );
+                }
+            }
+            HealthVerdict::Passed
+        }
+        HealthRule::BlocksSwept => {
+            for m in metrics {
+                if let Some(s) = metric(m, "off_table_share").filter(|s| *s >= SWEPT_SHARE) {
+                    return fired(
+                        m.epoch,
+                        format!(
+                            "{:.0}% of training episodes ended with a block off the table",
+                            s * 100.0
+                        ),
+                    );
+                }
+            }
+            HealthVerdict::Passed
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trace::{ClassRate, Metric};
+
+    fn ctx() -> HealthContext {
+        HealthContext {
+            n_blocks: 3,
+            gamma: 0.98,
+            random_global_success: Some(0.02),
+        }
+    }
+
+    /// A healthy epoch: losses flat, Q well below 150, entropy -4, few blocks off the table,
+    /// success rising with the epoch.
+    fn epoch(e: u32) -> EpochMetrics {
+        let m = |name: &str, v: f64| Metric {
+            name: name.into(),
+            value: Some(v),
+        };
+        EpochMetrics {
+            epoch: e,
+            class_rates: vec![ClassRate {
+                class_name: "C1".into(),
+                success_rate: Some(0.1 + 0.02 * e as f32),
+                n: 10,
+            }],
+            global_success_rate: Some(0.1 + 0.02 * e as f32),
+            metrics: vec![
+                m("critic_loss", 0.5),
+                m("alpha", 0.05),
+                m("entropy", -4.0),
+                m("q_max", 40.0),
+                m("q_above_bound_share", 0.0),
+                m("off_table_share", 0.1),
+            ],
+        }
+    }
+
+    fn run(n: u32) -> Vec<EpochMetrics> {
+        (0..n).map(epoch).collect()
+    }
+
+    fn set(m: &mut EpochMetrics, name: &str, v: f64) {
+        m.metrics.iter_mut().find(|x| x.name == name).unwrap().value = Some(v);
+    }
+
+    fn fired_at(metrics: &[EpochMetrics], rule: HealthRule) -> Option<u32> {
+        let f = check(metrics, &ctx());
+        match &f.iter().find(|x| x.rule == rule).unwrap().verdict {
+            HealthVerdict::Fired { epoch, .. } => Some(*epoch),
+            _ => None,
+        }
+    }
+
+    #[test]
+    fn a_healthy_run_passes_every_rule() {
+        for f in check(&run(20), &ctx()) {
+            assert_eq!(f.verdict, HealthVerdict::Passed, "{}", f.rule);
+        }
+    }
+
+    #[test]
+    fn a_nan_anywhere_fires_non_finite_at_its_epoch() {
+        let mut r = run(20);
+        set(&mut r[7], "alpha", f64::NAN);
+        assert_eq!(fired_at(&r, HealthRule::NonFinite), Some(7));
+        let mut r = run(20);
+        r[4].class_rates[0].success_rate = Some(f32::INFINITY);
+        assert_eq!(fired_at(&r, HealthRule::NonFinite), Some(4));
+        // A class with no episodes has a NaN rate by definition.
+        let mut r = run(20);
+        r[4].class_rates[0] = ClassRate {
+            class_name: "S5".into(),
+            success_rate: Some(f32::NAN),
+            n: 0,
+        };
+        assert_eq!(fired_at(&r, HealthRule::NonFinite), None);
+    }
+
+    #[test]
+    fn q_past_the_largest_return_fires_q_above_bound() {
+        let mut r = run(20);
+        set(&mut r[11], "q_max", 149.9); // just under the bound (3 / 0.02)
+        assert_eq!(fired_at(&r, HealthRule::QAboveBound), None);
+        set(&mut r[12], "q_max", 151.0);
+        set(&mut r[15], "q_max", 900.0);
+        assert_eq!(fired_at(&r, HealthRule::QAboveBound), Some(12));
+    }
+
+    #[test]
+    fn a_critic_loss_growing_five_epochs_running_fires() {
+        let mut r = run(20);
+        // Growth over four epochs, or five that stay under 2x, does not fire.
+        for (i, e) in (3..8).enumerate() {
+            set(&mut r[e], "critic_loss", 0.5 + 0.1 * i as f64);
+        }
+        assert_eq!(fired_at(&r, HealthRule::CriticLossGrowing), None);
+        for (i, e) in (10..16).enumerate() {
+            set(&mut r[e], "critic_loss", 0.5 * 1.2f64.powi(i as i32));
+        }
+        assert_eq!(fired_at(&r, HealthRule::CriticLossGrowing), Some(15));
+    }
+
+    #[test]
+    fn an_entropy_below_the_floor_fires_entropy_collapsed() {
+        let mut r = run(20);
+        set(&mut r[9], "entropy", -11.9);
+        assert_eq!(fired_at(&r, HealthRule::EntropyCollapsed), None);
+        set(&mut r[13], "entropy", -12.5);
+        assert_eq!(fired_at(&r, HealthRule::EntropyCollapsed), Some(13));
+    }
+
+    #[test]
+    fn success_at_the_random_level_after_ten_epochs_fires_stuck() {
+        let mut r = run(20);
+        for m in &mut r {
+            m.global_success_rate = Some(0.05);
+        }
+        // Within 0.05 of 0.02 from the start, but only called stuck at the tenth epoch.
+        assert_eq!(fired_at(&r, HealthRule::StuckAtRandom), Some(9));
+        // Too short a run, or no baseline: not checked.
+        let short = &r[..8];
+        let f = check(short, &ctx());
+        assert!(matches!(f[4].verdict, HealthVerdict::NotChecked { .. }));
+        let no_baseline = HealthContext {
+            random_global_success: None,
+            ..ctx()
+        };
+        assert!(matches!(
+            check(&r, &no_baseline)[4].verdict,
+            HealthVerdict::NotChecked { .. }
+        ));
+    }
+
+    #[test]
+    fn most_episodes_off_the_table_fires_blocks_swept() {
+        let mut r = run(20);
+        set(&mut r[2], "off_table_share", 0.49);
+        assert_eq!(fired_at(&r, HealthRule::BlocksSwept), None);
+        set(&mut r[6], "off_table_share", 0.5);
+        assert_eq!(fired_at(&r, HealthRule::BlocksSwept), Some(6));
+    }
+
+    #[test]
+    fn an_old_trace_without_the_signals_is_not_checked_for_them() {
+        let mut r = run(20);
+        for m in &mut r {
+            m.metrics
+                .retain(|x| x.name == "critic_loss" || x.name == "alpha");
+        }
+        let f = check(&r, &ctx());
+        for rule in [
+            HealthRule::QAboveBound,
+            HealthRule::EntropyCollapsed,
+            HealthRule::BlocksSwept,
+        ] {
+            let v = &f.iter().find(|x| x.rule == rule).unwrap().verdict;
+            assert!(
+                matches!(v, HealthVerdict::NotChecked { .. }),
+                "{rule}: {v:?}"
+            );
+        }
+        assert!(check(&[], &ctx())
+            .iter()
+            .all(|f| matches!(f.verdict, HealthVerdict::NotChecked { .. })));
+    }
+
+    #[test]
+    fn rule_names_are_stable() {
+        let names: Vec<&str> = HealthRule::ALL.iter().map(|r| r.name()).collect();
+        assert_eq!(
+            names,
+            [
+                "non-finite",
+                "q-above-bound",
+                "critic-loss-growing",
+                "entropy-collapsed",
+                "stuck-at-random",
+                "blocks-swept"
+            ]
+        );
+        for r in HealthRule::ALL {
+            assert!(!r.rule(&ctx()).contains('\n'));
+        }
+    }
+}
