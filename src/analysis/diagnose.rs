@@ -14,8 +14,9 @@
 //! evaluation episodes failing by each failure kind, averaged over the epochs from the one
 //! where it parts to its last, against the other seeds' (or the reference's) over the same
 //! epochs. The score is the gap in units of the others' standard deviation, that deviation
-//! floored at [`SCORE_FLOOR`] of the larger magnitude (one reference run has none), so that a
-//! signal flat across the others still ranks by its relative gap.
+//! floored at [`SCORE_FLOOR`] of the others' magnitude and at [`SCORE_FLOOR_ABS`] (one
+//! reference run has none), so that a signal flat across the others still ranks by its
+//! relative gap: a critic loss a million times the others' ranks above a Q twice theirs.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -48,8 +49,10 @@ pub const SIGNALS: [&str; 13] = [
     "relabelled_share",
     "discovered_goals",
 ];
-/// The others' standard deviation is floored at this share of the larger magnitude.
+/// The others' standard deviation is floored at this share of their mean's magnitude...
 pub const SCORE_FLOOR: f64 = 0.05;
+/// ... and at this (shares and rates near 0).
+pub const SCORE_FLOOR_ABS: f64 = 1e-3;
 /// Signals listed per departure.
 pub const MAX_SIGNALS: usize = 8;
 /// The smallest score listed: a signal within one (floored) std of the others does not part.
@@ -64,7 +67,7 @@ pub struct SignalGap {
     pub value: f64,
     pub others_mean: f64,
     pub others_std: f64,
-    /// |value - mean| / max(std, SCORE_FLOOR x max(|value|, |mean|)).
+    /// |value - mean| / max(std, SCORE_FLOOR x |mean|, SCORE_FLOOR_ABS).
     pub score: f64,
 }
 
@@ -329,12 +332,8 @@ pub fn signal_gaps(
                 return None;
             }
             let (m, s) = mean_std(&values);
-            let scale = s.max(SCORE_FLOOR * x.abs().max(m.abs()));
-            let score = if scale > 0.0 {
-                (x - m).abs() / scale
-            } else {
-                0.0
-            };
+            let scale = s.max(SCORE_FLOOR * m.abs()).max(SCORE_FLOOR_ABS);
+            let score = (x - m).abs() / scale;
             (score.is_finite() && score >= MIN_SCORE).then(|| SignalGap {
                 signal: name.clone(),
                 value: x,
@@ -473,14 +472,27 @@ pub fn render(d: &Diagnosis) -> String {
     s
 }
 
+/// A number in at most 11 characters: four decimals, or an exponent when large or small.
+fn short(x: f64) -> String {
+    if x != 0.0 && !(1e-3..1e5).contains(&x.abs()) {
+        format!("{x:.3e}")
+    } else {
+        format!("{x:.4}")
+    }
+}
+
 /// The departure's signals, one line each: name, its value against the others', score.
 pub fn signal_lines(p: &Departure) -> Vec<String> {
     p.signals
         .iter()
         .map(|g| {
             format!(
-                "{:34} {:>10.4} against {:>10.4} +- {:<10.4} score {:.1}",
-                g.signal, g.value, g.others_mean, g.others_std, g.score
+                "{:30} {:>11} against {:>11} +- {:<11} score {}",
+                g.signal,
+                short(g.value),
+                short(g.others_mean),
+                short(g.others_std),
+                short(g.score)
             )
         })
         .collect()

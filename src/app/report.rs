@@ -504,6 +504,16 @@ pub fn verify_trace(
         let target = out.join(file);
         std::fs::write(&target, text).map_err(|e| Error::write(&target, e))?;
     }
+    let signals_page = out.join("signals.html");
+    match document::signals_html(&summary, &figures) {
+        Some(text) => {
+            std::fs::write(&signals_page, text).map_err(|e| Error::write(&signals_page, e))?
+        }
+        // A stale page from an earlier report of this directory would mislead.
+        None => {
+            let _ = std::fs::remove_file(&signals_page);
+        }
+    }
     progress.say(&format!("wrote {}", out.join("index.html").display()));
     Ok(VerifiedTrace { run, completion })
 }

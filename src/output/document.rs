@@ -227,6 +227,13 @@ fn failures_md(m: &mut String, s: &Summary) {
     for r in &s.failure_rules {
         let _ = writeln!(m, "- **{}**: {}", r.kind, r.rule);
     }
+    if s.failed_episodes.is_empty() {
+        let _ = writeln!(m, "\nNo verified episode failed.");
+        if let Some(line) = rerun_line(s) {
+            let _ = writeln!(m, "\n{line}");
+        }
+        return;
+    }
     let _ = writeln!(
         m,
         "\n{} failed episodes{}:\n",
@@ -323,6 +330,59 @@ fn pretty(json: &str) -> String {
         .unwrap_or_else(|_| json.to_string())
 }
 
+/// The stems of the figures that go on the signals page.
+fn on_signals_page(stem: &str) -> bool {
+    stem == "signals" || stem.starts_with("curriculum")
+}
+
+/// `signals.html` of a training run: its health checks and its training signals (the small
+/// multiples, then the curriculum's charts) on one self-contained page; `None` for a trace
+/// without them (a demo).
+pub fn signals_html(s: &Summary, figures: &[Figure]) -> Option<String> {
+    let shown: Vec<&Figure> = figures
+        .iter()
+        .filter(|f| on_signals_page(&f.stem))
+        .collect();
+    if shown.is_empty() && s.health.is_empty() {
+        return None;
+    }
+    let mut h = String::new();
+    let _ = write!(
+        h,
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\
+         <title>Signals: {}</title><style>{}\n{}</style></head><body>\n",
+        esc(&s.title),
+        crate::output::viz::font_face_css(),
+        page_css(1400)
+    );
+    let _ = writeln!(h, "<h1>Training signals: {}</h1>", esc(&s.title));
+    let _ = writeln!(
+        h,
+        "<p>Per epoch, from the trace's metrics records (throughput from timing.csv). \
+         <a href=\"index.html\">The full report</a>.</p>"
+    );
+    health_html(&mut h, s);
+    for f in shown {
+        let svg = f.svg.trim_start_matches(|c| c != '<');
+        let _ = writeln!(h, "<figure id=\"{}\">{}</figure>", esc(&f.stem), svg);
+    }
+    let _ = writeln!(h, "</body></html>");
+    Some(h)
+}
+
+/// The pages' style, for a body at most `width` pixels wide.
+fn page_css(width: u32) -> String {
+    format!(
+        "body {{ font-family: '{}', sans-serif; max-width: {width}px; \
+         margin: 2em auto; color: #222; }} table {{ border-collapse: collapse; margin: 1em 0; }} \
+         td, th {{ border: 1px solid #ccc; padding: 3px 8px; text-align: right; }} \
+         th {{ background: #f2f2f2; }} td:first-child {{ text-align: left; white-space: nowrap; }} \
+         .bad {{ color: #b00; font-weight: bold; }} pre {{ background: #f7f7f7; padding: 1em; \
+         overflow-x: auto; }} figure {{ margin: 1em 0; }} figure svg {{ max-width: 100%; height: auto; }}",
+        crate::output::viz::FONT_FAMILY
+    )
+}
+
 /// `index.html`: one file, no external resources.
 pub fn html(
     s: &Summary,
@@ -334,15 +394,10 @@ pub fn html(
     let _ = write!(
         h,
         "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\
-         <title>{}</title><style>{}\nbody {{ font-family: '{}', sans-serif; max-width: 1000px; \
-         margin: 2em auto; color: #222; }} table {{ border-collapse: collapse; margin: 1em 0; }} \
-         td, th {{ border: 1px solid #ccc; padding: 3px 8px; text-align: right; }} \
-         th {{ background: #f2f2f2; }} td:first-child {{ text-align: left; }} \
-         .bad {{ color: #b00; font-weight: bold; }} pre {{ background: #f7f7f7; padding: 1em; \
-         overflow-x: auto; }} figure {{ margin: 1em 0; }} figure svg {{ max-width: 100%; height: auto; }}</style></head><body>\n",
+         <title>{}</title><style>{}\n{}</style></head><body>\n",
         esc(&s.title),
         crate::output::viz::font_face_css(),
-        crate::output::viz::FONT_FAMILY
+        page_css(1000)
     );
     let _ = writeln!(h, "<h1>Report: {}</h1>", esc(&s.title));
     let _ = writeln!(h, "<p>Trace: <code>{}</code></p>", esc(&s.trace));
@@ -426,6 +481,12 @@ pub fn html(
         let _ = writeln!(h, "</table>");
     }
     health_html(&mut h, s);
+    if figures.iter().any(|f| on_signals_page(&f.stem)) {
+        let _ = writeln!(
+            h,
+            "<p>The training signals on one page: <a href=\"signals.html\">signals.html</a>.</p>"
+        );
+    }
     let _ = writeln!(h, "<h2>Plots</h2>");
     for f in figures {
         // Inline SVG: drop the XML prolog if any.
@@ -441,28 +502,33 @@ pub fn html(
     for r in &s.failure_rules {
         let _ = writeln!(h, "<li><b>{}</b>: {}</li>", esc(&r.kind), esc(&r.rule));
     }
-    let _ = writeln!(
-        h,
-        "</ul><p>{} failed episodes{}.</p><table><tr><th>episode</th><th>phase</th>\
-         <th>class</th><th>kind</th></tr>",
-        s.failed_episodes.len(),
-        if s.failed_episodes.len() > MAX_LISTED_FAILURES {
-            format!(" (the first {MAX_LISTED_FAILURES} listed; all in episodes.csv)")
-        } else {
-            String::new()
-        }
-    );
-    for f in s.failed_episodes.iter().take(MAX_LISTED_FAILURES) {
+    if s.failed_episodes.is_empty() {
+        // No empty table: a sentence says it.
+        let _ = writeln!(h, "</ul><p>No verified episode failed.</p>");
+    } else {
         let _ = writeln!(
             h,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
-            f.episode_id,
-            esc(&f.phase),
-            esc(class_label(&f.class)),
-            esc(&f.kind)
+            "</ul><p>{} failed episodes{}.</p><table><tr><th>episode</th><th>phase</th>\
+             <th>class</th><th>kind</th></tr>",
+            s.failed_episodes.len(),
+            if s.failed_episodes.len() > MAX_LISTED_FAILURES {
+                format!(" (the first {MAX_LISTED_FAILURES} listed; all in episodes.csv)")
+            } else {
+                String::new()
+            }
         );
+        for f in s.failed_episodes.iter().take(MAX_LISTED_FAILURES) {
+            let _ = writeln!(
+                h,
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                f.episode_id,
+                esc(&f.phase),
+                esc(class_label(&f.class)),
+                esc(&f.kind)
+            );
+        }
+        let _ = writeln!(h, "</table>");
     }
-    let _ = writeln!(h, "</table>");
     if let Some(line) = rerun_line(s) {
         let _ = writeln!(h, "<p>{}</p>", esc(&line));
     }

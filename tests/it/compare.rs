@@ -84,7 +84,7 @@ fn a_run_file_of_a_trace_that_did_not_verify_counts_as_loss() {
         dir.path(),
         &["bad.mcap", "--out", "rbad", "--rerun", "off", "--quiet"],
     );
-    assert_eq!(bad.code, 3, "{}", bad.stderr);
+    crate::helpers::assert_one_line_error(&bad, 3, "bad.mcap", "diverged");
     let good = report(
         dir.path(),
         &["b.mcap", "--out", "rb", "--rerun", "off", "--quiet"],

@@ -45,3 +45,27 @@ fn the_report_is_self_contained_html_markdown_and_plots() {
     // A demo has no training signals and no health checks.
     assert!(!md.contains("## Health") && !dir.join("out/plots/signals.svg").exists());
 }
+
+#[test]
+fn a_report_without_failures_has_no_empty_failure_table() {
+    let dir = TempDir::new("document_s2");
+    let fixture =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/s2-bottom-up.mcap");
+    let run = report(
+        dir.path(),
+        &[fixture.to_str().unwrap(), "--out", "out", "--quiet"],
+    );
+    assert_eq!(run.code, 0, "{}", run.stdout);
+    let html = std::fs::read_to_string(dir.join("out/index.html")).unwrap();
+    let md = std::fs::read_to_string(dir.join("out/report.md")).unwrap();
+    for text in [&html, &md] {
+        assert!(text.contains("No verified episode failed."));
+    }
+    assert!(!html.contains("<th>episode</th>"), "no empty failure table");
+    assert!(!md.contains("| episode | phase | class | kind |"));
+    // Every table left has a row below its header.
+    for table in html.split("<table>").skip(1) {
+        let body = table.split("</table>").next().unwrap();
+        assert!(body.contains("<td"), "an empty table: {body}");
+    }
+}

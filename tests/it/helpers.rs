@@ -145,6 +145,10 @@ pub fn assert_killed_runs_trace_verifies(cwd: &Path, trace: &str) {
         verified.stdout
     );
     assert!(!verified.stdout.contains("DIVERGED"), "{}", verified.stdout);
+    if verified.code == 3 {
+        // A cut trace says so on standard error, in one line naming it.
+        assert_one_line_error(&verified, 3, trace, "data loss");
+    }
 }
 
 /// Asserts exit code `code` and a one-line stderr that names `file` and says `problem`.

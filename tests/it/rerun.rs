@@ -406,4 +406,16 @@ fn diagnose_streams_the_departing_seed_beside_a_success() {
     assert!(c.texts.iter().any(|t| t.starts_with("top-first-carry: ")));
     assert!(c.texts.iter().any(|t| t == "success at the last step"));
     assert!(c.blueprint_activated);
+    // The ranked signals (demo traces have no training metrics: the failure kinds' shares),
+    // in the text and in the failing side's log.
+    assert!(text.contains("signals that part with it"), "{text}");
+    assert!(text.contains("failures/top-first-carry"), "{text}");
+    assert!(c
+        .texts
+        .iter()
+        .any(|t| t.starts_with("signals that part with seed 3")));
+    assert!(c
+        .texts
+        .iter()
+        .any(|t| t.starts_with("failures/top-first-carry")));
 }

@@ -11,7 +11,12 @@ fn tiny_training_run_writes_a_trace_that_verifies() {
     let dir = TempDir::new("train_tiny");
     let run = autotelic(dir.path(), &tiny_train("flat", "1", "1", "run"));
     assert_eq!(run.code, 0, "{}", run.stderr);
-    for f in ["run/trace.mcap", "run/config.toml", "run/metrics.csv"] {
+    for f in [
+        "run/trace.mcap",
+        "run/config.toml",
+        "run/metrics.csv",
+        "run/timing.csv",
+    ] {
         assert!(dir.path().join(f).is_file(), "{f} missing");
     }
     let verified = report(dir.path(), &["run/trace.mcap", "--quiet"]);
@@ -31,6 +36,40 @@ fn tiny_training_run_writes_a_trace_that_verifies() {
         csv.starts_with("epoch,global_success_rate,C1,C2,C3,S2,S3,P3,"),
         "{csv}"
     );
+    for signal in [
+        "entropy",
+        "q_max",
+        "grad_norm/critic",
+        "off_table_share",
+        "env_steps",
+    ] {
+        assert!(
+            csv.lines().next().unwrap().contains(signal),
+            "{signal}: {csv}"
+        );
+    }
+    let timing = std::fs::read_to_string(dir.path().join("run/timing.csv")).unwrap();
+    assert_eq!(
+        timing.lines().count(),
+        2,
+        "a header and one epoch: {timing}"
+    );
+    // The health checks, every rule printed (one epoch: too short to be called stuck), and
+    // the signals as small multiples on their own page.
+    assert!(md.contains("## Health"), "{md}");
+    assert!(
+        md.contains("| stuck-at-random | not checked: fewer than 10 epochs evaluated |"),
+        "{md}"
+    );
+    assert!(md.contains("Random policy on this run's world, 20 episodes per class"));
+    assert!(verified.stdout.contains("health     0 of 6 rules fired"));
+    let page = std::fs::read_to_string(dir.path().join("reports/run/signals.html")).unwrap();
+    assert!(
+        page.contains("<figure id=\"signals\"><svg"),
+        "the signals are inline"
+    );
+    assert!(page.contains("critic gradient norm") && page.contains("env steps per second"));
+    assert!(html.contains("href=\"signals.html\""));
 }
 
 #[test]
