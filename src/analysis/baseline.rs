@@ -65,15 +65,15 @@ pub fn random_action_episode(
 ///
 /// `kind` picks the classes: the semantic evaluation classes (C1 ... S5), or the continuous
 /// classes 0..=min(n - 1, 4) (no stack, S~2 ...) with their targets drawn around the gripper
-/// start as in training's evaluation (the base kept 0.09 m clear of the gripper start with
-/// more than 4 blocks, the default of `base_clear_of_gripper`). Goals, resets and actions come
-/// from streams of `seed`.
+/// start as in training's evaluation, the base drawn as `base` says (training's
+/// `base_clear_of_gripper`). Goals, resets and actions come from streams of `seed`.
 pub fn random_policy_success(
     config: &WorldConfig,
     kind: GoalKind,
     goals_per_class: usize,
     seed: u64,
     steps: u32,
+    base: goals::BaseDraw,
 ) -> Result<Vec<ClassBaseline>, BaselineError> {
     let layout = GoalLayout::new(config.n_blocks)?;
     let classes: Vec<(String, Vec<Vec<f32>>)> = match kind {
@@ -95,7 +95,7 @@ pub fn random_policy_success(
                         layout,
                         k,
                         [gx, gy],
-                        goals::BaseDraw::ClearOfStart,
+                        base,
                         &mut rng,
                         goals_per_class,
                     );

@@ -320,29 +320,45 @@ pub fn signal_gaps(
     for kind in crate::analysis::eval::FailureKind::ALL {
         names.push(format!("failures/{}", kind.name()));
     }
+    // A signal gone NaN or infinite where the others' stayed finite ranks first, whatever
+    // its finite epochs say (they are averaged without those epochs below).
     let mut out: Vec<SignalGap> = names
         .iter()
+        .filter(|name| !name.starts_with("failures/"))
         .filter_map(|name| {
-            let x = signal_mean(run, name, &epochs)?;
-            let values: Vec<f64> = others
+            let share = non_finite_share(run, name, &epochs)?;
+            let others_clean = others
                 .iter()
-                .filter_map(|o| signal_mean(o, name, &epochs))
-                .collect();
-            if values.is_empty() {
-                return None;
-            }
-            let (m, s) = mean_std(&values);
-            let scale = s.max(SCORE_FLOOR * m.abs()).max(SCORE_FLOOR_ABS);
-            let score = (x - m).abs() / scale;
-            (score.is_finite() && score >= MIN_SCORE).then(|| SignalGap {
-                signal: name.clone(),
-                value: x,
-                others_mean: m,
-                others_std: s,
-                score,
+                .all(|o| non_finite_share(o, name, &epochs).is_none_or(|x| x == 0.0));
+            (share > 0.0 && others_clean).then(|| SignalGap {
+                signal: format!("{name} (non-finite)"),
+                value: share,
+                others_mean: 0.0,
+                others_std: 0.0,
+                score: f64::INFINITY,
             })
         })
         .collect();
+    out.extend(names.iter().filter_map(|name| {
+        let x = signal_mean(run, name, &epochs)?;
+        let values: Vec<f64> = others
+            .iter()
+            .filter_map(|o| signal_mean(o, name, &epochs))
+            .collect();
+        if values.is_empty() {
+            return None;
+        }
+        let (m, s) = mean_std(&values);
+        let scale = s.max(SCORE_FLOOR * m.abs()).max(SCORE_FLOOR_ABS);
+        let score = (x - m).abs() / scale;
+        (score.is_finite() && score >= MIN_SCORE).then(|| SignalGap {
+            signal: name.clone(),
+            value: x,
+            others_mean: m,
+            others_std: s,
+            score,
+        })
+    }));
     out.sort_by(|a, b| {
         b.score
             .total_cmp(&a.score)
@@ -350,6 +366,28 @@ pub fn signal_gaps(
     });
     out.truncate(MAX_SIGNALS);
     out
+}
+
+/// The share of the run's epochs in `epochs` recording metric `name` whose value is NaN or
+/// infinite (`None` when none records it).
+fn non_finite_share(
+    run: &RunOutcomes,
+    name: &str,
+    epochs: &std::ops::RangeInclusive<u32>,
+) -> Option<f64> {
+    let values: Vec<f64> = run
+        .metrics
+        .iter()
+        .filter(|m| epochs.contains(&m.epoch))
+        .filter_map(|m| {
+            m.metrics
+                .iter()
+                .find(|x| x.name == name)
+                .and_then(|x| x.value)
+        })
+        .collect();
+    (!values.is_empty())
+        .then(|| values.iter().filter(|v| !v.is_finite()).count() as f64 / values.len() as f64)
 }
 
 /// A run's mean of signal `name` over the epochs in `epochs` that it has: a metric, or for
@@ -629,6 +667,27 @@ mod tests {
         let g = &p.signals[1];
         assert_eq!((g.value, g.others_mean), (20.0, 0.51));
         assert!(render(&d).contains("signals that part with it (epochs 3 on"));
+    }
+
+    #[test]
+    fn a_signal_gone_non_finite_ranks_first() {
+        let reference = vec![with_signals(run(0, |_| 4), |_| 0.5, 0.1)];
+        // Critic loss NaN from epoch 2 (every epoch of the window), off-table share far off.
+        let failing = with_signals(
+            run(7, |e| if e >= 1 { 0 } else { 4 }),
+            |e| if e >= 2 { f64::NAN } else { 0.5 },
+            0.9,
+        );
+        let d = diagnose_against(&[failing], &reference);
+        let p = &d.departures[0];
+        assert_eq!(
+            p.signals[0].signal,
+            "critic_loss (non-finite)",
+            "{}",
+            render(&d)
+        );
+        assert_eq!(p.signals[0].value, 2.0 / 3.0, "epochs 2 and 3 of 1..=3");
+        assert!(render(&d).contains("score inf"));
     }
 
     #[test]

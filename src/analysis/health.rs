@@ -3,13 +3,17 @@
 //!
 //! 1. **non-finite**: a metric or success rate of the epoch is NaN or infinite.
 //! 2. **q-above-bound**: the largest Q value on an epoch's update batches exceeds the largest
-//!    possible return, n_blocks / (1 - gamma) (a step's reward is at most the number of blocks):
-//!    the critic has left the values any policy can earn.
+//!    possible soft return by [`Q_BOUND_MARGIN`]: (n_blocks + gamma alpha 4 ln 2) / (1 - gamma),
+//!    a step's reward being at most the number of blocks and SAC's entropy bonus at most
+//!    alpha times the entropy of a uniform action on [-1, 1]^4 (4 ln 2). The critic has left
+//!    the values any policy can earn. (The trace's `q_above_bound_share` counts the Q values
+//!    above n_blocks / (1 - gamma), without the bonus.)
 //! 3. **critic-loss-growing**: the critic loss grew at each of [`CRITIC_GROWTH_EPOCHS`] epochs
 //!    running, to at least [`CRITIC_GROWTH_FACTOR`] times its value before them.
 //! 4. **entropy-collapsed**: the policy's entropy on the update batches fell below
-//!    [`ENTROPY_FLOOR_PER_DIM`] nats per action dimension (a standard deviation under about
-//!    0.015 of the action range in every dimension): exploration has stopped.
+//!    [`ENTROPY_FLOOR_PER_DIM`] nats per action dimension (a Gaussian's standard deviation
+//!    under about 0.012, 0.6% of the [-1, 1] range, in every dimension): exploration has
+//!    stopped.
 //! 5. **stuck-at-random**: at an evaluation after [`STUCK_AFTER_EPOCHS`] epochs, the global
 //!    success rate is within [`STUCK_MARGIN`] of the random policy's on the run's world and
 //!    classes ([`crate::analysis::baseline`], computed by the report from episodes it
@@ -22,6 +26,9 @@
 
 use crate::trace::EpochMetrics;
 
+/// How far above the largest possible soft return the largest Q must be to fire (estimates
+/// of a return at the bound scatter around it).
+pub const Q_BOUND_MARGIN: f64 = 1.1;
 /// Epochs of growth in a row that make the critic loss "growing".
 pub const CRITIC_GROWTH_EPOCHS: usize = 5;
 /// How much the critic loss must have grown over those epochs.
@@ -73,9 +80,11 @@ impl HealthRule {
         match self {
             HealthRule::NonFinite => "a metric or success rate is NaN or infinite".into(),
             HealthRule::QAboveBound => format!(
-                "the largest Q on the update batches exceeds the largest possible return, \
-                 n_blocks / (1 - gamma) = {:.1}",
-                ctx.largest_return()
+                "the largest Q on the update batches exceeds {Q_BOUND_MARGIN}x the largest \
+                 possible soft return, (n_blocks + gamma alpha 4 ln 2) / (1 - gamma) \
+                 (= {:.1} at alpha {:.2})",
+                ctx.largest_soft_return(ctx.alpha),
+                ctx.alpha
             ),
             HealthRule::CriticLossGrowing => format!(
                 "the critic loss grew at each of {CRITIC_GROWTH_EPOCHS} epochs running, to \
@@ -120,6 +129,9 @@ impl HealthRule {
 pub struct HealthContext {
     pub n_blocks: usize,
     pub gamma: f64,
+    /// The configured entropy weight (the initial one when it is tuned; each epoch's recorded
+    /// `alpha` is used where there is one).
+    pub alpha: f64,
     /// The random policy's global success on the run's world and classes, when computed.
     pub random_global_success: Option<f64>,
 }
@@ -128,6 +140,14 @@ impl HealthContext {
     /// The largest possible discounted return: n_blocks per step, forever.
     pub fn largest_return(&self) -> f64 {
         self.n_blocks as f64 / (1.0 - self.gamma)
+    }
+
+    /// The largest possible soft return of SAC's critic at entropy weight `alpha`: each step's
+    /// reward at most n_blocks, plus gamma alpha times the next action's entropy, at most
+    /// 4 ln 2 (uniform on [-1, 1]^4).
+    pub fn largest_soft_return(&self, alpha: f64) -> f64 {
+        let bonus = self.gamma * alpha.max(0.0) * 4.0 * std::f64::consts::LN_2;
+        (self.n_blocks as f64 + bonus) / (1.0 - self.gamma)
     }
 }
 
@@ -207,15 +227,18 @@ fn verdict(rule: HealthRule, metrics: &[EpochMetrics], ctx: &HealthContext) -> H
             HealthVerdict::Passed
         }
         HealthRule::QAboveBound => {
-            let bound = ctx.largest_return();
             for m in metrics {
-                if let Some(q) = metric(m, "q_max").filter(|q| *q > bound) {
+                let alpha = metric(m, "alpha").unwrap_or(ctx.alpha);
+                let bound = ctx.largest_soft_return(alpha);
+                if let Some(q) = metric(m, "q_max").filter(|q| *q > Q_BOUND_MARGIN * bound) {
                     let share = metric(m, "q_above_bound_share").unwrap_or(f64::NAN);
                     return fired(
                         m.epoch,
                         format!(
-                            "q_max {q:.1} > {bound:.1}; {:.1}% of Q values above it",
-                            share * 100.0
+                            "q_max {q:.1} > {Q_BOUND_MARGIN} x {bound:.1}; {:.1}% of Q values \
+                             above n_blocks / (1 - gamma) = {:.1}",
+                            share * 100.0,
+                            ctx.largest_return()
                         ),
                     );
                 }
@@ -269,14 +292,14 @@ fn verdict(rule: HealthRule, metrics: &[EpochMetrics], ctx: &HealthContext) -> H
                 .collect();
             if evaluated
                 .last()
-                .is_none_or(|(e, _)| e + 1 < STUCK_AFTER_EPOCHS)
+                .is_none_or(|(e, _)| e.saturating_add(1) < STUCK_AFTER_EPOCHS)
             {
                 return HealthVerdict::NotChecked {
                     reason: format!("fewer than {STUCK_AFTER_EPOCHS} epochs evaluated"),
                 };
             }
             for &(epoch, g) in &evaluated {
-                if epoch + 1 >= STUCK_AFTER_EPOCHS && g <= random + STUCK_MARGIN {
+                if epoch.saturating_add(1) >= STUCK_AFTER_EPOCHS && g <= random + STUCK_MARGIN {
                     let last = evaluated.last().expect("not empty");
                     return fired(
                         epoch,
@@ -316,6 +339,7 @@ mod tests {
         HealthContext {
             n_blocks: 3,
             gamma: 0.98,
+            alpha: 0.2,
             random_global_success: Some(0.02),
         }
     }
@@ -389,12 +413,22 @@ mod tests {
 
     #[test]
     fn q_past_the_largest_return_fires_q_above_bound() {
+        // The soft bound at alpha 0.05 (the epochs' recorded alpha):
+        // (3 + 0.98 x 0.05 x 4 ln 2) / 0.02 = 156.8; it fires above 1.1 x that, 172.5.
+        let bound = ctx().largest_soft_return(0.05);
+        assert!((bound - 156.79).abs() < 0.01, "{bound}");
         let mut r = run(20);
-        set(&mut r[11], "q_max", 149.9); // just under the bound (3 / 0.02)
+        // A successful run's Q sits at the bound, and scatters past it: not a divergence.
+        set(&mut r[11], "q_max", 160.0);
         assert_eq!(fired_at(&r, HealthRule::QAboveBound), None);
-        set(&mut r[12], "q_max", 151.0);
+        set(&mut r[12], "q_max", 173.0);
         set(&mut r[15], "q_max", 900.0);
         assert_eq!(fired_at(&r, HealthRule::QAboveBound), Some(12));
+        // Without a recorded alpha, the configured one (0.2): 1.1 x 177.2.
+        for m in &mut r {
+            m.metrics.retain(|x| x.name != "alpha");
+        }
+        assert_eq!(fired_at(&r, HealthRule::QAboveBound), Some(15));
     }
 
     #[test]
@@ -473,6 +507,16 @@ mod tests {
         assert!(check(&[], &ctx())
             .iter()
             .all(|f| matches!(f.verdict, HealthVerdict::NotChecked { .. })));
+    }
+
+    #[test]
+    fn an_epoch_at_the_end_of_the_counter_does_not_overflow() {
+        let mut r = run(20);
+        r[19].epoch = u32::MAX;
+        for m in &mut r {
+            m.global_success_rate = Some(0.05);
+        }
+        assert_eq!(fired_at(&r, HealthRule::StuckAtRandom), Some(9));
     }
 
     #[test]

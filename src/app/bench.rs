@@ -530,11 +530,17 @@ pub fn random_policy(
     progress: &dyn Progress,
 ) -> Result<f64, Error> {
     let config = world_for(kind, n_blocks)?;
-    let rates: Vec<(String, f64, f64)> =
-        random_policy_success(&config, kind, goals_per_class, seed, EPISODE_STEPS)?
-            .into_iter()
-            .map(|c| (c.class, c.success_rate, c.mean_final_reward))
-            .collect();
+    let rates: Vec<(String, f64, f64)> = random_policy_success(
+        &config,
+        kind,
+        goals_per_class,
+        seed,
+        EPISODE_STEPS,
+        goals::BaseDraw::ClearOfStart,
+    )?
+    .into_iter()
+    .map(|c| (c.class, c.success_rate, c.mean_final_reward))
+    .collect();
     progress.say(&format!(
         "# class    success  final reward ({})",
         match kind {

@@ -14,7 +14,7 @@ use crate::analysis::eval::cases::CaseSelection;
 use crate::analysis::health::{self, HealthContext};
 use crate::analysis::replay::{replay_episode_with, world_config};
 use crate::analysis::stream::{episodes_held, replay_stream};
-use crate::learn::train::session::TIMING_FILE;
+use crate::learn::train::session::{TIMING_FILE, TRACE_FILE};
 use crate::output::report::{
     epoch_table, render_text, summarise, write_report, BaselineLine, HealthLine, RerunCases,
 };
@@ -480,7 +480,13 @@ pub fn verify_trace(
     run_file::write(&out, &file).map_err(|e| Error::write(&out.join("run.json"), e))?;
     // Plots of this run: success per epoch and class, the curriculum, the failures.
     let mut charts = plots::success_charts(&compare(std::slice::from_ref(&file.run), ""));
-    let timing = throughput_panels(&path.with_file_name(TIMING_FILE));
+    // A run directory's timings: only beside a run's own trace.mcap (a copied or renamed
+    // trace next to another run's timing.csv would plot that run's throughput).
+    let timing = if name == TRACE_FILE {
+        throughput_panels(&path.with_file_name(TIMING_FILE))
+    } else {
+        Vec::new()
+    };
     charts.extend(plots::signals_chart(
         &[(run.agent.clone(), &metrics[..])],
         timing,
@@ -540,15 +546,32 @@ fn health_of(
         .and_then(|v| v.as_u64())
         .map_or(EPISODE_STEPS, |v| v as u32);
     let gamma = config.get("gamma").and_then(|v| v.as_f64()).unwrap_or(0.98);
+    // Absent from configurations recorded before the setting: those builds drew anywhere.
+    let base = crate::sim::goals::BaseDraw::from_setting(
+        config
+            .get("base_clear_of_gripper")
+            .and_then(|v| v.as_bool())
+            .unwrap_or(false),
+    );
     progress.say(&format!(
         "random-policy baseline: {BASELINE_GOALS_PER_CLASS} episodes per class"
     ));
     let seed = crate::sim::rng::Rng::derive_seed(header.run_seed, "random-baseline", 0);
-    let classes = random_policy_success(world, kind, BASELINE_GOALS_PER_CLASS, seed, steps)?;
+    // A baseline that cannot be simulated leaves its one rule unchecked, not the report.
+    let classes =
+        match random_policy_success(world, kind, BASELINE_GOALS_PER_CLASS, seed, steps, base) {
+            Ok(c) => c,
+            Err(e) => {
+                progress.warn(&format!("random-policy baseline not simulated: {e}"));
+                Vec::new()
+            }
+        };
+    let alpha = config.get("alpha").and_then(|v| v.as_f64()).unwrap_or(0.2);
     let ctx = HealthContext {
         n_blocks: world.n_blocks,
         gamma,
-        random_global_success: Some(baseline::global_success(&classes)),
+        alpha,
+        random_global_success: (!classes.is_empty()).then(|| baseline::global_success(&classes)),
     };
     let lines = HealthLine::of(&health::check(metrics, &ctx), &ctx);
     let baseline = classes

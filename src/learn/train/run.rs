@@ -66,7 +66,8 @@ pub struct EpochReport {
     pub alpha: f32,
     /// The epoch's update signals (`None` when it made no update).
     pub signals: Option<UpdateSignals>,
-    /// Environment steps of the epoch's cycles (evaluation not counted) and updates made.
+    /// Environment steps of the epoch's cycles (training episodes and self-evaluations;
+    /// evaluation episodes not counted) and updates made.
     pub env_steps: u64,
     pub updates: u64,
     pub train_episodes: u64,
