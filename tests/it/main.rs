@@ -12,6 +12,7 @@ mod compare;
 mod document;
 mod failure;
 mod golden;
+mod health;
 mod helpers;
 #[cfg(feature = "mpi")]
 mod mpi;

@@ -1,0 +1,107 @@
+//! The health checks of `autotelic-report` on training traces made to trip each rule: a tiny
+//! run's trace, its epoch metrics copied to twelve epochs, one signal changed per trace.
+
+use crate::helpers::{autotelic, report, tiny_train, write_trace, TempDir};
+use autotelic::trace::{read_trace, EpochMetrics, Metric};
+
+/// Sets metric `name` of `m` (adding it if absent).
+fn set(m: &mut EpochMetrics, name: &str, v: f64) {
+    match m.metrics.iter_mut().find(|x| x.name == name) {
+        Some(x) => x.value = Some(v),
+        None => m.metrics.push(Metric {
+            name: name.into(),
+            value: Some(v),
+        }),
+    }
+}
+
+#[test]
+fn each_health_rule_fires_at_the_epoch_a_trace_trips_it() {
+    let dir = TempDir::new("health_rules");
+    let run = autotelic(dir.path(), &tiny_train("rn", "1", "1", "run"));
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    let base = read_trace(&std::fs::read(dir.join("run/trace.mcap")).unwrap()).unwrap();
+    let first = base.metrics[0].clone();
+    // Twelve healthy epochs: losses flat, entropy and Q where a fresh run has them, success
+    // well above a random policy's so that the run is not "stuck".
+    let healthy = |e: u32| {
+        let mut m = first.clone();
+        m.epoch = e;
+        m.global_success_rate = Some(0.5);
+        set(&mut m, "critic_loss", 0.5);
+        set(&mut m, "entropy", 2.0);
+        set(&mut m, "q_max", 10.0);
+        set(&mut m, "off_table_share", 0.0);
+        m
+    };
+    let cases: [(&str, u32, fn(&mut EpochMetrics, u32)); 6] = [
+        ("non-finite", 4, |m, e| {
+            if e == 4 {
+                set(m, "alpha", f64::NAN)
+            }
+        }),
+        ("q-above-bound", 5, |m, e| {
+            if e >= 5 {
+                set(m, "q_max", 1e6)
+            }
+        }),
+        // Growing at epochs 3 to 7, five in a row from the flat 0.5 of epoch 2 (7.6x).
+        ("critic-loss-growing", 7, |m, e| {
+            if e >= 3 {
+                set(m, "critic_loss", 0.5 * 1.5f64.powi(e as i32 - 2))
+            }
+        }),
+        ("entropy-collapsed", 6, |m, e| {
+            if e == 6 {
+                set(m, "entropy", -20.0)
+            }
+        }),
+        ("stuck-at-random", 9, |m, _| {
+            m.global_success_rate = Some(0.0)
+        }),
+        ("blocks-swept", 7, |m, e| {
+            if e >= 7 {
+                set(m, "off_table_share", 0.8)
+            }
+        }),
+    ];
+    for (rule, epoch, trip) in cases {
+        let mut trace = base.clone();
+        trace.metrics = (0..12)
+            .map(|e| {
+                let mut m = healthy(e);
+                trip(&mut m, e);
+                m
+            })
+            .collect();
+        let name = format!("{rule}.mcap");
+        dir.write(&name, &write_trace(&trace));
+        let out = format!("r-{rule}");
+        let r = report(dir.path(), &[&name, "--out", &out, "--rerun", "off"]);
+        assert_eq!(r.code, 0, "{rule}: {}", r.stderr);
+        let lines: Vec<&str> = r
+            .stdout
+            .lines()
+            .skip_while(|l| !l.starts_with("health "))
+            .take_while(|l| !l.starts_with("health rules"))
+            .collect();
+        assert!(
+            lines[0].starts_with("health     1 of 6 rules fired"),
+            "{rule}: {lines:#?}"
+        );
+        let fired = lines
+            .iter()
+            .find(|l| l.contains("FIRED"))
+            .unwrap_or_else(|| panic!("{rule}: {lines:#?}"));
+        assert!(
+            fired.trim_start().starts_with(rule)
+                && fired.contains(&format!("FIRED at epoch {epoch}:")),
+            "{rule}: {fired}"
+        );
+        let md = std::fs::read_to_string(dir.join(format!("{out}/report.md"))).unwrap();
+        assert!(
+            md.contains(&format!("| {rule} | **FIRED at epoch {epoch}:")),
+            "{md}"
+        );
+    }
+}
