@@ -368,15 +368,13 @@ pub fn signal_gaps(
     out
 }
 
-/// The share of the run's epochs in `epochs` recording metric `name` whose value is NaN or
-/// infinite (`None` when none records it).
-fn non_finite_share(
+/// The values of metric `name` in the run's epochs within `epochs`, in epoch order.
+fn metric_values(
     run: &RunOutcomes,
     name: &str,
     epochs: &std::ops::RangeInclusive<u32>,
-) -> Option<f64> {
-    let values: Vec<f64> = run
-        .metrics
+) -> Vec<f64> {
+    run.metrics
         .iter()
         .filter(|m| epochs.contains(&m.epoch))
         .filter_map(|m| {
@@ -385,7 +383,17 @@ fn non_finite_share(
                 .find(|x| x.name == name)
                 .and_then(|x| x.value)
         })
-        .collect();
+        .collect()
+}
+
+/// The share of the run's epochs in `epochs` recording metric `name` whose value is NaN or
+/// infinite (`None` when none records it).
+fn non_finite_share(
+    run: &RunOutcomes,
+    name: &str,
+    epochs: &std::ops::RangeInclusive<u32>,
+) -> Option<f64> {
+    let values = metric_values(run, name, epochs);
     (!values.is_empty())
         .then(|| values.iter().filter(|v| !v.is_finite()).count() as f64 / values.len() as f64)
 }
@@ -412,18 +420,8 @@ fn signal_mean(
             .count();
         return Some(n as f64 / evals.len() as f64);
     }
-    let values: Vec<f64> = run
-        .metrics
-        .iter()
-        .filter(|m| epochs.contains(&m.epoch))
-        .filter_map(|m| {
-            m.metrics
-                .iter()
-                .find(|x| x.name == name)
-                .and_then(|x| x.value)
-        })
-        .filter(|v| v.is_finite())
-        .collect();
+    let mut values = metric_values(run, name, epochs);
+    values.retain(|v| v.is_finite());
     (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)
 }
 
