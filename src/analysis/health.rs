@@ -232,11 +232,22 @@ fn verdict(rule: HealthRule, metrics: &[EpochMetrics], ctx: &HealthContext) -> H
                 let bound = ctx.largest_soft_return(alpha);
                 if let Some(q) = metric(m, "q_max").filter(|q| *q > Q_BOUND_MARGIN * bound) {
                     let share = metric(m, "q_above_bound_share").unwrap_or(f64::NAN);
+                    // Whether it lasts: a transient overshoot early in training settles.
+                    let last = metrics
+                        .iter()
+                        .rev()
+                        .find_map(|m| metric(m, "q_max").map(|q| (m.epoch, q)));
+                    let last = match last {
+                        Some((e, q)) if e != m.epoch => {
+                            format!("; q_max {q:.1} at the last epoch ({e})")
+                        }
+                        _ => String::new(),
+                    };
                     return fired(
                         m.epoch,
                         format!(
                             "q_max {q:.1} > {Q_BOUND_MARGIN} x {bound:.1}; {:.1}% of Q values \
-                             above n_blocks / (1 - gamma) = {:.1}",
+                             above n_blocks / (1 - gamma) = {:.1}{last}",
                             share * 100.0,
                             ctx.largest_return()
                         ),
