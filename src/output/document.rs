@@ -6,7 +6,7 @@
 use std::fmt::Write as _;
 
 use crate::output::plots::Figure;
-use crate::output::report::{class_label, EpochClassRow, Summary};
+use crate::output::report::{baseline_cells, class_label, EpochClassRow, Summary};
 
 /// At most this many failed episodes are listed one by one (all are in episodes.csv).
 pub const MAX_LISTED_FAILURES: usize = 200;
@@ -205,16 +205,10 @@ fn health_html(h: &mut String, s: &Summary) {
 
 /// The random-policy baseline in one sentence.
 fn baseline_line(s: &Summary) -> Option<String> {
-    let first = s.random_baseline.first()?;
-    let cells: Vec<String> = s
-        .random_baseline
-        .iter()
-        .map(|b| format!("{} {:.3}", b.class, b.success_rate))
-        .collect();
+    let (episodes, cells) = baseline_cells(s)?;
     Some(format!(
-        "Random policy on this run's world, {} episodes per class (last-step success): {}.",
-        first.episodes,
-        cells.join(", ")
+        "Random policy on this run's world, {episodes} episodes per class (last-step success): \
+         {cells}."
     ))
 }
 

@@ -475,6 +475,18 @@ fn render_failures(out: &mut String, s: &Summary) {
     }
 }
 
+/// The random-policy baseline as "C1 0.100, C2 0.000, ...", with its episodes per class;
+/// `None` without one.
+pub fn baseline_cells(s: &Summary) -> Option<(usize, String)> {
+    let first = s.random_baseline.first()?;
+    let cells: Vec<String> = s
+        .random_baseline
+        .iter()
+        .map(|b| format!("{} {:.3}", b.class, b.success_rate))
+        .collect();
+    Some((first.episodes, cells.join(", ")))
+}
+
 /// The health checks, one line per rule, and the random-policy baseline they read.
 fn render_health(out: &mut String, s: &Summary) {
     if s.health.is_empty() {
@@ -494,17 +506,10 @@ fn render_health(out: &mut String, s: &Summary) {
     for h in &s.health {
         let _ = writeln!(out, "  {:w$} {}", h.rule, h.text);
     }
-    if !s.random_baseline.is_empty() {
-        let cells: Vec<String> = s
-            .random_baseline
-            .iter()
-            .map(|b| format!("{} {:.3}", b.class, b.success_rate))
-            .collect();
+    if let Some((episodes, cells)) = baseline_cells(s) {
         let _ = writeln!(
             out,
-            "random     random-policy success, {} episodes per class: {}",
-            s.random_baseline[0].episodes,
-            cells.join(", ")
+            "random     random-policy success, {episodes} episodes per class: {cells}"
         );
     }
 }

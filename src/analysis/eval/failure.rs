@@ -457,19 +457,9 @@ pub fn carried_stack_collapsed(trajectory: &Trajectory) -> bool {
 }
 
 /// How many goal entries `achieved` leaves unmet: semantic entries whose sign differs, or
-/// continuous blocks not placed.
+/// continuous blocks not placed ([`UnmetEntries::total`]).
 pub fn unmet_entries(layout: GoalLayout, kind: GoalKind, achieved: &[f32], goal: &[f32]) -> usize {
-    match kind {
-        GoalKind::Semantic => achieved
-            .iter()
-            .zip(goal)
-            .filter(|(a, d)| (**a > 0.0) != (**d > 0.0))
-            .count(),
-        GoalKind::Continuous => goals::blocks_satisfied(kind, layout, achieved, goal)
-            .iter()
-            .filter(|placed| !**placed)
-            .count(),
-    }
+    UnmetEntries::of(layout, kind, achieved, goal).total()
 }
 
 fn xy_distance(a: [f32; 3], b: [f32; 3]) -> f32 {
