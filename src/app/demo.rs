@@ -245,9 +245,15 @@ pub fn demo(
         progress.advance(1);
     });
     progress.end();
-    let failed = |e: &dyn std::fmt::Display| Error::Failed(format!("{}: {e}", out.display()));
-    let tallies = result.map_err(|e| failed(&e))?;
-    writer.finish().map_err(|e| failed(&e))?;
+    let named = |source| Error::TraceWrite {
+        path: out.to_path_buf(),
+        source,
+    };
+    let tallies = result.map_err(|e| match e {
+        Error::TraceFile(source) => named(source),
+        e => e,
+    })?;
+    writer.finish().map_err(named)?;
     Ok(tallies)
 }
 

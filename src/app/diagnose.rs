@@ -35,6 +35,8 @@ pub fn diagnose(
     opts: &DiagnoseOptions,
     progress: &dyn Progress,
 ) -> Result<Completion, Error> {
+    // Before the replays, which can take long.
+    super::check_output_dir(&opts.out)?;
     let report = ReportOptions {
         jobs: opts.jobs,
         ..ReportOptions::default()

@@ -5,7 +5,8 @@
 //! | 0 | done; for a report, every episode replayed bit-exactly and nothing was lost |
 //! | 1 | error: a file missing, unreadable, of the wrong kind or not writable, a run that failed |
 //! | 2 | usage: arguments that cannot work |
-//! | 3 | finished with loss: a replay diverged, a trace was cut short, a CRC failed |
+//! | 3 | finished with loss: a replay diverged, a trace was cut short, a CRC failed, a trace was still being written |
+//! | 4 | out of space: a disk filled (or a file-size limit was reached) while writing; what was written before stays readable (a trace up to its last complete episode, the last checkpoint): free space, then resume |
 //!
 //! A trace that ends in 1 or 3 says why on standard error, one line per problem naming its
 //! file, whatever `--quiet` hides: an [`Error`] when it happens (or from `main`), a loss when
@@ -41,7 +42,10 @@ pub enum Error {
     },
     /// Creating or writing a trace file (the error names it, or the caller adds the path).
     #[error("{0}")]
-    TraceFile(TraceError),
+    TraceFile(#[source] TraceError),
+    /// Writing the trace file at `path`.
+    #[error("{}{}", named(path, source), trace_out_of_space_hint(source))]
+    TraceWrite { path: PathBuf, source: TraceError },
     /// Reading or decoding a trace; damaged bytes ([`Error::is_damage`]) are data loss.
     #[error("{}: {source}", path.display())]
     Trace { path: PathBuf, source: TraceError },
@@ -78,7 +82,7 @@ pub enum Error {
     #[error("{}", session_message(dir, source))]
     Session { dir: PathBuf, source: SessionError },
     /// Resuming a training run (the error names the directory or file).
-    #[error("{0}")]
+    #[error("{}{}", .0, out_of_space_hint(.0))]
     Resume(SessionError),
     #[error("{0}")]
     World(#[from] WorldError),
@@ -107,6 +111,12 @@ impl Error {
             path: path.to_path_buf(),
             source,
         }
+    }
+
+    /// A write that failed for want of space: a full disk or quota, or a file-size limit
+    /// (exit 4). Found anywhere in the error's chain of causes.
+    pub fn is_out_of_space(&self) -> bool {
+        out_of_space(self)
     }
 
     /// Damaged bytes in a trace: a CRC mismatch, or a chunk that does not decompress (a flipped
@@ -155,21 +165,67 @@ impl Completion {
     }
 }
 
-/// `source`'s message, after `dir` unless it begins with it.
-fn session_message(dir: &Path, source: &SessionError) -> String {
-    let (dir, message) = (dir.display().to_string(), source.to_string());
-    if message.starts_with(&dir) {
-        message
+/// Whether an IO error for want of space is among `e` and its causes.
+fn out_of_space(e: &(dyn std::error::Error + 'static)) -> bool {
+    let mut cause: Option<&(dyn std::error::Error + 'static)> = Some(e);
+    while let Some(c) = cause {
+        if let Some(io) = c.downcast_ref::<std::io::Error>() {
+            use std::io::ErrorKind::*;
+            if matches!(io.kind(), StorageFull | QuotaExceeded | FileTooLarge) {
+                return true;
+            }
+        }
+        cause = c.source();
+    }
+    false
+}
+
+/// What a trace that ran out of space leaves.
+fn trace_out_of_space_hint(source: &TraceError) -> &'static str {
+    if out_of_space(source) {
+        " (out of space: the trace up to its last complete episode is kept and verifies)"
     } else {
-        format!("{dir}: {message}")
+        ""
     }
 }
 
-/// The exit code of a command's result: the documented 0, 1, 2 or 3 (module docs). With
-/// several problems the largest code wins, so loss (3) outranks an error (1) of another part.
+/// What a training run that ran out of space leaves, and how to go on.
+fn out_of_space_hint(source: &SessionError) -> &'static str {
+    if out_of_space(source) {
+        " (out of space: the trace up to its last complete episode and the last checkpoint are \
+         kept; free space, then `autotelic train --resume` the run directory)"
+    } else {
+        ""
+    }
+}
+
+/// `source`'s message after `path`, unless it names it already.
+fn named(path: &Path, source: &TraceError) -> String {
+    let (path, message) = (path.display().to_string(), source.to_string());
+    if message.starts_with(&path) {
+        message
+    } else {
+        format!("{path}: {message}")
+    }
+}
+
+/// `source`'s message, after `dir` unless it begins with it.
+fn session_message(dir: &Path, source: &SessionError) -> String {
+    let (dir, message) = (dir.display().to_string(), source.to_string());
+    let hint = out_of_space_hint(source);
+    if message.starts_with(&dir) {
+        format!("{message}{hint}")
+    } else {
+        format!("{dir}: {message}{hint}")
+    }
+}
+
+/// The exit code of a command's result: the documented 0 to 4 (module docs). With several
+/// problems the largest code wins, so loss (3) outranks an error (1) of another part.
 pub fn exit_code(result: &Result<Completion, Error>) -> u8 {
     let of = |e: &Error| match e {
         Error::Usage(_) => 2,
+        e if e.is_out_of_space() => 4,
         e if e.is_damage() => 3,
         _ => 1,
     };

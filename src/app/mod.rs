@@ -78,6 +78,17 @@ pub fn thread_pool(jobs: Option<usize>) -> Result<rayon::ThreadPool, Error> {
         .map_err(|e| Error::Failed(format!("replay threads: {e}")))
 }
 
+/// Refuses, before any work, an output directory that cannot be written: it is created if
+/// absent (with its parents), then a probe file is written into it and removed. A path that
+/// is a file, a read-only file system, a directory without write permission or one that
+/// cannot be created are each an error naming the directory (exit 1).
+pub fn check_output_dir(dir: &std::path::Path) -> Result<(), Error> {
+    crate::learn::train::session::check_writable_dir(dir).map_err(|source| Error::Write {
+        path: dir.to_path_buf(),
+        source,
+    })
+}
+
 /// Writes each (file name, contents) into `dir` (created if needed) and says the last one.
 pub fn write_files(
     dir: &std::path::Path,

@@ -79,12 +79,16 @@ pub fn report(
 ) -> Result<Completion, Error> {
     let single = traces.len() == 1;
     let out = opts.out.as_deref().filter(|_| single);
+    let dir = opts
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("reports").join("comparison"));
+    if !single {
+        // Before the replays, which can take long.
+        super::check_output_dir(&dir)?;
+    }
     let (outcomes, mut completion) = verify_traces(traces, out, opts, progress)?;
     if !single && !outcomes.is_empty() {
-        let dir = opts
-            .out
-            .clone()
-            .unwrap_or_else(|| PathBuf::from("reports").join("comparison"));
         let runs: Vec<RunRates> = outcomes.iter().map(RunRates::of).collect();
         if let Some(e) = duplicate_seed(runs.iter().map(|r| (Path::new(&r.trace), r))) {
             // Each trace's report stands; the comparison would let one seed replace the other.
@@ -203,6 +207,7 @@ pub fn compare_reports(
     opts: &CompareOptions,
     progress: &dyn Progress,
 ) -> Result<Completion, Error> {
+    super::check_output_dir(&opts.out)?;
     let mut completion = Completion::clean();
     let mut files: Vec<(PathBuf, RunFile)> = Vec::new();
     for input in inputs {
@@ -267,6 +272,9 @@ pub fn compare_reports(
 /// left unverified.
 fn loss_reason(s: &crate::output::report::Summary) -> String {
     let mut what = Vec::new();
+    if s.being_written {
+        what.push("another process is still writing the file".to_string());
+    }
     if let Some(first) = s.divergences.first() {
         what.push(format!(
             "{} of {} episodes diverged (first: {first})",
@@ -373,6 +381,14 @@ pub fn verify_trace(
     progress: &dyn Progress,
 ) -> Result<VerifiedTrace, Error> {
     check_input(path)?;
+    let stem = run_name(path);
+    let out = out.unwrap_or_else(|| PathBuf::from("reports").join(&stem));
+    // Refused before the replay, which can take minutes: an output directory that cannot be
+    // written.
+    super::check_output_dir(&out)?;
+    // Asked before the reading starts: a writer that ends while the file is read leaves the
+    // records it had written, so the report still covers only those.
+    let being_written = crate::trace::is_being_written(path);
     let reader = TraceReader::open(path).map_err(|e| Error::trace(path, e))?;
     let header = reader.header().clone();
     let config = world_config(&header).map_err(|source| Error::Header {
@@ -410,20 +426,22 @@ pub fn verify_trace(
         loss.as_ref(),
         &outcomes,
     );
+    if being_written {
+        summary.being_written = true;
+        summary.all_verified = false;
+    }
     if !metrics.is_empty() {
         // A training run: its health, read against a random policy on its own world.
         let (lines, baseline) = health_of(&header, &config, &metrics, progress)?;
         summary.health = lines;
         summary.random_baseline = baseline;
     }
-    let stem = run_name(path);
     summary.title = format!(
         "{stem}: {}, seed {}",
         crate::analysis::compare::agent_name(&header),
         header.run_seed
     );
     progress.say(render_text(&summary).trim_end());
-    let out = out.unwrap_or_else(|| PathBuf::from("reports").join(&stem));
     let mut completion = Completion {
         loss: !summary.all_verified,
         errors: Vec::new(),

@@ -77,6 +77,12 @@ fn verification_lines(s: &Summary) -> Vec<String> {
             }
         ),
     ];
+    if s.being_written {
+        v.push(format!(
+            "being written: {}",
+            crate::output::report::BEING_WRITTEN
+        ));
+    }
     if let Some(loss) = &s.data_loss {
         v.push(format!("data loss: {loss}"));
     }
@@ -430,7 +436,10 @@ pub fn html(
     );
     let _ = writeln!(h, "<h2>Verification</h2><ul>");
     for line in verification_lines(s) {
-        let class = if line.contains("NOT") || line.starts_with("data loss") {
+        let class = if line.contains("NOT")
+            || line.starts_with("data loss")
+            || line.starts_with("being written")
+        {
             " class=\"bad\""
         } else {
             ""

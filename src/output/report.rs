@@ -70,6 +70,11 @@ fn training_layout(header: &crate::trace::pb::RunHeader) -> Option<String> {
     Some(s)
 }
 
+/// What a report says of a trace that another process is still writing.
+pub const BEING_WRITTEN: &str = "another process is still writing this file: the episodes \
+    complete when it was read are verified and reported, the rest is not there yet (report \
+    again when the run ends)";
+
 /// The whole verification result of a trace.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Summary {
@@ -100,6 +105,9 @@ pub struct Summary {
     pub verified_steps: u64,
     pub divergences: Vec<Divergence>,
     pub data_loss: Option<String>,
+    /// Another process was writing the file when it was read (a training run still going):
+    /// the episodes complete by then are verified and reported, the rest is not there yet.
+    pub being_written: bool,
     pub incomplete_episodes: Vec<u64>,
     pub classes: Vec<ClassSummary>,
     /// Every verified episode that failed at its last step, in trace order, with its kind.
@@ -311,6 +319,7 @@ pub fn summarise(
                 l.reason, l.valid_up_to, l.file_len
             )
         }),
+        being_written: false,
         incomplete_episodes: incomplete,
         classes,
         failed_episodes,
@@ -356,6 +365,9 @@ pub fn render_text(s: &Summary) -> String {
     let _ = writeln!(out, "mismatches {}", s.divergences.len());
     for d in &s.divergences {
         let _ = writeln!(out, "  diverged: {d}");
+    }
+    if s.being_written {
+        let _ = writeln!(out, "being written  {BEING_WRITTEN}");
     }
     if let Some(loss) = &s.data_loss {
         let _ = writeln!(out, "data loss  {loss}");

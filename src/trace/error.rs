@@ -2,6 +2,14 @@
 
 use std::path::PathBuf;
 
+/// The mcap crate's error in words, with the IO error it wraps (a full disk says so).
+fn mcap_message(e: &mcap::McapError) -> String {
+    match e {
+        mcap::McapError::Io(io) => io.to_string(),
+        e => e.to_string(),
+    }
+}
+
 /// Everything that can go wrong writing or reading a trace. Each message is one line and names
 /// the failing values.
 #[derive(Debug, thiserror::Error)]
@@ -45,7 +53,7 @@ pub enum TraceError {
         source: mcap::McapError,
     },
     /// The mcap crate failed on a record (decompression, parsing) or while writing.
-    #[error("{what}: {source}")]
+    #[error("{what}: {}", mcap_message(source))]
     Mcap {
         /// Where or what, for example `chunk at offset 1234` or `writing /episode/step`.
         what: String,
@@ -84,6 +92,13 @@ pub enum TraceError {
     /// second run header, ...).
     #[error("invalid trace at message #{index}: {reason}")]
     InvalidTrace { index: u64, reason: String },
+    /// Another process holds the file's write lock: it is writing this trace now.
+    #[error(
+        "{}: another process is writing this trace now (it holds the file's lock); wait for it \
+         to end, or choose another file",
+        path.display()
+    )]
+    Locked { path: PathBuf },
     /// A writer method was called out of order (a step before its episode's start, ...).
     #[error("{call}: {reason}")]
     OutOfOrder { call: &'static str, reason: String },

@@ -33,6 +33,24 @@ const PREFIX_LEN: u64 = 9;
 /// limit keeps a damaged length field from allocating unbounded memory.
 const MAX_CHUNK_BYTES: usize = 256 << 20;
 
+/// A chunk may claim up to this many times its compressed bytes once decompressed (and at
+/// least [`CHUNK_FLOOR_BYTES`]): the mcap crate reserves the claimed size before it
+/// decompresses, so the claim must be bounded by the file's own bytes. The writer's chunks
+/// (protobuf floats and world snapshots) compress 2 to 5 times.
+const MAX_CHUNK_RATIO: u64 = 64;
+
+/// The claim every chunk may make whatever its size: the writer's chunks are at most about
+/// 1 MiB uncompressed (one closes when it passes 1 MiB) plus one message.
+const CHUNK_FLOOR_BYTES: u64 = 16 << 20;
+
+/// The most bytes a chunk of `compressed` bytes (its record's length) may claim uncompressed.
+pub(crate) fn chunk_claim_limit(compressed: u64) -> u64 {
+    compressed
+        .saturating_mul(MAX_CHUNK_RATIO)
+        .max(CHUNK_FLOOR_BYTES)
+        .min(MAX_CHUNK_BYTES as u64)
+}
+
 /// Body length of a footer record: summary start, summary offset start, summary CRC.
 const FOOTER_LEN: usize = 8 + 8 + 4;
 
@@ -365,13 +383,29 @@ impl<R: Read + Seek> Scanner<R> {
             self.integrity.chunk_crcs_checked += 1;
         }
         let what = || format!("chunk at offset {offset}");
+        // The claimed uncompressed size, checked against the chunk's own bytes before the mcap
+        // crate allocates it (a damaged or hostile field claiming gigabytes).
+        let body_len = (self.record.len() as u64).saturating_sub(PREFIX_LEN);
+        let limit = chunk_claim_limit(body_len);
+        if let Some(claimed) = le_u64(&self.record, PREFIX_LEN as usize + 16) {
+            if claimed > limit {
+                return Err(TraceError::Corrupt {
+                    offset,
+                    reason: format!(
+                        "the chunk claims {claimed} bytes uncompressed from a record of \
+                         {body_len} bytes, more than the {limit} this reader accepts \
+                         ({MAX_CHUNK_RATIO}x its bytes, at least {CHUNK_FLOOR_BYTES})"
+                    ),
+                });
+            }
+        }
         let mut reader = LinearReader::new_with_options(
             LinearReaderOptions::default()
                 .with_skip_start_magic(true)
                 .with_skip_end_magic(true)
                 .with_validate_chunk_crcs(true)
                 .with_prevalidate_chunk_crcs(true)
-                .with_record_length_limit(MAX_CHUNK_BYTES),
+                .with_record_length_limit(limit as usize),
         );
         reader
             .insert(self.record.len())
@@ -566,4 +600,11 @@ fn le_u32(bytes: &[u8], at: usize) -> Option<u32> {
     let end = at.checked_add(4)?;
     let field: [u8; 4] = bytes.get(at..end)?.try_into().ok()?;
     Some(u32::from_le_bytes(field))
+}
+
+/// The little-endian `u64` at `at`, if `bytes` is long enough.
+fn le_u64(bytes: &[u8], at: usize) -> Option<u64> {
+    let end = at.checked_add(8)?;
+    let field: [u8; 8] = bytes.get(at..end)?.try_into().ok()?;
+    Some(u64::from_le_bytes(field))
 }

@@ -65,6 +65,8 @@ pub struct TraceWriter<W: Write + Seek> {
     options: TraceWriterOptions,
     /// A second handle on the output file, for `fsync`; `None` for other outputs.
     sync: Option<(File, PathBuf)>,
+    /// The output file's path, which write errors name; `None` for other outputs.
+    path: Option<PathBuf>,
     /// `log_time` of the next message, in nanoseconds.
     clock_ns: u64,
     /// MCAP sequence number of the next message.
@@ -84,6 +86,11 @@ impl TraceWriter<BufWriter<File>> {
     }
 
     /// Creates (or truncates) the file at `path` and starts a trace in it.
+    ///
+    /// The writer holds an exclusive advisory lock (`flock`) on the file until it is dropped,
+    /// so that a reader can tell a trace being written from one cut short
+    /// ([`is_being_written`]); a file locked by another writer is refused
+    /// ([`TraceError::Locked`]) before it is truncated.
     pub fn create_with_options(
         path: impl AsRef<Path>,
         options: TraceWriterOptions,
@@ -93,7 +100,23 @@ impl TraceWriter<BufWriter<File>> {
             path: path.to_path_buf(),
             source,
         };
-        let file = File::create(path).map_err(io_err)?;
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(path)
+            .map_err(io_err)?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                return Err(TraceError::Locked {
+                    path: path.to_path_buf(),
+                })
+            }
+            // A file system without locks (some network mounts): write unlocked.
+            Err(std::fs::TryLockError::Error(_)) => {}
+        }
+        file.set_len(0).map_err(io_err)?;
         let sync = if options.sync_each_episode {
             Some((file.try_clone().map_err(io_err)?, path.to_path_buf()))
         } else {
@@ -101,8 +124,22 @@ impl TraceWriter<BufWriter<File>> {
         };
         let mut writer = Self::with_options(BufWriter::new(file), options)?;
         writer.sync = sync;
+        writer.path = Some(path.to_path_buf());
         Ok(writer)
     }
+}
+
+/// Whether another process (or another writer of this one) is writing the trace at `path`
+/// now: its [`TraceWriter`] holds the file's lock. A trace cut by a killed writer is not
+/// locked (the lock ends with the process); neither is a copy of a file being written.
+pub fn is_being_written(path: impl AsRef<Path>) -> bool {
+    let Ok(file) = File::open(path) else {
+        return false;
+    };
+    matches!(
+        file.try_lock_shared(),
+        Err(std::fs::TryLockError::WouldBlock)
+    )
 }
 
 impl<W: Write + Seek> TraceWriter<W> {
@@ -142,6 +179,7 @@ impl<W: Write + Seek> TraceWriter<W> {
             channels,
             options,
             sync: None,
+            path: None,
             clock_ns: 0,
             sequence: 0,
             header_written: false,
@@ -239,7 +277,9 @@ impl<W: Write + Seek> TraceWriter<W> {
     /// Closes the current chunk, flushes the output and, for files with
     /// [`TraceWriterOptions::sync_each_episode`], syncs it to the disk.
     pub fn flush(&mut self) -> Result<(), TraceError> {
-        self.mcap.flush().map_err(mcap_err("flushing the trace"))?;
+        self.mcap
+            .flush()
+            .map_err(named_err(&self.path, "flushing the trace"))?;
         if let Some((file, path)) = &self.sync {
             file.sync_data().map_err(|source| TraceError::Io {
                 path: path.clone(),
@@ -258,11 +298,12 @@ impl<W: Write + Seek> TraceWriter<W> {
     /// returns it. Episodes still open stay without an end record.
     pub fn finish(mut self) -> Result<W, TraceError> {
         let what = "finishing the trace";
-        self.mcap.finish().map_err(mcap_err(what))?;
+        let path = self.path.take();
+        self.mcap.finish().map_err(named_err(&path, what))?;
         let sync = self.sync.take();
         let mut w = self.mcap.into_inner();
         w.flush()
-            .map_err(|e| mcap_err(what)(mcap::McapError::Io(e)))?;
+            .map_err(|e| named_err(&path, what)(mcap::McapError::Io(e)))?;
         if let Some((file, path)) = sync {
             file.sync_all()
                 .map_err(|source| TraceError::Io { path, source })?;
@@ -297,12 +338,21 @@ impl<W: Write + Seek> TraceWriter<W> {
         };
         self.mcap
             .write_to_known_channel(&header, &message.encode_to_vec())
-            .map_err(|source| TraceError::Mcap {
-                what: format!("writing {}", topic.name()),
-                source,
-            })?;
+            .map_err(named_err(&self.path, &format!("writing {}", topic.name())))?;
         self.sequence = self.sequence.wrapping_add(1);
         Ok(())
+    }
+}
+
+/// [`mcap_err`] with the file's path first, when there is one.
+fn named_err(path: &Option<PathBuf>, what: &str) -> impl Fn(mcap::McapError) -> TraceError {
+    let what = match path {
+        Some(p) => format!("{}: {what}", p.display()),
+        None => what.to_string(),
+    };
+    move |source| TraceError::Mcap {
+        what: what.clone(),
+        source,
     }
 }
 

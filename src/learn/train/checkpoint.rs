@@ -9,8 +9,16 @@
 //! counters) is one JSON document under the metadata key `autotelic` (one key, so the file's
 //! bytes do not depend on map order).
 //!
-//! A checkpoint is written to `NAME.tmp` and renamed over `NAME`: a run killed while writing
-//! keeps the previous checkpoint. Under MPI, rank 0 writes the run's one checkpoint (the other
+//! Checksums (format 2): the state document's BLAKE3 hash is the 32-byte `u8` tensor
+//! `checksum`, and the document holds the hash of every other tensor (name, type, shape and
+//! bytes, in name order) as `tensors_blake3`. [`read`] checks both before anything is taken
+//! from the file, so a flipped byte or a cut file is refused ([`CheckpointError::Damaged`],
+//! [`CheckpointError::Format`]) instead of resuming from wrong state. Format 1 (before the
+//! checksums) is still read, unchecked.
+//!
+//! A checkpoint is written to `NAME.tmp`, synced and renamed over `NAME`: a run killed while
+//! writing (or out of disk space) keeps the previous checkpoint, and a failed write removes
+//! its `.tmp`. Under MPI, rank 0 writes the run's one checkpoint (the other
 //! ranks send it their workers) and reads it for all of them on resume; it records the
 //! process count, and a resume with another count is refused.
 
@@ -29,9 +37,13 @@ use crate::learn::train::normalizer::Normalizer;
 use crate::learn::train::run::Trainer;
 use crate::sim::rng::Rng;
 
-/// Version of the layout above.
-pub const CHECKPOINT_FORMAT: u32 = 1;
+/// Version of the layout above: 2 added the checksums. Format 1 is still read.
+pub const CHECKPOINT_FORMAT: u32 = 2;
+/// The oldest format this build reads.
+const OLDEST_FORMAT: u32 = 1;
 const META_KEY: &str = "autotelic";
+/// The tensor holding the BLAKE3 hash of the state document.
+const CHECKSUM_TENSOR: &str = "checksum";
 
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
@@ -42,11 +54,23 @@ pub enum CheckpointError {
     },
     #[error("{path}: not a checkpoint: {reason}")]
     Format { path: String, reason: String },
-    #[error("{path}: checkpoint format {found}, this build reads {expected}")]
+    #[error("{path}: checkpoint format {found}, this build reads {OLDEST_FORMAT} to {expected}")]
     Version {
         path: String,
         found: u32,
         expected: u32,
+    },
+    /// A checksum that does not match: the file changed after it was written.
+    #[error(
+        "{path}: the checkpoint is damaged: its {what} hash to {calculated}, it was saved with \
+         {saved}; refusing to resume from it (restore a copy of the run directory, or start the \
+         run again)"
+    )]
+    Damaged {
+        path: String,
+        what: &'static str,
+        saved: String,
+        calculated: String,
     },
     #[error(
         "{path}: written by a run of {saved} process{es}, and this run has {running}: resume \
@@ -106,6 +130,34 @@ struct Meta {
     /// Processes (MPI ranks) that wrote it; checkpoints from before the field are 1.
     #[serde(default = "one_process")]
     processes: usize,
+    /// BLAKE3 of every tensor but `checksum` ([`tensors_blake3`]), hex; empty in format 1.
+    #[serde(default)]
+    tensors_blake3: String,
+}
+
+/// The hash of a checkpoint's tensors other than [`CHECKSUM_TENSOR`], in name order: each
+/// one's name, type, shape and bytes, with their lengths, so that no two layouts hash alike.
+fn tensors_blake3<'a>(
+    tensors: impl IntoIterator<Item = (&'a str, Dtype, &'a [usize], &'a [u8])>,
+) -> String {
+    let mut sorted: Vec<_> = tensors
+        .into_iter()
+        .filter(|(name, ..)| *name != CHECKSUM_TENSOR)
+        .collect();
+    sorted.sort_by(|a, b| a.0.cmp(b.0));
+    let mut h = blake3::Hasher::new();
+    for (name, dtype, shape, data) in sorted {
+        h.update(&(name.len() as u64).to_le_bytes());
+        h.update(name.as_bytes());
+        h.update(format!("{dtype:?}").as_bytes());
+        h.update(&(shape.len() as u64).to_le_bytes());
+        for d in shape {
+            h.update(&(*d as u64).to_le_bytes());
+        }
+        h.update(&(data.len() as u64).to_le_bytes());
+        h.update(data);
+    }
+    h.finalize().to_hex().to_string()
 }
 
 fn one_process() -> usize {
@@ -287,26 +339,51 @@ pub fn save(trainer: &mut Trainer, path: &Path) -> Result<(), CheckpointError> {
         adam_steps: opt.map(|(t, _, _)| t),
         workers,
         processes: trainer.collective.size(),
+        tensors_blake3: tensors_blake3(tensors.iter().map(|t| {
+            (
+                t.name.as_str(),
+                t.dtype(),
+                t.shape.as_slice(),
+                t.data.as_slice(),
+            )
+        })),
     };
-    let views: Vec<(String, TensorView)> = tensors
+    let document = serde_json::to_string(&meta).expect("state serialises");
+    let checksum = *blake3::hash(document.as_bytes()).as_bytes();
+    let mut views: Vec<(String, TensorView)> = tensors
         .iter()
         .map(|t| {
             let view = TensorView::new(t.dtype(), t.shape.clone(), &t.data).expect("sizes match");
             (t.name.clone(), view)
         })
         .collect();
-    let info = HashMap::from([(
-        META_KEY.to_string(),
-        serde_json::to_string(&meta).expect("state serialises"),
-    )]);
+    views.push((
+        CHECKSUM_TENSOR.to_string(),
+        TensorView::new(Dtype::U8, vec![32], &checksum).expect("32 bytes"),
+    ));
+    let info = HashMap::from([(META_KEY.to_string(), document)]);
     let tmp = path.with_extension("safetensors.tmp");
-    safetensors::serialize_to_file(views, Some(info), &tmp).map_err(|e| CheckpointError::Io {
-        path: tmp.display().to_string(),
-        source: std::io::Error::other(e.to_string()),
-    })?;
-    std::fs::File::open(&tmp)
-        .and_then(|f| f.sync_all())
-        .map_err(io)?;
+    let written = safetensors::serialize_to_file(views, Some(info), &tmp)
+        .map_err(|e| CheckpointError::Io {
+            path: tmp.display().to_string(),
+            source: match e {
+                safetensors::SafeTensorError::IoError(e) => e,
+                e => std::io::Error::other(e.to_string()),
+            },
+        })
+        .and_then(|()| {
+            std::fs::File::open(&tmp)
+                .and_then(|f| f.sync_all())
+                .map_err(|source| CheckpointError::Io {
+                    path: tmp.display().to_string(),
+                    source,
+                })
+        });
+    if let Err(e) = written {
+        // A full disk leaves a partial file: the previous checkpoint stays, the space is freed.
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e);
+    }
     std::fs::rename(&tmp, path).map_err(io)?;
     Ok(())
 }
@@ -387,11 +464,94 @@ fn rank_part(bytes: &[u8], workers: std::ops::Range<usize>) -> Option<Vec<u8>> {
     safetensors::serialize(views, metadata.metadata().clone()).ok()
 }
 
+/// The checkpoint file at `path`, its checksums checked ([`verify`]).
 fn read(path: &Path) -> Result<Vec<u8>, CheckpointError> {
-    std::fs::read(path).map_err(|source| CheckpointError::Io {
+    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Io {
         path: path.display().to_string(),
         source,
-    })
+    })?;
+    verify(&bytes, path)?;
+    Ok(bytes)
+}
+
+/// Checks a checkpoint's bytes before anything is taken from them: the safetensors layout
+/// (a cut file fails here), the format, and in format 2 the state document's and the
+/// tensors' checksums. [`peek_bytes`] and [`load_bytes`] expect bytes that passed.
+pub fn verify(bytes: &[u8], path: &Path) -> Result<(), CheckpointError> {
+    let st = SafeTensors::deserialize(bytes)
+        .map_err(|e| format_err(path, format!("cut short or damaged ({e})")))?;
+    let document = document_of(bytes, path)?;
+    if format_of(&document, path)? < 2 {
+        return Ok(());
+    }
+    let damaged = |what, saved: String, calculated: String| CheckpointError::Damaged {
+        path: path.display().to_string(),
+        what,
+        saved,
+        calculated,
+    };
+    let saved = st
+        .tensor(CHECKSUM_TENSOR)
+        .ok()
+        .filter(|t| t.dtype() == Dtype::U8 && t.data().len() == 32)
+        .map(|t| {
+            t.data()
+                .iter()
+                .map(|b| format!("{b:02x}"))
+                .collect::<String>()
+        })
+        .ok_or_else(|| format_err(path, format!("no 32-byte {CHECKSUM_TENSOR:?} tensor")))?;
+    let calculated = blake3::hash(document.as_bytes()).to_hex().to_string();
+    if saved != calculated {
+        return Err(damaged("state document", saved, calculated));
+    }
+    let meta: Meta =
+        serde_json::from_str(&document).map_err(|e| format_err(path, e.to_string()))?;
+    let views: Vec<(&str, TensorView)> = st.iter().collect();
+    let calculated = tensors_blake3(
+        views
+            .iter()
+            .map(|(name, t)| (*name, t.dtype(), t.shape(), t.data())),
+    );
+    if meta.tensors_blake3 != calculated {
+        return Err(damaged("tensors", meta.tensors_blake3, calculated));
+    }
+    Ok(())
+}
+
+/// `bytes` (a checkpoint edited on purpose: a test's, a fuzz target's) with its checksums
+/// made to match again, so that what lies beneath them can be exercised. `None` when the
+/// file's layout or state document does not parse.
+#[doc(hidden)]
+pub fn reseal(bytes: &[u8]) -> Option<Vec<u8>> {
+    let st = SafeTensors::deserialize(bytes).ok()?;
+    let (_, metadata) = SafeTensors::read_metadata(bytes).ok()?;
+    let document = metadata.metadata().as_ref()?.get(META_KEY)?;
+    let mut meta: serde_json::Value = serde_json::from_str(document).ok()?;
+    let views: Vec<(&str, TensorView)> = st.iter().collect();
+    let digest = tensors_blake3(
+        views
+            .iter()
+            .map(|(name, t)| (*name, t.dtype(), t.shape(), t.data())),
+    );
+    meta.as_object_mut()?
+        .insert("tensors_blake3".into(), serde_json::Value::String(digest));
+    let document = meta.to_string();
+    let checksum = *blake3::hash(document.as_bytes()).as_bytes();
+    let mut views: Vec<(String, TensorView)> = st
+        .tensors()
+        .into_iter()
+        .filter(|(name, _)| name != CHECKSUM_TENSOR)
+        .collect();
+    views.push((
+        CHECKSUM_TENSOR.to_string(),
+        TensorView::new(Dtype::U8, vec![32], &checksum).ok()?,
+    ));
+    safetensors::serialize(
+        views,
+        Some(HashMap::from([(META_KEY.to_string(), document)])),
+    )
+    .ok()
 }
 
 fn format_err(path: &Path, reason: impl Into<String>) -> CheckpointError {
@@ -401,25 +561,38 @@ fn format_err(path: &Path, reason: impl Into<String>) -> CheckpointError {
     }
 }
 
-fn meta_of(bytes: &[u8], path: &Path) -> Result<Meta, CheckpointError> {
+/// The state document (the JSON under [`META_KEY`]) of a checkpoint's bytes.
+fn document_of(bytes: &[u8], path: &Path) -> Result<String, CheckpointError> {
     let (_, metadata) =
         SafeTensors::read_metadata(bytes).map_err(|e| format_err(path, e.to_string()))?;
-    let json = metadata
+    metadata
         .metadata()
         .as_ref()
         .and_then(|m| m.get(META_KEY))
-        .ok_or_else(|| format_err(path, format!("no {META_KEY:?} metadata")))?;
+        .cloned()
+        .ok_or_else(|| format_err(path, format!("no {META_KEY:?} metadata")))
+}
+
+/// The format a state document says it has, refused unless this build reads it.
+fn format_of(document: &str, path: &Path) -> Result<u32, CheckpointError> {
     let version: serde_json::Value =
-        serde_json::from_str(json).map_err(|e| format_err(path, e.to_string()))?;
-    let found = version.get("format").and_then(|v| v.as_u64()).unwrap_or(0) as u32;
-    if found != CHECKPOINT_FORMAT {
+        serde_json::from_str(document).map_err(|e| format_err(path, e.to_string()))?;
+    let found = version.get("format").and_then(|v| v.as_u64()).unwrap_or(0);
+    let found = u32::try_from(found).unwrap_or(u32::MAX);
+    if !(OLDEST_FORMAT..=CHECKPOINT_FORMAT).contains(&found) {
         return Err(CheckpointError::Version {
             path: path.display().to_string(),
             found,
             expected: CHECKPOINT_FORMAT,
         });
     }
-    serde_json::from_str(json).map_err(|e| format_err(path, e.to_string()))
+    Ok(found)
+}
+
+fn meta_of(bytes: &[u8], path: &Path) -> Result<Meta, CheckpointError> {
+    let document = document_of(bytes, path)?;
+    format_of(&document, path)?;
+    serde_json::from_str(&document).map_err(|e| format_err(path, e.to_string()))
 }
 
 fn config_of(meta: &Meta, path: &Path) -> Result<TrainConfig, CheckpointError> {
@@ -522,25 +695,45 @@ pub fn load_bytes(trainer: &mut Trainer, bytes: &[u8], path: &Path) -> Result<()
         let shape = trainer.workers[w].buffer.shape();
         let n = wm.episodes;
         let s = shape.steps;
+        // A count from the file: checked before it sizes anything (a hostile count would
+        // overflow the products below).
+        if n > trainer.config.buffer_episodes {
+            return Err(mismatch(
+                &format!("worker {g} episodes"),
+                n.to_string(),
+                format!("at most the buffer's {}", trainer.config.buffer_episodes),
+            ));
+        }
+        let values = |dims: [usize; 3]| {
+            dims.iter()
+                .try_fold(1usize, |a, &d| a.checked_mul(d))
+                .ok_or_else(|| {
+                    mismatch(
+                        &format!("worker {g} episodes"),
+                        n.to_string(),
+                        "fewer".into(),
+                    )
+                })
+        };
         let obs = bytes_f32(tensor(
             &format!("worker{g}/obs"),
             Dtype::F32,
-            n * (s + 1) * shape.obs_len,
+            values([n, s + 1, shape.obs_len])?,
         )?);
         let achieved = bytes_f32(tensor(
             &format!("worker{g}/achieved"),
             Dtype::F32,
-            n * (s + 1) * shape.goal_len,
+            values([n, s + 1, shape.goal_len])?,
         )?);
         let actions = bytes_f32(tensor(
             &format!("worker{g}/actions"),
             Dtype::F32,
-            n * s * shape.action_len,
+            values([n, s, shape.action_len])?,
         )?);
         let goal = bytes_f32(tensor(
             &format!("worker{g}/goal"),
             Dtype::F32,
-            n * shape.goal_len,
+            values([n, 1, shape.goal_len])?,
         )?);
         let class = tensor(&format!("worker{g}/class"), Dtype::U32, n)?;
         let (ol, gl, al) = (

@@ -80,6 +80,35 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> SessionError + '_ {
     }
 }
 
+/// Creates `dir` if absent (with its parents) and checks that a file can be written in it,
+/// by writing and removing a probe: a read-only or unwritable directory is refused before a
+/// run (or a report) begins rather than after its first epoch.
+pub fn check_writable_dir(dir: &Path) -> Result<(), std::io::Error> {
+    if dir.exists() && !dir.is_dir() {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::NotADirectory,
+            "exists and is not a directory",
+        ));
+    }
+    std::fs::create_dir_all(dir)?;
+    let probe = dir.join(format!(".autotelic-write-probe-{}", std::process::id()));
+    std::fs::write(&probe, b"probe")?;
+    std::fs::remove_file(&probe)
+}
+
+/// Writes `text` to `path` whole or not at all: into `path.tmp`, then renamed over it, so a
+/// full disk or a kill leaves the previous file.
+fn write_atomic(path: &Path, text: &str) -> Result<(), SessionError> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    if let Err(e) = std::fs::write(&tmp, text) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(io(path)(e));
+    }
+    std::fs::rename(&tmp, path).map_err(io(path))
+}
+
 /// How a run reports progress.
 pub trait Progress {
     /// Before the first epoch: epochs already done and in all, cycles per epoch.
@@ -126,9 +155,14 @@ pub fn start_with(
 ) -> Result<(), SessionError> {
     let root = collective.rank() == 0;
     if root {
-        std::fs::create_dir_all(out).map_err(io(out))?;
+        check_writable_dir(out).map_err(io(out))?;
+        let trace_path = out.join(TRACE_FILE);
+        if crate::trace::is_being_written(&trace_path) {
+            // Before anything of that run is overwritten.
+            return Err(TraceError::Locked { path: trace_path }.into());
+        }
         let config_path = out.join(CONFIG_FILE);
-        std::fs::write(&config_path, config.to_toml()).map_err(io(&config_path))?;
+        write_atomic(&config_path, &config.to_toml())?;
         // A fresh run's timings start empty (an earlier run's would be appended to).
         let timing_path = out.join(TIMING_FILE);
         std::fs::write(&timing_path, TIMING_HEADER).map_err(io(&timing_path))?;
@@ -163,6 +197,16 @@ pub fn resume_with(
     mut collective: Box<dyn Collective>,
 ) -> Result<(), SessionError> {
     let ckpt = out.join(CHECKPOINT_FILE);
+    if collective.rank() == 0 {
+        if let Err(e) = resumable(out, &ckpt) {
+            if collective.size() > 1 {
+                // The other ranks wait for their share of the checkpoint: an empty one tells
+                // them rank 0 could not read it.
+                collective.scatter_bytes(Some(&mut |_| Vec::new()));
+            }
+            return Err(e);
+        }
+    }
     let bytes = checkpoint::read_shared(collective.as_mut(), &ckpt)?;
     let (mut config, seed, done) = checkpoint::peek_bytes(&bytes, &ckpt)?;
     let mut trainer = Trainer::with_collective(config.clone(), seed, collective)?;
@@ -216,8 +260,32 @@ pub fn resume_with(
     writer.flush()?;
     std::fs::rename(&fresh_path, &trace_path).map_err(io(&trace_path))?;
     let config_path = out.join(CONFIG_FILE);
-    std::fs::write(&config_path, config.to_toml()).map_err(io(&config_path))?;
+    write_atomic(&config_path, &config.to_toml())?;
     run_epochs(trainer, Some(writer), metrics, out, progress)
+}
+
+/// Refuses, before the checkpoint is read, a run directory that cannot be resumed: missing,
+/// without a checkpoint, being trained by another process, or not writable.
+fn resumable(out: &Path, ckpt: &Path) -> Result<(), SessionError> {
+    // Said plainly rather than as the checkpoint file's "No such file".
+    let refuse = |reason: &str| SessionError::Resume {
+        path: out.to_path_buf(),
+        reason: reason.into(),
+    };
+    if !out.is_dir() {
+        return Err(refuse("no such run directory to resume"));
+    }
+    if !ckpt.exists() && out.join(TRACE_FILE).exists() {
+        return Err(refuse(
+            "no checkpoint.safetensors: the run never finished a checkpointed epoch; start it \
+             again (the same command without --resume)",
+        ));
+    }
+    let trace_path = out.join(TRACE_FILE);
+    if crate::trace::is_being_written(&trace_path) {
+        return Err(TraceError::Locked { path: trace_path }.into());
+    }
+    check_writable_dir(out).map_err(io(out))
 }
 
 /// The epochs left; `writer` on rank 0 only, which also writes the metrics and (with the
@@ -245,7 +313,7 @@ fn run_epochs(
                 &report,
                 config.eval_goals_per_class,
             ));
-            std::fs::write(&csv_path, metrics_csv(&metrics)).map_err(io(&csv_path))?;
+            write_atomic(&csv_path, &metrics_csv(&metrics))?;
             append_timing(&timing_path, &timing_row(&report))?;
         }
         let every = config.checkpoint_every_epochs;

@@ -1,0 +1,174 @@
+//! Declared lengths and counts in a hostile file never drive an allocation beyond a bound
+//! tied to the file's size: the test binary's allocator records the largest single
+//! allocation each thread asks for, and the reader is handed files whose fields claim
+//! gigabytes.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::collections::BTreeMap;
+use std::io::Cursor;
+
+use autotelic::trace::{read_trace, Topic, TraceError, DESCRIPTOR_SET, FORMAT_VERSION};
+use prost::Message;
+
+use crate::helpers::fixture;
+
+thread_local! {
+    static LARGEST: Cell<usize> = const { Cell::new(0) };
+}
+
+/// The system allocator, noting the largest request of each thread.
+pub struct Tracking;
+
+fn note(bytes: usize) {
+    let _ = LARGEST.try_with(|c| {
+        if bytes > c.get() {
+            c.set(bytes)
+        }
+    });
+}
+
+// SAFETY: every call is forwarded unchanged to the system allocator.
+unsafe impl GlobalAlloc for Tracking {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note(layout.size());
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note(layout.size());
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note(new_size);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+/// `f`'s result and the largest single allocation it made on this thread.
+fn largest_allocation<T>(f: impl FnOnce() -> T) -> (T, usize) {
+    LARGEST.with(|c| c.set(0));
+    let t = f();
+    (t, LARGEST.with(|c| c.get()))
+}
+
+/// Offset of the first chunk record of an MCAP file.
+fn first_chunk(bytes: &[u8]) -> usize {
+    let mut at = 8;
+    loop {
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        if bytes[at] == 0x06 {
+            return at;
+        }
+        at += 9 + len;
+    }
+}
+
+#[test]
+fn a_zstd_chunk_claiming_4_gib_or_more_than_its_bytes_allow_is_refused_unallocated() {
+    let good = std::fs::read(fixture("s2-bottom-up")).unwrap();
+    let chunk = first_chunk(&good);
+    let chunk_len = u64::from_le_bytes(good[chunk + 1..chunk + 9].try_into().unwrap());
+    // Within the reader's bound: up to 64x the chunk's bytes, at least 16 MiB.
+    let bound = (chunk_len * 64).max(16 << 20) as usize;
+    // Reading the good file allocates about a chunk at a time.
+    let (ok, baseline) = largest_allocation(|| read_trace(&good));
+    assert!(ok.is_ok());
+    assert!(
+        baseline < 4 << 20,
+        "the good file's largest allocation {baseline}"
+    );
+    for claim in [4u64 << 30, u64::MAX, 200 << 20, (bound as u64) + 1] {
+        let mut bytes = good.clone();
+        // The chunk's uncompressed size: after the prefix, the start and the end time.
+        bytes[chunk + 9 + 16..chunk + 9 + 24].copy_from_slice(&claim.to_le_bytes());
+        let (read, largest) = largest_allocation(|| read_trace(&bytes));
+        match read {
+            Err(TraceError::Corrupt { reason, .. }) => {
+                assert!(reason.contains("claims"), "claim {claim}: {reason}")
+            }
+            other => panic!("claim {claim}: {other:?}"),
+        }
+        assert!(
+            largest <= baseline.max(1 << 20),
+            "a claim of {claim} bytes made an allocation of {largest}"
+        );
+    }
+    // A claim inside the bound that the data does not fill: an error, and no allocation
+    // beyond the bound.
+    let mut bytes = good.clone();
+    bytes[chunk + 9 + 16..chunk + 9 + 24].copy_from_slice(&((8u64 << 20).to_le_bytes()));
+    let (read, largest) = largest_allocation(|| read_trace(&bytes));
+    assert!(read.is_err(), "an 8 MiB claim of a small chunk is damage");
+    assert!(largest <= bound, "{largest} > {bound}");
+}
+
+/// An MCAP file with the five autotelic channels, a valid run header, and `payload` as one
+/// `topic` message, uncompressed.
+fn trace_with_raw_message(topic: Topic, payload: &[u8]) -> Vec<u8> {
+    let mut w = mcap::WriteOptions::new()
+        .compression(None)
+        .create(Cursor::new(Vec::new()))
+        .unwrap();
+    let mut channels = BTreeMap::new();
+    for t in Topic::ALL {
+        let schema = w
+            .add_schema(t.schema_name(), "protobuf", DESCRIPTOR_SET)
+            .unwrap();
+        let id = w
+            .add_channel(schema, t.name(), "protobuf", &BTreeMap::new())
+            .unwrap();
+        channels.insert(t.name(), id);
+    }
+    let header = autotelic::trace::RunHeader {
+        format_version: FORMAT_VERSION,
+        ..Default::default()
+    };
+    let mut seq = 0;
+    let mut put = |w: &mut mcap::Writer<_>, t: Topic, data: &[u8]| {
+        let h = mcap::records::MessageHeader {
+            channel_id: channels[t.name()],
+            sequence: seq,
+            log_time: seq as u64,
+            publish_time: seq as u64,
+        };
+        seq += 1;
+        w.write_to_known_channel(&h, data).unwrap();
+    };
+    put(&mut w, Topic::RunHeader, &header.encode_to_vec());
+    put(&mut w, topic, payload);
+    w.finish().unwrap();
+    w.into_inner().into_inner()
+}
+
+#[test]
+fn a_protobuf_field_claiming_2_pow_31_entries_is_refused_unallocated() {
+    // varint 2^31: five bytes.
+    let claim = [0x80, 0x80, 0x80, 0x80, 0x08];
+    let cases: [(&str, Topic, u8); 3] = [
+        // EpisodeStart.desired_goal (field 5, packed floats): 2^31 bytes, 2^29 floats.
+        ("packed floats", Topic::EpisodeStart, 5 << 3 | 2),
+        // EpisodeStart.initial_snapshot (field 8, bytes).
+        ("bytes", Topic::EpisodeStart, 8 << 3 | 2),
+        // Step.action (field 3, packed floats).
+        ("step floats", Topic::Step, 3 << 3 | 2),
+    ];
+    for (what, topic, tag) in cases {
+        let mut payload = vec![tag];
+        payload.extend_from_slice(&claim);
+        payload.extend_from_slice(&[0u8; 16]);
+        let bytes = trace_with_raw_message(topic, &payload);
+        let (read, largest) = largest_allocation(|| read_trace(&bytes));
+        assert!(
+            matches!(read, Err(TraceError::Decode { .. })),
+            "{what}: {read:?}"
+        );
+        assert!(
+            largest < 1 << 20,
+            "{what}: a 2^31 claim made an allocation of {largest} bytes in a file of {}",
+            bytes.len()
+        );
+    }
+}
