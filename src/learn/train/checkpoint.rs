@@ -772,3 +772,143 @@ pub fn load_bytes(trainer: &mut Trainer, bytes: &[u8], path: &Path) -> Result<()
     trainer.sync_workers();
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The checkpoint of a tiny flat run after one epoch, saved once per test process.
+    fn saved() -> &'static [u8] {
+        static BYTES: std::sync::OnceLock<Vec<u8>> = std::sync::OnceLock::new();
+        BYTES.get_or_init(|| {
+            let mut trainer =
+                Trainer::new(crate::learn::train::run::tests::tiny("flat"), 5).expect("a trainer");
+            let mut writer =
+                crate::trace::TraceWriter::new(std::io::Cursor::new(Vec::new())).expect("a writer");
+            writer.write_header(&trainer.header("test")).unwrap();
+            trainer.epoch(0, &mut writer, |_| {}).unwrap();
+            let path = std::env::temp_dir().join(format!(
+                "autotelic-checkpoint-test-{}.safetensors",
+                std::process::id()
+            ));
+            save(&mut trainer, &path).unwrap();
+            let bytes = std::fs::read(&path).unwrap();
+            let _ = std::fs::remove_file(&path);
+            bytes
+        })
+    }
+
+    #[test]
+    fn a_saved_checkpoint_verifies_and_a_flipped_byte_anywhere_is_refused() {
+        let good = saved();
+        let path = Path::new("c.safetensors");
+        verify(good, path).expect("the saved checkpoint verifies");
+        let header = 8 + u64::from_le_bytes(good[..8].try_into().unwrap()) as usize;
+        // Every byte of the length and the header, and 400 spread over the tensors' bytes.
+        let data = good.len() - header;
+        let positions = (0..header).chain((0..400).map(|i| header + i * data / 400));
+        let mut refused = 0;
+        for at in positions {
+            let mut b = good.to_vec();
+            b[at] ^= 0x20;
+            match verify(&b, path) {
+                Err(CheckpointError::Damaged { .. } | CheckpointError::Format { .. }) => {}
+                // A flipped digit of the format number is a format this build does not read.
+                Err(CheckpointError::Version { .. }) => {}
+                other => panic!("byte {at} flipped: {other:?}"),
+            }
+            refused += 1;
+        }
+        assert_eq!(refused, header + 400);
+    }
+
+    #[test]
+    fn a_cut_checkpoint_is_refused_as_cut_short() {
+        let good = saved();
+        for len in [
+            0,
+            4,
+            8,
+            100,
+            good.len() / 3,
+            good.len() - 33,
+            good.len() - 1,
+        ] {
+            let e = verify(&good[..len], Path::new("c.safetensors")).unwrap_err();
+            assert!(
+                e.to_string().contains("cut short or damaged"),
+                "cut to {len}: {e}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_format_1_checkpoint_without_checksums_is_still_read() {
+        let good = saved();
+        let st = SafeTensors::deserialize(good).unwrap();
+        let (_, metadata) = SafeTensors::read_metadata(good).unwrap();
+        let mut meta: serde_json::Value =
+            serde_json::from_str(&metadata.metadata().as_ref().unwrap()[META_KEY]).unwrap();
+        let object = meta.as_object_mut().unwrap();
+        object.insert("format".into(), 1.into());
+        object.remove("tensors_blake3");
+        let views: Vec<(String, TensorView)> = st
+            .tensors()
+            .into_iter()
+            .filter(|(name, _)| name != CHECKSUM_TENSOR)
+            .collect();
+        let old = safetensors::serialize(
+            views,
+            Some(HashMap::from([(META_KEY.to_string(), meta.to_string())])),
+        )
+        .unwrap();
+        let path = Path::new("old.safetensors");
+        verify(&old, path).expect("format 1 reads, unchecked");
+        let (_, seed, done) = peek_bytes(&old, path).unwrap();
+        assert_eq!((seed, done), (5, 1));
+        // Format 1 with a flipped tensor byte is read: it has nothing to check it against.
+        let mut flipped = old.clone();
+        let at = flipped.len() - 3;
+        flipped[at] ^= 1;
+        assert!(verify(&flipped, path).is_ok());
+        // A format this build does not know is refused by number.
+        object_format(&old, 9, path);
+    }
+
+    fn object_format(bytes: &[u8], format: u64, path: &Path) {
+        let st = SafeTensors::deserialize(bytes).unwrap();
+        let (_, metadata) = SafeTensors::read_metadata(bytes).unwrap();
+        let mut meta: serde_json::Value =
+            serde_json::from_str(&metadata.metadata().as_ref().unwrap()[META_KEY]).unwrap();
+        meta.as_object_mut()
+            .unwrap()
+            .insert("format".into(), format.into());
+        let other = safetensors::serialize(
+            st.tensors(),
+            Some(HashMap::from([(META_KEY.to_string(), meta.to_string())])),
+        )
+        .unwrap();
+        match verify(&other, path) {
+            Err(CheckpointError::Version { found, .. }) => assert_eq!(found as u64, format),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn reseal_makes_an_edited_checkpoint_verify_again() {
+        let good = saved();
+        let path = Path::new("c.safetensors");
+        let mut b = good.to_vec();
+        let at = b.len() - 100;
+        b[at] ^= 1;
+        assert!(matches!(
+            verify(&b, path),
+            Err(CheckpointError::Damaged {
+                what: "tensors",
+                ..
+            })
+        ));
+        let sealed = reseal(&b).expect("reseals");
+        verify(&sealed, path).expect("a resealed checkpoint verifies");
+    }
+}

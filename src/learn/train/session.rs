@@ -80,9 +80,10 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> SessionError + '_ {
     }
 }
 
-/// Creates `dir` if absent (with its parents) and checks that a file can be written in it,
-/// by writing and removing a probe: a read-only or unwritable directory is refused before a
-/// run (or a report) begins rather than after its first epoch.
+/// Checks that files can be written in `dir` by creating it if absent (with its parents) and
+/// writing and removing a probe file: a read-only or unwritable directory is refused before a
+/// run (or a report) begins rather than after its first epoch. Directories it had to create
+/// are removed again, so a refusal later in the command leaves nothing behind.
 pub fn check_writable_dir(dir: &Path) -> Result<(), std::io::Error> {
     if dir.exists() && !dir.is_dir() {
         return Err(std::io::Error::new(
@@ -90,10 +91,21 @@ pub fn check_writable_dir(dir: &Path) -> Result<(), std::io::Error> {
             "exists and is not a directory",
         ));
     }
-    std::fs::create_dir_all(dir)?;
-    let probe = dir.join(format!(".autotelic-write-probe-{}", std::process::id()));
-    std::fs::write(&probe, b"probe")?;
-    std::fs::remove_file(&probe)
+    // The directories that do not exist yet, deepest first.
+    let created: Vec<&Path> = dir
+        .ancestors()
+        .take_while(|a| !a.as_os_str().is_empty() && !a.exists())
+        .collect();
+    let probed = (|| {
+        std::fs::create_dir_all(dir)?;
+        let probe = dir.join(format!(".autotelic-write-probe-{}", std::process::id()));
+        std::fs::write(&probe, b"probe")?;
+        std::fs::remove_file(&probe)
+    })();
+    for d in created {
+        let _ = std::fs::remove_dir(d);
+    }
+    probed
 }
 
 /// Writes `text` to `path` whole or not at all: into `path.tmp`, then renamed over it, so a
@@ -156,6 +168,7 @@ pub fn start_with(
     let root = collective.rank() == 0;
     if root {
         check_writable_dir(out).map_err(io(out))?;
+        std::fs::create_dir_all(out).map_err(io(out))?;
         let trace_path = out.join(TRACE_FILE);
         if crate::trace::is_being_written(&trace_path) {
             // Before anything of that run is overwritten.
