@@ -5,9 +5,10 @@ its final checkpoint, metrics and trace are byte-identical to a run never killed
     python3 reports/faults/kill-storm.py --bin target/release/autotelic --kills 20 --work /tmp/storm
 
 Each kill lands at a random moment of the process's life (a delay drawn from a seeded
-generator), or, for every fourth and fifth kill, at a chosen kind of moment: while a
-checkpoint is being written (`checkpoint.safetensors.tmp` exists) or just as the trace grows
-(a trace flush). Before the kill the process is stopped (SIGSTOP) and, with --classify, its
+generator, up to three epochs' time), or, for every fourth and fifth kill, at a chosen kind of
+moment: while a checkpoint is being written (`checkpoint.safetensors.tmp` exists) or while the
+trace writer syncs an episode's end (the main thread in fdatasync, read from
+/proc/PID/syscall; Linux). Before the kill the process is stopped (SIGSTOP) and, with --classify, its
 threads' stacks are read with gdb, so the log says what it was doing: rollout, update,
 checkpoint write, trace write, resume (copying the trace back), or start-up. After a kill the
 run resumes from its checkpoint (`autotelic train --resume run`), or starts again with the
@@ -22,6 +23,7 @@ import argparse
 import hashlib
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -51,23 +53,63 @@ def classify(pid, run_dir):
     else:
         files = ""
     try:
-        out = subprocess.run(["gdb", "-p", str(pid), "-batch", "-ex", "thread apply all bt 40"],
+        out = subprocess.run(["gdb", "-p", str(pid), "-batch", "-ex", "thread apply all bt 60"],
                              capture_output=True, text=True, timeout=60).stdout
     except (OSError, subprocess.TimeoutExpired):
-        out = ""
-    rules = [
-        ("checkpoint write", ["checkpoint::save", "safetensors::"]),
-        ("resume (trace copy)", ["session::resume", "TraceReader", "checkpoint::read", "checkpoint::load"]),
-        ("trace write", ["TraceWriter", "mcap::write", "sync_data", "fsync", "zstd"]),
-        ("update", ["Sac", "sac::", "learner::", "::update", "gemm"]),
-        ("evaluation rollout", ["evaluate", "eval_"]),
-        ("rollout", ["rollout", "collect", "World::step", "rapier", "parry", "run_episode"]),
-        ("start-up", ["Trainer::new", "with_collective", "main"]),
-    ]
-    for name, keys in rules:
-        if any(k in out for k in keys):
-            return name, files
-    return ("unknown" if out else "no stack (gdb missing?)"), files
+        return "no stack (gdb failed)", files
+    # Per thread, its frames innermost first: (function without generic arguments, source
+    # file). gdb names this crate's functions without their module, with the file beside.
+    threads, frames = [], None
+    for line in out.splitlines():
+        if line.startswith("Thread "):
+            frames = []
+            threads.append(frames)
+        elif line.startswith("#") and frames is not None:
+            m = re.match(r"#\d+\s+(?:0x[0-9a-f]+ in )?(.+?) \(.*\) at (\S+):\d+", line)
+            if m:
+                frames.append((strip_generics(m.group(1)), m.group(2)))
+    def activity(frames):
+        ours = [(f, path) for f, path in frames if path.startswith("src/")]
+        if not ours:
+            return None
+        names = [f for f, _ in ours]
+        if any(f == "save" and path.endswith("train/checkpoint.rs") for f, path in ours):
+            return "checkpoint write"
+        # Resuming until its epochs begin (`run_epochs`, which a resumed run's stack holds
+        # from then on).
+        if "run_epochs" not in names and any(f.startswith("resume") for f in names):
+            return "resume (checkpoint read, trace copy)"
+        if ours[0][1].startswith("src/trace/writer.rs"):
+            return "trace write"
+        if any(f == "update" and path.endswith("agent/sac.rs") for f, path in ours) or any(
+                "gradient" in f for f, _ in ours):
+            return "update"
+        if any("eval" in f for f, path in ours if path.endswith("train/run.rs")):
+            return "evaluation rollout"
+        if any(f in ("rollout", "run_episode_in", "collect") for f, _ in ours):
+            return "rollout"
+        if any(f in ("with_collective", "new") and path.endswith("train/run.rs") for f, path in ours):
+            return "start-up"
+        return "other (" + ours[0][0] + " in " + ours[0][1] + ")"
+    order = ["checkpoint write", "resume (checkpoint read, trace copy)", "trace write",
+             "update", "evaluation rollout", "rollout", "start-up"]
+    found = [a for a in (activity(t) for t in threads) if a]
+    for a in order:
+        if a in found:
+            return a, files
+    return (found[0] if found else "no frame of this crate"), files
+
+
+def strip_generics(name):
+    out, depth = [], 0
+    for c in name:
+        if c == "<":
+            depth += 1
+        elif c == ">":
+            depth = max(0, depth - 1)
+        elif depth == 0:
+            out.append(c)
+    return "".join(out)
 
 
 def run_whole(args, base):
@@ -112,11 +154,13 @@ def main():
                 return 1
             break
         k = len(kills) + 1
-        mode = "checkpoint" if k % 5 == 4 else "trace-flush" if k % 5 == 0 else "random"
-        delay = rng.uniform(0.05, min(2.0, whole_secs / 3))
+        mode = "checkpoint" if k % 5 == 4 else "trace-sync" if k % 5 == 0 else "random"
+        # Up to three epochs' time: on average a process outlives the epoch it redoes, so
+        # the storm moves through the run rather than killing its first epoch over and over.
+        epoch_secs = whole_secs / args.epochs
+        delay = rng.uniform(0.05, 3 * epoch_secs)
         t0 = time.monotonic()
         trace = os.path.join(run_dir, "trace.mcap")
-        armed = None
         hit = False
         while proc.poll() is None:
             now = time.monotonic() - t0
@@ -124,12 +168,14 @@ def main():
                 hit = True
             elif mode == "checkpoint" and os.path.exists(os.path.join(run_dir, "checkpoint.safetensors.tmp")):
                 hit = True
-            elif mode == "trace-flush" and now >= delay:
-                size = os.path.getsize(trace) if os.path.exists(trace) else 0
-                if armed is None:
-                    armed = size
-                elif size != armed:
-                    hit = True
+            elif mode == "trace-sync" and now >= delay:
+                # The main thread inside fdatasync(2) (syscall 75): the trace writer syncing
+                # an episode's end (checkpoints use fsync, 74).
+                try:
+                    with open(f"/proc/{proc.pid}/syscall") as f:
+                        hit = f.read().split(" ", 1)[0] == "75"
+                except OSError:
+                    pass
             if not hit and now > 30:
                 hit = True
                 mode += " (timed out waiting)"

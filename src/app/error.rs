@@ -128,7 +128,8 @@ impl Error {
             Error::Trace {
                 source: TraceError::BadCrc { .. }
                     | TraceError::BadChunk { .. }
-                    | TraceError::Corrupt { .. },
+                    | TraceError::Corrupt { .. }
+                    | TraceError::CutBeforeHeader { .. },
                 ..
             }
         )

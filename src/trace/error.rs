@@ -88,6 +88,12 @@ pub enum TraceError {
         /// What came instead, for example `a /episode/step message` or `the end of the file`.
         found: String,
     },
+    /// The file is an MCAP file cut before its run header was complete (a writer killed, or
+    /// out of space, within its first episode): data loss with nothing left to verify.
+    #[error(
+        "the file was cut before its run header was complete, so nothing can be verified: {reason}"
+    )]
+    CutBeforeHeader { reason: String },
     /// The records contradict the format's rules (a step of an episode that is not open, a
     /// second run header, ...).
     #[error("invalid trace at message #{index}: {reason}")]

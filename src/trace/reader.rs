@@ -172,10 +172,10 @@ impl<R: Read + Seek> TraceReader<R> {
                 if !scanner.has_autotelic_channel() && (truncated.is_none() || !topics.is_empty()) {
                     return Err(TraceError::NotAnAutotelicTrace { topics });
                 }
-                return Err(TraceError::NoHeader {
-                    found: match truncated {
-                        Some(reason) => format!("missing: {reason}"),
-                        None => "the end of the file".into(),
+                return Err(match truncated {
+                    Some(reason) => TraceError::CutBeforeHeader { reason },
+                    None => TraceError::NoHeader {
+                        found: "the end of the file".into(),
                     },
                 });
             }

@@ -681,7 +681,9 @@ fn every_truncation_length_gives_records_or_an_error() {
                 assert_eq!(loss.file_len, cut as u64);
             }
             Err(TraceError::Empty) => assert_eq!(cut, 0),
-            Err(TraceError::NoHeader { .. }) => assert!(cut < first_chunk_end, "cut {cut}"),
+            Err(TraceError::CutBeforeHeader { .. }) => {
+                assert!(cut < first_chunk_end, "cut {cut}")
+            }
             Err(e) => panic!("cut {cut}: {e}"),
         }
         // The streaming reader agrees.
@@ -826,7 +828,7 @@ fn empty_and_non_mcap_inputs_are_rejected() {
     // A prefix of the magic is a truncated file.
     assert!(matches!(
         read_trace(&mcap::MAGIC[..5]),
-        Err(TraceError::NoHeader { .. })
+        Err(TraceError::CutBeforeHeader { .. })
     ));
 }
 

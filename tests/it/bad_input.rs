@@ -100,7 +100,7 @@ fn truncated_trace_reports_earlier_episodes_and_exits_3() {
 }
 
 #[test]
-fn any_cut_exits_1_or_3_with_one_line_or_a_report() {
+fn any_cut_exits_3_with_one_line_and_a_report_when_a_header_survives() {
     let dir = TempDir::new("any_cut");
     let bytes = demo_trace();
     for k in 1..20 {
@@ -108,8 +108,10 @@ fn any_cut_exits_1_or_3_with_one_line_or_a_report() {
         dir.write("cut.mcap", &bytes[..cut]);
         let run = report(dir.path(), &["cut.mcap", "--out", "r", "--quiet"]);
         match run.code {
-            // Cut before the run header was complete: nothing to replay.
-            1 => assert_one_line_error(&run, 1, "cut.mcap", "run header"),
+            // Cut before the run header was complete: data loss, with nothing to replay.
+            3 if !run.stdout.contains("data loss") => {
+                assert_one_line_error(&run, 3, "cut.mcap", "cut before its run header")
+            }
             3 => {
                 assert!(
                     run.stdout.contains("data loss"),
