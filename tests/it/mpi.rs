@@ -71,13 +71,15 @@ fn wait_with_limit(mut child: std::process::Child) -> Run {
 }
 
 /// The checkpoint's tensors and its state document without the two entries that say how
-/// the run was split (the config's `workers` and `processes`).
+/// the run was split (the config's `workers` and `processes`), and without the `checksum`
+/// tensor, the hash of that document (the document's hash of the tensors stays in).
 fn checkpoint_state(path: &Path) -> (Vec<(String, Vec<u8>)>, serde_json::Value) {
     let bytes = std::fs::read(path).unwrap();
     let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
     let mut tensors: Vec<(String, Vec<u8>)> = st
         .tensors()
         .into_iter()
+        .filter(|(name, _)| name != "checksum")
         .map(|(name, t)| (name, t.data().to_vec()))
         .collect();
     tensors.sort();

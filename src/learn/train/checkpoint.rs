@@ -894,6 +894,38 @@ mod tests {
         }
     }
 
+    /// A worker's episode count is read from the file and sizes the buffer's tensors by
+    /// multiplication: a hostile count (with valid checksums) could wrap the product in release
+    /// and, were the wrapped value a tensor's length, slice past its end. Counts above the
+    /// buffer's capacity are refused first, by name.
+    #[test]
+    fn a_hostile_episode_count_is_refused_not_multiplied() {
+        let good = saved();
+        let (_, metadata) = SafeTensors::read_metadata(good).unwrap();
+        let mut meta: serde_json::Value =
+            serde_json::from_str(&metadata.metadata().as_ref().unwrap()[META_KEY]).unwrap();
+        let st = SafeTensors::deserialize(good).unwrap();
+        let path = Path::new("hostile.safetensors");
+        for episodes in [u64::MAX, 1 << 62, 1 << 40, 1_000_001] {
+            meta["workers"][0]["episodes"] = episodes.into();
+            let edited = safetensors::serialize(
+                st.tensors(),
+                Some(HashMap::from([(META_KEY.to_string(), meta.to_string())])),
+            )
+            .unwrap();
+            let sealed = reseal(&edited).expect("reseals");
+            verify(&sealed, path).expect("valid checksums");
+            let mut trainer =
+                Trainer::new(crate::learn::train::run::tests::tiny("flat"), 5).unwrap();
+            match load_bytes(&mut trainer, &sealed, path) {
+                Err(CheckpointError::Mismatch { what, .. }) => {
+                    assert_eq!(what, "worker 0 episodes")
+                }
+                other => panic!("{episodes} episodes: {:?}", other.map(|_| ())),
+            }
+        }
+    }
+
     #[test]
     fn reseal_makes_an_edited_checkpoint_verify_again() {
         let good = saved();
