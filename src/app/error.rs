@@ -83,7 +83,7 @@ pub enum Error {
     Session { dir: PathBuf, source: SessionError },
     /// Resuming a training run (the error names the directory or file).
     #[error("{}{}", .0, out_of_space_hint(.0))]
-    Resume(SessionError),
+    Resume(#[source] SessionError),
     #[error("{0}")]
     World(#[from] WorldError),
     #[error("{0}")]

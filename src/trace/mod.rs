@@ -54,7 +54,7 @@ pub use reader::{
 pub use schema::{
     Topic, DESCRIPTOR_SET, FORMAT_VERSION, LIBRARY, MESSAGE_ENCODING, PACKAGE, SCHEMA_ENCODING,
 };
-pub use writer::{is_being_written, TraceWriter, TraceWriterOptions};
+pub use writer::{is_being_written, lock_exclusive, TraceWriter, TraceWriterOptions};
 
 // An episode's phase as the reports name it.
 crate::named_enum!(Phase, "phase", {

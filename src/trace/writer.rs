@@ -106,16 +106,7 @@ impl TraceWriter<BufWriter<File>> {
             .truncate(false)
             .open(path)
             .map_err(io_err)?;
-        match file.try_lock() {
-            Ok(()) => {}
-            Err(std::fs::TryLockError::WouldBlock) => {
-                return Err(TraceError::Locked {
-                    path: path.to_path_buf(),
-                })
-            }
-            // A file system without locks (some network mounts): write unlocked.
-            Err(std::fs::TryLockError::Error(_)) => {}
-        }
+        lock_exclusive(&file, path)?;
         file.set_len(0).map_err(io_err)?;
         let sync = if options.sync_each_episode {
             Some((file.try_clone().map_err(io_err)?, path.to_path_buf()))
@@ -127,6 +118,24 @@ impl TraceWriter<BufWriter<File>> {
         writer.path = Some(path.to_path_buf());
         Ok(writer)
     }
+}
+
+/// Takes the exclusive lock of the trace `file` (at `path`, for the error), as a writer holds
+/// it: refused with [`TraceError::Locked`] while another writer holds it. A reader's probe
+/// ([`is_being_written`]) holds a shared lock for a moment, so a refusal is retried for about
+/// 100 ms first. A file system without locks (some network mounts) is written unlocked.
+pub fn lock_exclusive(file: &File, path: &Path) -> Result<(), TraceError> {
+    for _ in 0..20 {
+        match file.try_lock() {
+            Ok(()) | Err(std::fs::TryLockError::Error(_)) => return Ok(()),
+            Err(std::fs::TryLockError::WouldBlock) => {
+                std::thread::sleep(std::time::Duration::from_millis(5))
+            }
+        }
+    }
+    Err(TraceError::Locked {
+        path: path.to_path_buf(),
+    })
 }
 
 /// Whether another process (or another writer of this one) is writing the trace at `path`
@@ -287,6 +296,17 @@ impl<W: Write + Seek> TraceWriter<W> {
             })?;
         }
         Ok(())
+    }
+
+    /// The output file was renamed to `path` (a resumed trace moved over the old one): errors
+    /// name the new path.
+    pub fn renamed(&mut self, path: &Path) {
+        if self.path.is_some() {
+            self.path = Some(path.to_path_buf());
+        }
+        if let Some((_, p)) = self.sync.as_mut() {
+            *p = path.to_path_buf();
+        }
     }
 
     /// Ids of the episodes started and not ended, in increasing order.

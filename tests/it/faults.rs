@@ -158,10 +158,14 @@ fn a_demo_trace_that_finds_no_space_exits_4_and_what_it_wrote_verifies() {
     let verified = report(dir.path(), &["d.mcap", "--rerun", "off"]);
     assert_eq!(verified.code, 3, "{}", verified.stdout);
     assert!(!verified.stdout.contains("DIVERGED"), "{}", verified.stdout);
+    let line = verified
+        .stdout
+        .lines()
+        .find(|l| l.starts_with("verified"))
+        .unwrap_or_else(|| panic!("a verified line: {}\n{}", verified.stdout, verified.stderr));
     assert!(
-        !verified.stdout.contains("verified   0 of"),
-        "{}",
-        verified.stdout
+        !line.starts_with("verified   0 of"),
+        "the episodes before the fault verify: {line}"
     );
 }
 
@@ -286,8 +290,10 @@ fn a_report_on_a_trace_still_being_written_verifies_what_is_there_and_exits_3() 
     let mut child = spawn(dir.path(), &tiny_train("rn", "400", "1", "run"));
     wait_for("two epochs", || epochs_done(&dir.join("run")) >= 2);
     let rep = report(dir.path(), &["run/trace.mcap", "--rerun", "off"]);
-    // A second run into the same directory is refused while the first writes it.
+    // A second run into the same directory is refused while the first writes it, and so is
+    // a resume of it.
     let second = autotelic(dir.path(), &tiny_train("rn", "1", "1", "run"));
+    let resume = autotelic(dir.path(), &["train", "--resume", "run"]);
     let still_running = child.try_wait().unwrap().is_none();
     child.kill().unwrap();
     child.wait().unwrap();
@@ -311,6 +317,7 @@ fn a_report_on_a_trace_still_being_written_verifies_what_is_there_and_exits_3() 
         rep.stderr
     );
     assert_one_line_error_of("autotelic", &second, 1, "run/trace.mcap", "another process");
+    assert_one_line_error_of("autotelic", &resume, 1, "run/trace.mcap", "another process");
     // Once the writer is gone (killed), the same file is a cut trace, not one being written.
     let after = report(dir.path(), &["run/trace.mcap", "--rerun", "off"]);
     assert!(!after.stdout.contains("being written"), "{}", after.stdout);
@@ -330,13 +337,17 @@ fn resume_refuses_a_checkpoint_damaged_on_disk() {
         b[at] ^= 0x01;
         b
     };
+    // A character of the state document: inside its recorded configuration.
+    let in_document = good[8..8 + header_len]
+        .windows(11)
+        .position(|w| w == b"config_toml")
+        .expect("the state document records the config")
+        + 8
+        + 40;
     let cases: Vec<(&str, Vec<u8>, &str)> = vec![
-        // A digit of the state document (a learning rate, a seed, a count).
-        (
-            "a byte of the state document",
-            flip(8 + header_len - 40),
-            "",
-        ),
+        ("a byte of the state document", flip(in_document), "damaged"),
+        // A digit of the tensor table (an offset, a shape).
+        ("a byte of the tensor table", flip(8 + header_len - 40), ""),
         (
             "a byte of the networks",
             flip(8 + header_len + 1000),

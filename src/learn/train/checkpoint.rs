@@ -350,42 +350,74 @@ pub fn save(trainer: &mut Trainer, path: &Path) -> Result<(), CheckpointError> {
     };
     let document = serde_json::to_string(&meta).expect("state serialises");
     let checksum = *blake3::hash(document.as_bytes()).as_bytes();
-    let mut views: Vec<(String, TensorView)> = tensors
+    let mut parts: Vec<(&str, Dtype, &[usize], &[u8])> = tensors
         .iter()
         .map(|t| {
-            let view = TensorView::new(t.dtype(), t.shape.clone(), &t.data).expect("sizes match");
-            (t.name.clone(), view)
+            (
+                t.name.as_str(),
+                t.dtype(),
+                t.shape.as_slice(),
+                t.data.as_slice(),
+            )
         })
         .collect();
-    views.push((
-        CHECKSUM_TENSOR.to_string(),
-        TensorView::new(Dtype::U8, vec![32], &checksum).expect("32 bytes"),
-    ));
-    let info = HashMap::from([(META_KEY.to_string(), document)]);
+    let checksum_shape = [32usize];
+    parts.push((CHECKSUM_TENSOR, Dtype::U8, &checksum_shape, &checksum));
     let tmp = path.with_extension("safetensors.tmp");
-    let written = safetensors::serialize_to_file(views, Some(info), &tmp)
-        .map_err(|e| CheckpointError::Io {
-            path: tmp.display().to_string(),
-            source: match e {
-                safetensors::SafeTensorError::IoError(e) => e,
-                e => std::io::Error::other(e.to_string()),
-            },
-        })
-        .and_then(|()| {
-            std::fs::File::open(&tmp)
-                .and_then(|f| f.sync_all())
-                .map_err(|source| CheckpointError::Io {
-                    path: tmp.display().to_string(),
-                    source,
-                })
-        });
-    if let Err(e) = written {
-        // A full disk leaves a partial file: the previous checkpoint stays, the space is freed.
+    if let Err(source) = write_safetensors(&tmp, &parts, (META_KEY, &document)) {
+        // A full disk or a failed sync leaves a partial file: the previous checkpoint stays,
+        // the space is freed.
         let _ = std::fs::remove_file(&tmp);
-        return Err(e);
+        return Err(CheckpointError::Io {
+            path: tmp.display().to_string(),
+            source,
+        });
     }
     std::fs::rename(&tmp, path).map_err(io)?;
     Ok(())
+}
+
+/// Writes a safetensors file at `path`, streaming: the header (the tensors in name order, their
+/// data in that order, one metadata key), then each tensor's bytes, then a sync. The file is
+/// created at `path` itself (the caller's `.tmp`), so a process killed while writing leaves
+/// that one file, which the next save truncates (the safetensors crate's own writer goes
+/// through a randomly named temporary that a kill would leave behind).
+fn write_safetensors(
+    path: &Path,
+    tensors: &[(&str, Dtype, &[usize], &[u8])],
+    metadata: (&str, &str),
+) -> std::io::Result<()> {
+    use std::io::Write as _;
+    let mut sorted: Vec<_> = tensors.to_vec();
+    sorted.sort_by(|a, b| a.0.cmp(b.0));
+    // A JSON object with sorted keys: "__metadata__" sorts before the (lower-case) names.
+    let mut header = serde_json::Map::new();
+    header.insert(
+        "__metadata__".into(),
+        serde_json::json!({ metadata.0: metadata.1 }),
+    );
+    let mut offset = 0usize;
+    for (name, dtype, shape, data) in &sorted {
+        let end = offset + data.len();
+        header.insert(
+            (*name).to_string(),
+            serde_json::json!({ "dtype": dtype, "shape": shape, "data_offsets": [offset, end] }),
+        );
+        offset = end;
+    }
+    let mut header = serde_json::to_vec(&header).map_err(std::io::Error::other)?;
+    // Padded to 8 bytes with spaces, as safetensors pads its headers.
+    header.resize(header.len().div_ceil(8) * 8, b' ');
+    let file = std::fs::File::create(path)?;
+    let mut w = std::io::BufWriter::with_capacity(1 << 20, &file);
+    w.write_all(&(header.len() as u64).to_le_bytes())?;
+    w.write_all(&header)?;
+    for (.., data) in &sorted {
+        w.write_all(data)?;
+    }
+    w.flush()?;
+    drop(w);
+    file.sync_all()
 }
 
 /// The config and seed a checkpoint was written with (to build the [`Trainer`] to load into).

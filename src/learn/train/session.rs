@@ -166,14 +166,14 @@ pub fn start_with(
     collective: Box<dyn Collective>,
 ) -> Result<(), SessionError> {
     let root = collective.rank() == 0;
+    let mut writer = None;
     if root {
         check_writable_dir(out).map_err(io(out))?;
         std::fs::create_dir_all(out).map_err(io(out))?;
-        let trace_path = out.join(TRACE_FILE);
-        if crate::trace::is_being_written(&trace_path) {
-            // Before anything of that run is overwritten.
-            return Err(TraceError::Locked { path: trace_path }.into());
-        }
+        // The trace first: its writer takes the file's lock, so a run already writing this
+        // directory is refused before anything of it is overwritten, and a second one started
+        // while this one runs is refused too.
+        writer = Some(TraceWriter::create(out.join(TRACE_FILE))?);
         let config_path = out.join(CONFIG_FILE);
         write_atomic(&config_path, &config.to_toml())?;
         // A fresh run's timings start empty (an earlier run's would be appended to).
@@ -181,13 +181,9 @@ pub fn start_with(
         std::fs::write(&timing_path, TIMING_HEADER).map_err(io(&timing_path))?;
     }
     let trainer = Trainer::with_collective(config, seed, collective)?;
-    let writer = if root {
-        let mut writer = TraceWriter::create(out.join(TRACE_FILE))?;
-        writer.write_header(&trainer.header(command))?;
-        Some(writer)
-    } else {
-        None
-    };
+    if let Some(w) = writer.as_mut() {
+        w.write_header(&trainer.header(command))?;
+    }
     run_epochs(trainer, writer, Vec::new(), out, progress)
 }
 
@@ -210,14 +206,20 @@ pub fn resume_with(
     mut collective: Box<dyn Collective>,
 ) -> Result<(), SessionError> {
     let ckpt = out.join(CHECKPOINT_FILE);
+    // Rank 0 holds the lock of the run's trace from here until the resumed trace replaces it,
+    // so no other process starts or resumes this run meanwhile.
+    let mut trace_lock = None;
     if collective.rank() == 0 {
-        if let Err(e) = resumable(out, &ckpt) {
-            if collective.size() > 1 {
-                // The other ranks wait for their share of the checkpoint: an empty one tells
-                // them rank 0 could not read it.
-                collective.scatter_bytes(Some(&mut |_| Vec::new()));
+        match resumable(out, &ckpt) {
+            Ok(lock) => trace_lock = lock,
+            Err(e) => {
+                if collective.size() > 1 {
+                    // The other ranks wait for their share of the checkpoint: an empty one
+                    // tells them rank 0 could not read it.
+                    collective.scatter_bytes(Some(&mut |_| Vec::new()));
+                }
+                return Err(e);
             }
-            return Err(e);
         }
     }
     let bytes = checkpoint::read_shared(collective.as_mut(), &ckpt)?;
@@ -272,14 +274,19 @@ pub fn resume_with(
     }
     writer.flush()?;
     std::fs::rename(&fresh_path, &trace_path).map_err(io(&trace_path))?;
+    writer.renamed(&trace_path);
+    // The resumed trace's writer holds its own lock now; the old file is gone.
+    drop(trace_lock);
     let config_path = out.join(CONFIG_FILE);
     write_atomic(&config_path, &config.to_toml())?;
     run_epochs(trainer, Some(writer), metrics, out, progress)
 }
 
 /// Refuses, before the checkpoint is read, a run directory that cannot be resumed: missing,
-/// without a checkpoint, being trained by another process, or not writable.
-fn resumable(out: &Path, ckpt: &Path) -> Result<(), SessionError> {
+/// without a checkpoint, being trained by another process, or not writable. Returns the
+/// trace file holding its exclusive lock (when there is a trace), to keep until the resumed
+/// trace replaces it.
+fn resumable(out: &Path, ckpt: &Path) -> Result<Option<std::fs::File>, SessionError> {
     // Said plainly rather than as the checkpoint file's "No such file".
     let refuse = |reason: &str| SessionError::Resume {
         path: out.to_path_buf(),
@@ -294,11 +301,14 @@ fn resumable(out: &Path, ckpt: &Path) -> Result<(), SessionError> {
              again (the same command without --resume)",
         ));
     }
+    check_writable_dir(out).map_err(io(out))?;
     let trace_path = out.join(TRACE_FILE);
-    if crate::trace::is_being_written(&trace_path) {
-        return Err(TraceError::Locked { path: trace_path }.into());
-    }
-    check_writable_dir(out).map_err(io(out))
+    // A missing trace is said by the reader later, with the checkpoint's epochs.
+    let Ok(file) = std::fs::File::open(&trace_path) else {
+        return Ok(None);
+    };
+    crate::trace::lock_exclusive(&file, &trace_path)?;
+    Ok(Some(file))
 }
 
 /// The epochs left; `writer` on rank 0 only, which also writes the metrics and (with the
