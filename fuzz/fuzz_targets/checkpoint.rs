@@ -101,7 +101,8 @@ fuzz_target!(|data: &[u8]| {
             let mut edits = rest.chunks_exact(4);
             for e in edits.by_ref() {
                 let at = u32::from_le_bytes([e[0], e[1], e[2], 0]) as usize;
-                if let Some(x) = b.get_mut(at % b.len()) {
+                let n = b.len();
+                if let Some(x) = b.get_mut(at % n) {
                     *x = e[3];
                 }
             }

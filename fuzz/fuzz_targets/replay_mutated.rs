@@ -132,20 +132,23 @@ struct Mutation {
     edits: Vec<Edit>,
 }
 
-/// The `index`-th number (in document order) of a JSON value, to overwrite.
-fn nth_number(v: &mut serde_json::Value, index: &mut usize) -> Option<&mut serde_json::Value> {
+/// Sets the `index`-th number (in document order) of a JSON value to `value`.
+fn set_nth_number(v: &mut serde_json::Value, index: &mut usize, value: &serde_json::Value) -> bool {
     match v {
         serde_json::Value::Number(_) => {
             if *index == 0 {
-                Some(v)
+                *v = value.clone();
+                true
             } else {
                 *index -= 1;
-                None
+                false
             }
         }
-        serde_json::Value::Array(items) => items.iter_mut().find_map(|x| nth_number(x, index)),
-        serde_json::Value::Object(map) => map.values_mut().find_map(|x| nth_number(x, index)),
-        _ => None,
+        serde_json::Value::Array(items) => {
+            items.iter_mut().any(|x| set_nth_number(x, index, value))
+        }
+        serde_json::Value::Object(map) => map.values_mut().any(|x| set_nth_number(x, index, value)),
+        _ => false,
     }
 }
 
@@ -213,11 +216,9 @@ fn apply(header: &mut RunHeader, episode: &mut Episode, edit: Edit) {
             if let Ok(mut json) =
                 serde_json::from_str::<serde_json::Value>(&header.world_config_json)
             {
-                let mut k = index as usize;
-                if let Some(n) = nth_number(&mut json, &mut k) {
-                    if let Some(x) = serde_json::Number::from_f64(value) {
-                        *n = serde_json::Value::Number(x);
-                    }
+                if let Some(x) = serde_json::Number::from_f64(value) {
+                    let mut k = index as usize;
+                    set_nth_number(&mut json, &mut k, &serde_json::Value::Number(x));
                 }
                 header.world_config_json = json.to_string();
             }

@@ -359,6 +359,8 @@ impl<R: Read + Seek> Scanner<R> {
             op::CHUNK => self.chunk(offset),
             // Schemas, channels and messages outside chunks (unchunked files).
             op::SCHEMA | op::CHANNEL | op::MESSAGE => {
+                check_lengths(opcode, &self.record[PREFIX_LEN as usize..])
+                    .map_err(|reason| TraceError::Corrupt { offset, reason })?;
                 let record = std::mem::take(&mut self.record);
                 let result = mcap::parse_record(opcode, &record[PREFIX_LEN as usize..])
                     .map_err(|source| TraceError::Mcap {
@@ -399,6 +401,14 @@ impl<R: Read + Seek> Scanner<R> {
                 });
             }
         }
+        // The compression name's length (after the start and end times, the uncompressed size
+        // and its CRC: byte 28 of the body), checked before the mcap crate reserves it.
+        check_string(&self.record[PREFIX_LEN as usize..], 28).map_err(|reason| {
+            TraceError::Corrupt {
+                offset,
+                reason: format!("the chunk's compression name: {reason}"),
+            }
+        })?;
         let mut reader = LinearReader::new_with_options(
             LinearReaderOptions::default()
                 .with_skip_start_magic(true)
@@ -418,6 +428,10 @@ impl<R: Read + Seek> Scanner<R> {
                     reader.notify_read(0);
                 }
                 Ok(LinearReadEvent::Record { opcode, data }) => {
+                    check_lengths(opcode, data).map_err(|reason| TraceError::Corrupt {
+                        offset,
+                        reason: format!("in the chunk: {reason}"),
+                    })?;
                     let parsed = mcap::parse_record(opcode, data)
                         .map_err(|source| TraceError::BadChunk { offset, source })?;
                     self.inner_record(parsed, offset)?;
@@ -607,4 +621,50 @@ fn le_u64(bytes: &[u8], at: usize) -> Option<u64> {
     let end = at.checked_add(8)?;
     let field: [u8; 8] = bytes.get(at..end)?.try_into().ok()?;
     Some(u64::from_le_bytes(field))
+}
+
+/// Checks the length prefixes inside a schema, channel or message record's `body` against the
+/// body's bytes, before the mcap crate parses it: it reserves a string's or a byte array's
+/// claimed length before reading it, so a damaged prefix claiming gigabytes would allocate
+/// them.
+fn check_lengths(opcode: u8, body: &[u8]) -> Result<(), String> {
+    let record = match opcode {
+        op::SCHEMA => "schema",
+        op::CHANNEL => "channel",
+        _ => return Ok(()),
+    };
+    let err = |what: &str, e: String| format!("{record} record's {what}: {e}");
+    match opcode {
+        op::SCHEMA => {
+            // id, name, encoding, data.
+            let at = check_string(body, 2).map_err(|e| err("name", e))?;
+            let at = check_string(body, at).map_err(|e| err("encoding", e))?;
+            check_string(body, at).map_err(|e| err("data", e))?;
+        }
+        _ => {
+            // id, schema id, topic, message encoding, metadata (a byte length, then key and
+            // value strings).
+            let at = check_string(body, 4).map_err(|e| err("topic", e))?;
+            let at = check_string(body, at).map_err(|e| err("message encoding", e))?;
+            let end = check_string(body, at).map_err(|e| err("metadata", e))?;
+            let mut entry = at + 4;
+            while entry < end {
+                entry = check_string(&body[..end], entry).map_err(|e| err("metadata key", e))?;
+                entry = check_string(&body[..end], entry).map_err(|e| err("metadata value", e))?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Checks the `u32` length prefix at `at` in `bytes` and the bytes it claims; returns the
+/// offset after them.
+fn check_string(bytes: &[u8], at: usize) -> Result<usize, String> {
+    let len = le_u32(bytes, at).ok_or_else(|| format!("no length at byte {at}"))? as usize;
+    let start = at + 4;
+    let left = bytes.len() - start;
+    if len > left {
+        return Err(format!("claims {len} bytes, {left} remain"));
+    }
+    Ok(start + len)
 }

@@ -172,3 +172,66 @@ fn a_protobuf_field_claiming_2_pow_31_entries_is_refused_unallocated() {
         );
     }
 }
+
+/// Regression (found by the `trace_reader` fuzz target in its first 12,000 executions): a
+/// schema record outside any chunk whose encoding string claims 3.75 GB. The record's own
+/// length fitted the file, but the mcap crate reserves a string's claimed length before
+/// reading it, so the reader asked for 3.75 GB (libFuzzer's out-of-memory). The input is the
+/// fuzzer's, 40 bytes.
+#[test]
+fn regression_a_schema_string_claiming_3_7_gb_is_refused_unallocated() {
+    let input: [u8; 40] = [
+        0x89, 0x4d, 0x43, 0x41, 0x50, 0x30, 0x0d, 0x0a, 0x03, 0x17, 0x00, 0x00, 0x00, 0x00, 0x00,
+        0x00, 0x00, 0x00, 0x0f, 0x00, 0x00, 0x00, 0x00, 0xb5, 0x2f, 0x94, 0xdf, 0x64, 0x5d, 0x00,
+        0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0xce, 0x0e,
+    ];
+    let (read, largest) = largest_allocation(|| read_trace(&input));
+    match read {
+        Err(TraceError::Corrupt { reason, .. }) => {
+            assert!(reason.contains("claims"), "{reason}")
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(largest < 1 << 20, "an allocation of {largest} bytes");
+}
+
+/// The same claim inside a chunk (an uncompressed one, so the record is seen as written), in
+/// the channel's topic and in the chunk's compression name.
+#[test]
+fn a_string_claiming_gigabytes_inside_a_chunk_is_refused_unallocated() {
+    let good = trace_with_raw_message(Topic::Step, &[]);
+    let chunk = first_chunk(&good);
+    // The chunk's compression name is "" (uncompressed): its length field, at body byte 28.
+    let mut bytes = good.clone();
+    bytes[chunk + 9 + 28..chunk + 9 + 32].copy_from_slice(&0xf000_0000u32.to_le_bytes());
+    let (read, largest) = largest_allocation(|| read_trace(&bytes));
+    assert!(
+        matches!(&read, Err(TraceError::Corrupt { reason, .. }) if reason.contains("compression")),
+        "{read:?}"
+    );
+    assert!(
+        largest < 1 << 20,
+        "compression name: an allocation of {largest} bytes"
+    );
+    // The first channel record's topic ("/run/header"), found by its bytes.
+    let topic = b"/run/header";
+    let at = good
+        .windows(topic.len())
+        .position(|w| w == topic)
+        .expect("a channel topic")
+        - 4;
+    let mut bytes = good.clone();
+    bytes[at..at + 4].copy_from_slice(&0xf000_0000u32.to_le_bytes());
+    // The chunk's CRC made right again, so the record reaches the parser: the records start
+    // after the empty compression name and the compressed size (body byte 40).
+    let len = u64::from_le_bytes(bytes[chunk + 1..chunk + 9].try_into().unwrap()) as usize;
+    let records = &bytes[chunk + 9 + 40..chunk + 9 + len];
+    let crc = crc32fast::hash(records);
+    bytes[chunk + 9 + 24..chunk + 9 + 28].copy_from_slice(&crc.to_le_bytes());
+    let (read, largest) = largest_allocation(|| read_trace(&bytes));
+    assert!(
+        matches!(&read, Err(TraceError::Corrupt { reason, .. }) if reason.contains("topic")),
+        "{read:?}"
+    );
+    assert!(largest < 1 << 20, "topic: an allocation of {largest} bytes");
+}
