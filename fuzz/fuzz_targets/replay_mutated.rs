@@ -26,6 +26,10 @@ fn fixture() -> &'static (RunHeader, Vec<Episode>) {
     })
 }
 
+/// Steps of the fixture's episode that are replayed (edits may repeat some, up to twice as
+/// many).
+const STEPS_KEPT: usize = 12;
+
 #[derive(Arbitrary, Debug)]
 enum Edit {
     /// One action value set to these bits (any float: NaN, infinities, subnormals).
@@ -279,9 +283,13 @@ fuzz_target!(|mutation: Mutation| {
     let (header, episodes) = fixture();
     let mut header = header.clone();
     let mut episode = episodes[mutation.episode as usize % episodes.len()].clone();
+    // The first steps only: a whole episode (200 steps, each hashed) takes a quarter of a
+    // second under the address sanitizer; the stages of the replay are all met in a few.
+    episode.steps.truncate(STEPS_KEPT);
     for edit in mutation.edits.into_iter().take(16) {
         apply(&mut header, &mut episode, edit);
     }
+    episode.steps.truncate(2 * STEPS_KEPT);
     let Ok(config) = world_config(&header) else {
         return;
     };

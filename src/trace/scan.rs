@@ -427,6 +427,13 @@ impl<R: Read + Seek> Scanner<R> {
                     // The whole record was handed over already: signal the end of the input.
                     reader.notify_read(0);
                 }
+                Ok(LinearReadEvent::Record { opcode, .. })
+                    if !matches!(opcode, op::SCHEMA | op::CHANNEL | op::MESSAGE) =>
+                {
+                    // Only schemas, channels and messages belong in a chunk (MCAP's spec); any
+                    // other record there carries nothing a trace needs and is not parsed (a
+                    // nested chunk's header would be, with its claimed lengths).
+                }
                 Ok(LinearReadEvent::Record { opcode, data }) => {
                     check_lengths(opcode, data).map_err(|reason| TraceError::Corrupt {
                         offset,

@@ -235,3 +235,22 @@ fn a_string_claiming_gigabytes_inside_a_chunk_is_refused_unallocated() {
     );
     assert!(largest < 1 << 20, "topic: an allocation of {largest} bytes");
 }
+
+/// Regression (found by the `trace_reader` fuzz target after 540,000 executions): a chunk
+/// record inside a chunk, whose compression name claims 795 MB. The reader parsed every record
+/// of a chunk, so the nested chunk's header reserved the claimed length (libFuzzer's
+/// out-of-memory). Only schemas, channels and messages are parsed inside a chunk now. The
+/// input is the fuzzer's (`fixtures/fuzz/`).
+#[test]
+fn regression_a_chunk_nested_in_a_chunk_claiming_795_mb_is_not_parsed() {
+    let input = std::fs::read(
+        std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("fixtures/fuzz/trace_reader-chunk-in-chunk.mcap"),
+    )
+    .unwrap();
+    let (read, largest) = largest_allocation(|| read_trace(&input).map(|t| t.episodes.len()));
+    assert!(
+        largest <= 16 << 20,
+        "an allocation of {largest} bytes ({read:?})"
+    );
+}

@@ -107,6 +107,23 @@ fn a_checkpoint_that_finds_no_space_exits_4_and_the_one_before_resumes() {
     assert_same_run(dir.path(), "whole", "cut");
 }
 
+/// The report on `trace`, cut by a fault, exits 3 (loss) and verifies at least one episode,
+/// every one it has bit-exact.
+fn assert_cut_trace_verifies(cwd: &Path, trace: &str) {
+    let verified = report(cwd, &[trace, "--rerun", "off"]);
+    assert_eq!(verified.code, 3, "a cut trace is loss: {}", verified.stdout);
+    assert!(!verified.stdout.contains("DIVERGED"), "{}", verified.stdout);
+    let line = verified
+        .stdout
+        .lines()
+        .find(|l| l.starts_with("verified"))
+        .unwrap_or_else(|| panic!("a verified line: {}\n{}", verified.stdout, verified.stderr));
+    assert!(
+        !line.starts_with("verified   0 of"),
+        "the episodes before the fault verify: {line}"
+    );
+}
+
 #[test]
 fn a_trace_that_finds_no_space_is_cut_at_an_episode_and_verifies() {
     let dir = TempDir::new("fault_trace_space");
@@ -115,23 +132,7 @@ fn a_trace_that_finds_no_space_is_cut_at_an_episode_and_verifies() {
     let run = autotelic_limited(dir.path(), 96 * 1024, &tiny_train("flat", "2", "1", "run"));
     assert_one_line_error_of("autotelic", &run, 4, "trace.mcap", "out of space");
     assert!(!dir.join("run/checkpoint.safetensors").exists());
-    let verified = report(dir.path(), &["run/trace.mcap", "--rerun", "off"]);
-    assert_eq!(verified.code, 3, "a cut trace is loss: {}", verified.stdout);
-    assert!(!verified.stdout.contains("DIVERGED"), "{}", verified.stdout);
-    let line = verified
-        .stdout
-        .lines()
-        .find(|l| l.starts_with("verified"))
-        .expect("a verified line");
-    let complete = verified
-        .stdout
-        .lines()
-        .find(|l| l.starts_with("episodes"))
-        .expect("an episodes line");
-    assert!(
-        !line.starts_with("verified   0 of"),
-        "the episodes before the fault verify: {line} ({complete})"
-    );
+    assert_cut_trace_verifies(dir.path(), "run/trace.mcap");
     // Nothing to resume from: said so, with the way on.
     let resumed = autotelic(dir.path(), &["train", "--resume", "run"]);
     assert_one_line_error_of("autotelic", &resumed, 1, "run", "start it again");
@@ -155,18 +156,7 @@ fn a_demo_trace_that_finds_no_space_exits_4_and_what_it_wrote_verifies() {
         ],
     );
     assert_one_line_error_of("autotelic", &run, 4, "d.mcap", "out of space");
-    let verified = report(dir.path(), &["d.mcap", "--rerun", "off"]);
-    assert_eq!(verified.code, 3, "{}", verified.stdout);
-    assert!(!verified.stdout.contains("DIVERGED"), "{}", verified.stdout);
-    let line = verified
-        .stdout
-        .lines()
-        .find(|l| l.starts_with("verified"))
-        .unwrap_or_else(|| panic!("a verified line: {}\n{}", verified.stdout, verified.stderr));
-    assert!(
-        !line.starts_with("verified   0 of"),
-        "the episodes before the fault verify: {line}"
-    );
+    assert_cut_trace_verifies(dir.path(), "d.mcap");
 }
 
 /// A directory on a read-only file system (a tmpfs mounted read-only, as root; else a
