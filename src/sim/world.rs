@@ -237,6 +237,11 @@ pub enum WorldError {
     SolverIterations { iterations: usize },
     #[error("world configuration field {field} = {value} is out of range")]
     OutOfRange { field: &'static str, value: f32 },
+    #[error(
+        "world configuration's workspace is empty on axis {axis}: workspace_min_m {min} > \
+         workspace_max_m {max}"
+    )]
+    EmptyWorkspace { axis: usize, min: f32, max: f32 },
     #[error("world snapshot does not decode: {reason}")]
     BadSnapshot { reason: String },
     #[error("world snapshot has layout version {found}, this build reads 1..={supported}")]
@@ -314,6 +319,13 @@ impl WorldConfig {
         for (field, point) in points {
             if let Some(&value) = point.iter().find(|v| !v.is_finite() || v.abs() > 100.0) {
                 return Err(WorldError::OutOfRange { field, value });
+            }
+        }
+        // The hand's target is clamped into the workspace box, which must not be empty.
+        for axis in 0..3 {
+            let (min, max) = (self.workspace_min_m[axis], self.workspace_max_m[axis]);
+            if min > max {
+                return Err(WorldError::EmptyWorkspace { axis, min, max });
             }
         }
         Ok(())

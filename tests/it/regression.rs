@@ -134,3 +134,28 @@ fn a_full_speed_push_moves_the_block_with_the_hand_not_off_the_table() {
         }
     }
 }
+
+/// Regression (found by the `replay_mutated` fuzz target): a trace header whose world
+/// configuration put `workspace_max_m` below `workspace_min_m` on an axis (0.4 > 1.3e-38)
+/// passed validation, and the first replayed step panicked in `f32::clamp` (min > max). The
+/// configuration is refused now, by name, before any world is built.
+#[test]
+fn regression_a_world_configuration_with_an_empty_workspace_is_refused() {
+    let mut config = WorldConfig::default();
+    config.workspace_max_m[2] = 1.293_043_8e-38;
+    assert!(config.workspace_min_m[2] > config.workspace_max_m[2]);
+    match config.validate() {
+        Err(e) => assert!(
+            e.to_string().contains("workspace is empty on axis 2"),
+            "{e}"
+        ),
+        Ok(()) => panic!("an empty workspace validated"),
+    }
+    // Through a trace: its header's configuration is refused (exit 1, the header), no panic.
+    let mut trace = autotelic::trace::read_trace(demo_trace()).unwrap();
+    let mut json: serde_json::Value =
+        serde_json::from_str(&trace.header.world_config_json).unwrap();
+    json["workspace_max_m"][2] = serde_json::json!(1.293_043_8e-38);
+    trace.header.world_config_json = json.to_string();
+    assert!(autotelic::analysis::replay::world_config(&trace.header).is_err());
+}
