@@ -64,7 +64,7 @@ pub struct TraceWriter<W: Write + Seek> {
     channels: [u16; Topic::ALL.len()],
     options: TraceWriterOptions,
     /// A second handle on the output file, for `fsync`; `None` for other outputs.
-    sync: Option<(File, PathBuf)>,
+    sync: Option<File>,
     /// The output file's path, which write errors name; `None` for other outputs.
     path: Option<PathBuf>,
     /// `log_time` of the next message, in nanoseconds.
@@ -109,7 +109,7 @@ impl TraceWriter<BufWriter<File>> {
         lock_exclusive(&file, path)?;
         file.set_len(0).map_err(io_err)?;
         let sync = if options.sync_each_episode {
-            Some((file.try_clone().map_err(io_err)?, path.to_path_buf()))
+            Some(file.try_clone().map_err(io_err)?)
         } else {
             None
         };
@@ -289,9 +289,9 @@ impl<W: Write + Seek> TraceWriter<W> {
         self.mcap
             .flush()
             .map_err(named_err(&self.path, "flushing the trace"))?;
-        if let Some((file, path)) = &self.sync {
+        if let Some(file) = &self.sync {
             file.sync_data().map_err(|source| TraceError::Io {
-                path: path.clone(),
+                path: self.path.clone().unwrap_or_default(),
                 source,
             })?;
         }
@@ -303,9 +303,6 @@ impl<W: Write + Seek> TraceWriter<W> {
     pub fn renamed(&mut self, path: &Path) {
         if self.path.is_some() {
             self.path = Some(path.to_path_buf());
-        }
-        if let Some((_, p)) = self.sync.as_mut() {
-            *p = path.to_path_buf();
         }
     }
 
@@ -324,9 +321,11 @@ impl<W: Write + Seek> TraceWriter<W> {
         let mut w = self.mcap.into_inner();
         w.flush()
             .map_err(|e| named_err(&path, what)(mcap::McapError::Io(e)))?;
-        if let Some((file, path)) = sync {
-            file.sync_all()
-                .map_err(|source| TraceError::Io { path, source })?;
+        if let Some(file) = sync {
+            file.sync_all().map_err(|source| TraceError::Io {
+                path: path.unwrap_or_default(),
+                source,
+            })?;
         }
         Ok(w)
     }
