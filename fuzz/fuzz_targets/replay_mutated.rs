@@ -280,6 +280,10 @@ fn apply(header: &mut RunHeader, episode: &mut Episode, edit: Edit) {
 }
 
 fuzz_target!(|mutation: Mutation| {
+    // AUTOTELIC_FUZZ_SHOW=1 prints the decoded edits (to read what an artifact does).
+    if std::env::var_os("AUTOTELIC_FUZZ_SHOW").is_some() {
+        eprintln!("{mutation:#?}");
+    }
     let (header, episodes) = fixture();
     let mut header = header.clone();
     let mut episode = episodes[mutation.episode as usize % episodes.len()].clone();

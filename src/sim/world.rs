@@ -543,14 +543,8 @@ impl World {
     pub fn with_blocks(config: &WorldConfig, positions: &[[f32; 3]]) -> World {
         assert_eq!(positions.len(), config.n_blocks, "one position per block");
         let mut physics = PhysicsWorld::default();
-        physics.gravity = Vector::new(0.0, 0.0, -9.81);
-        physics.integration_parameters.dt = CONTROL_DT_SECS / config.substeps as f32;
-        physics.integration_parameters.num_solver_iterations = config.solver_iterations.max(1);
-        physics.integration_parameters.length_unit = config.length_unit_m;
-        if config.coulomb_friction {
-            physics.integration_parameters.friction_model =
-                rapier3d::dynamics::FrictionModel::Coulomb;
-        }
+        physics.gravity = GRAVITY;
+        physics.integration_parameters = engine_parameters(config);
 
         // Table and a floor far below it (a fallen block comes to rest instead of falling forever).
         let [tx, ty, tz] = TABLE_CENTRE_M;
@@ -932,6 +926,22 @@ impl World {
             }
         };
         config.validate()?;
+        // The engine's own parameters travel in the snapshot beside the configuration that
+        // gives them: a snapshot whose parameters are not its configuration's was not made by
+        // this world, and a hostile one (a solver iteration count of 2^61) would hang the
+        // first step.
+        let params = &state.physics.integration_parameters;
+        let expected = engine_parameters(&config);
+        if *params != expected || state.physics.gravity != GRAVITY {
+            return Err(WorldError::BadSnapshot {
+                reason: engine_parameters_differ(params, &expected, state.physics.gravity),
+            });
+        }
+        // Likewise the bodies' own solver settings (extra iterations, CCD), which this world
+        // never sets, and the number of bodies, colliders and joints it builds.
+        if let Some(reason) = foreign_bodies(&state.physics, config.n_blocks) {
+            return Err(WorldError::BadSnapshot { reason });
+        }
         if state.blocks.len() != config.n_blocks
             || state
                 .blocks
@@ -958,6 +968,94 @@ impl World {
         }
         Ok(World { config, state })
     }
+}
+
+/// Gravity (m/s^2), z up.
+const GRAVITY: Vector = Vector::new(0.0, 0.0, -9.81);
+
+/// Rapier's integration parameters for a configuration: the engine step of `0.04 / substeps`
+/// seconds, the solver iterations, the length unit, the friction model; rapier's defaults for
+/// the rest.
+fn engine_parameters(config: &WorldConfig) -> rapier3d::dynamics::IntegrationParameters {
+    let mut p = rapier3d::dynamics::IntegrationParameters {
+        dt: CONTROL_DT_SECS / config.substeps as f32,
+        num_solver_iterations: config.solver_iterations.max(1),
+        length_unit: config.length_unit_m,
+        ..Default::default()
+    };
+    if config.coulomb_friction {
+        p.friction_model = rapier3d::dynamics::FrictionModel::Coulomb;
+    }
+    p
+}
+
+/// What a snapshot's bodies have that this world's never do, if anything: other counts of
+/// bodies (n blocks, the hand, 2 fingers), colliders (those and the table and floor, less the
+/// hand) and joints (2), or a body with extra solver iterations or CCD.
+fn foreign_bodies(physics: &PhysicsWorld, n_blocks: usize) -> Option<String> {
+    let counts = (
+        physics.bodies.len(),
+        physics.colliders.len(),
+        physics.impulse_joints.len(),
+        physics.multibody_joints.iter().count(),
+    );
+    if counts != (n_blocks + 3, n_blocks + 4, 2, 0) {
+        return Some(format!(
+            "the snapshot's physics has {} bodies, {} colliders, {} joints and {} multibody \
+             joints where {n_blocks} blocks have {}, {}, 2 and 0",
+            counts.0,
+            counts.1,
+            counts.2,
+            counts.3,
+            n_blocks + 3,
+            n_blocks + 4
+        ));
+    }
+    physics.bodies.iter().find_map(|(_, b)| {
+        let extra = (
+            b.additional_solver_iterations(),
+            b.additional_pgs_iterations(),
+        );
+        if extra != (0, 0) {
+            Some(format!(
+                "the snapshot's physics has a body with {} additional solver iterations and {} \
+                 additional PGS iterations, which this world never gives",
+                extra.0, extra.1
+            ))
+        } else if b.is_ccd_enabled() || b.soft_ccd_prediction() != 0.0 {
+            Some("the snapshot's physics has a body with CCD, which this world never gives".into())
+        } else {
+            None
+        }
+    })
+}
+
+/// What a snapshot's engine parameters have that its configuration does not give.
+fn engine_parameters_differ(
+    found: &rapier3d::dynamics::IntegrationParameters,
+    expected: &rapier3d::dynamics::IntegrationParameters,
+    gravity: Vector,
+) -> String {
+    let what = if found.num_solver_iterations != expected.num_solver_iterations {
+        format!(
+            "{} solver iterations where its configuration gives {}",
+            found.num_solver_iterations, expected.num_solver_iterations
+        )
+    } else if found.dt.to_bits() != expected.dt.to_bits() {
+        format!(
+            "an engine step of {} s where its configuration gives {} s",
+            found.dt, expected.dt
+        )
+    } else if gravity != GRAVITY {
+        format!(
+            "gravity {:?} m/s^2 where the world has {:?}",
+            v3(gravity),
+            v3(GRAVITY)
+        )
+    } else {
+        format!("engine parameters {found:?} where its configuration gives {expected:?}")
+    };
+    format!("the snapshot's physics has {what}")
 }
 
 /// The blake3 world hash of snapshot bytes ([`World::state_hash`]).

@@ -159,3 +159,44 @@ fn regression_a_world_configuration_with_an_empty_workspace_is_refused() {
     trace.header.world_config_json = json.to_string();
     assert!(autotelic::analysis::replay::world_config(&trace.header).is_err());
 }
+
+/// Regression (`replay_mutated` fuzz target): one byte of an episode's initial snapshot,
+/// set to 158, gave a world that restored and then took 0.2 s a step (24 s for 8 steps under
+/// the address sanitizer): the byte lies in a block body's `additional_solver_iterations`,
+/// a rapier setting this world never uses, and made it 40,448. `World::restore` now refuses
+/// a snapshot whose bodies have solver settings this world never gives (extra iterations,
+/// CCD), other counts of bodies, colliders or joints, or engine parameters (and gravity) that
+/// are not its configuration's, saying which.
+#[test]
+fn regression_a_snapshot_with_a_body_of_40448_extra_solver_iterations_is_refused() {
+    let trace = autotelic::trace::read_trace(
+        &std::fs::read(crate::helpers::fixture("s2-bottom-up")).unwrap(),
+    )
+    .unwrap();
+    // The fuzzer's edit: episode 44 (of the fixture's, cycled), byte 154,401,143 (cycled).
+    let episode = &trace.episodes[44 % trace.episodes.len()];
+    let mut snapshot = episode.start.initial_snapshot.clone();
+    assert!(
+        World::restore(&snapshot).is_ok(),
+        "the fixture's snapshot restores"
+    );
+    let at = 154_401_143 % snapshot.len();
+    snapshot[at] = 158;
+    let started = std::time::Instant::now();
+    match World::restore(&snapshot) {
+        Err(e) => assert!(
+            e.to_string().contains("40448 additional solver iterations"),
+            "refused for another reason: {e}"
+        ),
+        Ok(mut world) => {
+            // Had it restored, it must still step at the world's speed.
+            for _ in 0..8 {
+                world.step([0.0; 4]);
+            }
+            panic!(
+                "the edited snapshot restored (8 steps in {:?})",
+                started.elapsed()
+            );
+        }
+    }
+}
