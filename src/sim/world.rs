@@ -928,8 +928,8 @@ impl World {
         config.validate()?;
         // The engine's own parameters travel in the snapshot beside the configuration that
         // gives them: a snapshot whose parameters are not its configuration's was not made by
-        // this world, and a hostile one (a solver iteration count of 2^61) would hang the
-        // first step.
+        // this world, and a hostile one (a solver iteration count in the billions) would hang
+        // the first step.
         let params = &state.physics.integration_parameters;
         let expected = engine_parameters(&config);
         if *params != expected || state.physics.gravity != GRAVITY {
