@@ -4,7 +4,9 @@
 libFuzzer prints a status line (`#N NEW cov: C ft: F ... exec/s: R ...`) at each new input and
 at each power-of-two execution count. This reads a run's log and prints, for each tenth of
 the executions, the coverage reached by then and the wall time (executions / exec/s), so a
-plateau (coverage no longer growing) can be read off.
+plateau (coverage no longer growing) can be read off. One run per log (libFuzzer's `-fork`
+mode prints other lines); the minutes come from libFuzzer's whole-number exec/s, so a slow
+target's read a little high.
 
     python3 fuzz/growth.py fuzz/logs/trace_reader.log
 """
@@ -20,10 +22,16 @@ def main() -> int:
         return 2
     points = []
     with open(sys.argv[1], errors="replace") as f:
-        for line in f:
+        for number, line in enumerate(f, 1):
             m = STATUS.match(line)
             if m:
-                points.append(tuple(int(g) for g in m.groups()))
+                point = tuple(int(g) for g in m.groups())
+                if points and point[0] < points[-1][0]:
+                    print(f"growth.py: {sys.argv[1]} holds more than one run (the executions "
+                          f"start again at line {number}); give it one run's log",
+                          file=sys.stderr)
+                    return 1
+                points.append(point)
     if not points:
         print(f"growth.py: no libFuzzer status line in {sys.argv[1]}", file=sys.stderr)
         return 1
