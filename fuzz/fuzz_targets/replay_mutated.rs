@@ -1,28 +1,40 @@
 //! The replay of a decoded episode whose fields are mutated: actions (any bits, NaN and
 //! infinities included), snapshot bytes, the world configuration, goal vectors, step counts
-//! and order, the reset's seed and kind. The replay must report a verdict (verified, or the
-//! first divergence) for any of them: never a panic, a hang or an unbounded allocation.
-//! After the replay, a world restored from the mutated snapshot (when it restores) is stepped
-//! with the mutated actions, so hostile actions reach the physics beyond the first
-//! divergence.
+//! and order, the reset's seed and kind, the episode it continues. The replay must report a
+//! verdict (verified, or the first divergence) for any of them: never a panic, a hang or an
+//! unbounded allocation. An episode made to continue another is replayed after the fixture's
+//! verified ends, as a report replays it. After the replay, the episode's reset is rebuilt and
+//! stepped with the mutated actions, so hostile actions reach the physics beyond the first
+//! divergence. (A mutated snapshot is never restored directly: the replay decodes only
+//! snapshots that hash to a verified end, and `World::restore` makes no promise for others.)
 #![no_main]
 
 use std::sync::OnceLock;
 
 use arbitrary::Arbitrary;
-use autotelic::analysis::replay::{replay_episode, world_config};
-use autotelic::sim::world::World;
+use autotelic::analysis::replay::{
+    replay_episode_after, replay_in_order, world_config, VerifiedEnds,
+};
+use autotelic::sim::world::{ResetKind, World};
 use autotelic::trace::{read_trace, Episode, RunHeader};
 use libfuzzer_sys::fuzz_target;
 
 /// The episodes mutated: a committed fixture (two-block stacks, scripted).
 static FIXTURE: &[u8] = include_bytes!("../../fixtures/s2-bottom-up.mcap");
 
-fn fixture() -> &'static (RunHeader, Vec<Episode>) {
-    static DECODED: OnceLock<(RunHeader, Vec<Episode>)> = OnceLock::new();
+/// The fixture's header, episodes and their verified ends (what an episode edited to continue
+/// one of them is checked against).
+fn fixture() -> &'static (RunHeader, Vec<Episode>, VerifiedEnds) {
+    static DECODED: OnceLock<(RunHeader, Vec<Episode>, VerifiedEnds)> = OnceLock::new();
     DECODED.get_or_init(|| {
         let trace = read_trace(FIXTURE).expect("the fixture reads");
-        (trace.header, trace.episodes)
+        let config = world_config(&trace.header).expect("the fixture's world");
+        let mut ends = VerifiedEnds::default();
+        for verdict in replay_in_order(&config, &trace.episodes) {
+            assert!(verdict.verified(), "the fixture replays");
+            ends.record(&verdict);
+        }
+        (trace.header, trace.episodes, ends)
     })
 }
 
@@ -284,9 +296,10 @@ fuzz_target!(|mutation: Mutation| {
     if std::env::var_os("AUTOTELIC_FUZZ_SHOW").is_some() {
         eprintln!("{mutation:#?}");
     }
-    let (header, episodes) = fixture();
+    let (header, episodes, ends) = fixture();
     let mut header = header.clone();
-    let mut episode = episodes[mutation.episode as usize % episodes.len()].clone();
+    let original = &episodes[mutation.episode as usize % episodes.len()];
+    let mut episode = original.clone();
     // The first steps only: a whole episode (200 steps, each hashed) takes a quarter of a
     // second under the address sanitizer; the stages of the replay are all met in a few.
     episode.steps.truncate(STEPS_KEPT);
@@ -297,10 +310,12 @@ fuzz_target!(|mutation: Mutation| {
     let Ok(config) = world_config(&header) else {
         return;
     };
-    let verdict = replay_episode(&config, &episode);
+    let verdict = replay_episode_after(&config, &episode, ends.of_predecessor(&episode));
     let _ = (verdict.verified(), verdict.divergence);
-    // Hostile actions through the physics, past the first divergence (a few steps).
-    if let Ok(mut world) = World::restore(&episode.start.initial_snapshot) {
+    // Hostile actions through the physics, past the first divergence (a few steps), from the
+    // episode's own reset in the (edited) configuration.
+    let reset = ResetKind::parse(&original.start.reset_kind).expect("the fixture's reset kind");
+    if let Ok(mut world) = World::new(&config, reset, original.start.reset_seed) {
         for step in episode.steps.iter().take(8) {
             let mut action = [0.0f32; 4];
             for (a, v) in action.iter_mut().zip(&step.action) {

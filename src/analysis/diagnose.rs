@@ -560,6 +560,7 @@ mod tests {
                 final_reward: 0.0,
                 final_positions: vec![],
                 goal_key,
+                verified_end: None,
             },
             failure: (!success).then_some(FailureKind::NeverGrasped),
             unmet: None,

@@ -67,6 +67,22 @@ pub struct EpisodeVerdict {
     /// A hash of the desired goal's bits ([`goal_key`]): equal for episodes with the same goal.
     #[serde(skip)]
     pub goal_key: u64,
+    /// The world the replay left, for an episode that verified ([`EpisodeVerdict::verified`]):
+    /// the only start an episode that continues this one may be restored from.
+    #[serde(skip)]
+    pub verified_end: Option<VerifiedEnd>,
+}
+
+/// The state a verified replay ended in, by the BLAKE3 hash of its snapshot. An episode that
+/// continues another starts from a recorded snapshot; the replay restores that snapshot only
+/// when it hashes to the verified end of the episode it continues, so the bytes it decodes are
+/// bytes the simulator itself produced. A snapshot is never trusted on its own: rapier's
+/// internal indices are not checked by [`World::restore`], and one hostile index can make the
+/// first step ask for tens of gigabytes (`tests/it/regression.rs`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct VerifiedEnd {
+    pub episode_id: u64,
+    pub snapshot_blake3: [u8; 32],
 }
 
 /// A 64-bit hash of a goal's float bits: two episodes have the same goal exactly when their
@@ -183,27 +199,80 @@ fn first_float_difference(
         })
 }
 
-/// Replays one episode. Stops at the first divergence: after it, nothing downstream would be
-/// meaningful.
+/// Replays one episode that starts from a reset. Stops at the first divergence: after it,
+/// nothing downstream would be meaningful. An episode that continues another diverges at its
+/// start here: it replays only after the one it continues ([`replay_episode_after`],
+/// [`replay_in_order`]).
 pub fn replay_episode(config: &WorldConfig, episode: &Episode) -> EpisodeVerdict {
-    replay_episode_with(config, episode, false).0
+    replay_episode_with(config, episode, false, None).0
 }
 
-/// [`replay_episode`], optionally keeping the re-simulated [`Trajectory`]: with
-/// `keep_trajectory` false it does exactly what `replay_episode` does and returns `None`; with
-/// it true the trajectory holds the state after every verified step (none when the episode's
-/// start does not replay). The verdict is the same either way.
+/// [`replay_episode`] for any episode, given the verified end of the episode it continues
+/// (`None` when that one was not replayed, or for an episode that starts from a reset, which
+/// ignores it).
+pub fn replay_episode_after(
+    config: &WorldConfig,
+    episode: &Episode,
+    continued: Option<VerifiedEnd>,
+) -> EpisodeVerdict {
+    replay_episode_with(config, episode, false, continued).0
+}
+
+/// Replays `episodes` one after another, each continued episode after the one it continues
+/// (which must come earlier, as it does in a trace). The verdicts, in the same order.
+pub fn replay_in_order(config: &WorldConfig, episodes: &[Episode]) -> Vec<EpisodeVerdict> {
+    let mut ends = VerifiedEnds::default();
+    episodes
+        .iter()
+        .map(|ep| {
+            let verdict = replay_episode_after(config, ep, ends.of_predecessor(ep));
+            ends.record(&verdict);
+            verdict
+        })
+        .collect()
+}
+
+/// The verified ends of replayed episodes, by episode id: what a continued episode is checked
+/// against. An episode replayed but not verified is recorded as having no verified end.
+#[derive(Clone, Debug, Default)]
+pub struct VerifiedEnds {
+    by_id: std::collections::BTreeMap<u64, Option<VerifiedEnd>>,
+}
+
+impl VerifiedEnds {
+    /// Records a replayed episode's end (a later episode of the same id replaces it).
+    pub fn record(&mut self, verdict: &EpisodeVerdict) {
+        self.by_id.insert(verdict.episode_id, verdict.verified_end);
+    }
+
+    /// Whether the episode of this id was replayed.
+    pub fn holds(&self, episode_id: u64) -> bool {
+        self.by_id.contains_key(&episode_id)
+    }
+
+    /// The verified end of the episode `episode` continues, when it has one.
+    pub fn of_predecessor(&self, episode: &Episode) -> Option<VerifiedEnd> {
+        let id = episode.start.continues_episode?;
+        self.by_id.get(&id).copied().flatten()
+    }
+}
+
+/// [`replay_episode_after`], optionally keeping the re-simulated [`Trajectory`]: with
+/// `keep_trajectory` false it returns `None`; with it true the trajectory holds the state after
+/// every verified step (none when the episode's start does not replay). The verdict is the same
+/// either way.
 pub fn replay_episode_with(
     config: &WorldConfig,
     episode: &Episode,
     keep_trajectory: bool,
+    continued: Option<VerifiedEnd>,
 ) -> (EpisodeVerdict, Option<Trajectory>) {
     let mut trajectory = keep_trajectory.then(|| Trajectory {
         goal_kind: goal_kind_of(&episode.start),
         start: None,
         steps: Vec::with_capacity(episode.steps.len()),
     });
-    let verdict = replay_into(config, episode, trajectory.as_mut());
+    let verdict = replay_into(config, episode, continued, trajectory.as_mut());
     (verdict, trajectory)
 }
 
@@ -218,6 +287,7 @@ fn goal_kind_of(start: &pb::EpisodeStart) -> GoalKind {
 fn replay_into(
     config: &WorldConfig,
     episode: &Episode,
+    continued: Option<VerifiedEnd>,
     mut trajectory: Option<&mut Trajectory>,
 ) -> EpisodeVerdict {
     let start = &episode.start;
@@ -240,9 +310,10 @@ fn replay_into(
         final_reward: 0.0,
         final_positions: Vec::new(),
         goal_key: goal_key(&start.desired_goal),
+        verified_end: None,
     };
     let replayed = (|| {
-        let (mut world, layout) = rebuild_start(config, start, kind)?;
+        let (mut world, layout) = rebuild_start(config, start, kind, continued)?;
         let desired = &start.desired_goal;
         if let Some(trajectory) = trajectory.as_deref_mut() {
             trajectory.start = Some(score(&world, kind, layout, desired).kept(&world));
@@ -267,9 +338,19 @@ fn replay_into(
             }
         }
         verdict.final_positions = world.block_positions();
-        check_end(episode, &verdict)
+        check_end(episode, &verdict)?;
+        Ok(world)
     })();
-    verdict.divergence = replayed.err();
+    match replayed {
+        Ok(world) if verdict.complete => {
+            verdict.verified_end = Some(VerifiedEnd {
+                episode_id: start.episode_id,
+                snapshot_blake3: world.state_hash(),
+            })
+        }
+        Ok(_) => {}
+        Err(divergence) => verdict.divergence = Some(divergence),
+    }
     verdict
 }
 
@@ -292,13 +373,15 @@ fn diverge(
 
 /// Stage 1: the world the start record describes. Its snapshot must be the reset its seed
 /// gives, byte for byte, and the replay then steps that rebuilt reset (that a restored reset
-/// steps on identically is `sim::world`'s contract, tested there); an episode that continues
-/// from another one's end is restored from its snapshot, which must be a world of the trace's
-/// configuration. The goal and the first observation must match.
+/// steps on identically is `sim::world`'s contract, tested there). An episode that continues
+/// from another one's end is restored from its snapshot only when the snapshot hashes to
+/// `continued`, the verified end of the episode it continues ([`VerifiedEnd`]): a snapshot
+/// from the trace alone is never decoded. The goal and the first observation must match.
 fn rebuild_start(
     config: &WorldConfig,
     start: &pb::EpisodeStart,
     kind: GoalKind,
+    continued: Option<VerifiedEnd>,
 ) -> Result<(World, GoalLayout), Divergence> {
     let at_start = |quantity: &str, recorded: String, replayed: String| {
         diverge(start, None, quantity, recorded, replayed)
@@ -306,13 +389,33 @@ fn rebuild_start(
     let layout = GoalLayout::new(config.n_blocks)
         .map_err(|e| at_start("world", e.to_string(), String::new()))?;
     let world = if start.reset_kind == CONTINUED {
-        // No reset to rebuild: the episode starts where an earlier one ended. Its snapshot
-        // must restore to a world of the trace's own configuration; the steps then check it.
-        if start.continues_episode.is_none() {
+        // No reset to rebuild: the episode starts where an earlier one ended, and only that
+        // one's verified replay vouches for the snapshot.
+        let Some(previous) = start.continues_episode else {
             return Err(at_start(
                 "continued episode",
                 "no continues_episode".into(),
                 "the episode it continues".into(),
+            ));
+        };
+        let end = continued
+            .filter(|end| end.episode_id == previous)
+            .ok_or_else(|| {
+                at_start(
+                    "continued episode's start",
+                    format!("the end of episode {previous}"),
+                    format!(
+                        "no verified end of episode {previous} before it (not in the trace, or it \
+                     did not verify), so its snapshot is not restored"
+                    ),
+                )
+            })?;
+        let snapshot_hash = snapshot_blake3(&start.initial_snapshot);
+        if snapshot_hash != end.snapshot_blake3 {
+            return Err(at_start(
+                "initial snapshot against the replayed end of the continued episode (hash)",
+                crate::hex(&snapshot_hash[..8], ""),
+                crate::hex(&end.snapshot_blake3[..8], ""),
             ));
         }
         let world = World::restore(&start.initial_snapshot)

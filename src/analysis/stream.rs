@@ -11,7 +11,7 @@ use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
 use std::sync::{mpsc, Mutex};
 
 use super::eval::{evaluate_episode, EpisodeOutcome};
-use super::replay::{check_continuation, ChainLink, Divergence};
+use super::replay::{check_continuation, ChainLink, Divergence, VerifiedEnd, VerifiedEnds};
 use crate::sim::world::WorldConfig;
 use crate::trace::Episode;
 
@@ -49,7 +49,7 @@ pub fn replay_stream<E: Send>(
     let max_held = max_held.max(1);
     let mut outcomes: Vec<(u64, EpisodeOutcome)> = Vec::new();
     let mut stream_error = None;
-    let (job_sender, job_receiver) = mpsc::channel::<(usize, Episode)>();
+    let (job_sender, job_receiver) = mpsc::channel::<(usize, Episode, Option<VerifiedEnd>)>();
     let job_receiver = Mutex::new(job_receiver);
     let (done_sender, done_receiver) = mpsc::channel::<Replayed>();
     pool.in_place_scope(|scope| {
@@ -66,13 +66,13 @@ pub fn replay_stream<E: Send>(
                     .lock()
                     .unwrap_or_else(|poisoned| poisoned.into_inner())
                     .recv();
-                let Ok((place, episode)) = job else {
+                let Ok((place, episode, continued)) = job else {
                     break; // the stream is done
                 };
                 // Every episode handed out comes back, even when evaluating it or reporting it
                 // panics: the calling thread waits for each one and resumes the panic.
                 let outcome = catch_unwind(AssertUnwindSafe(|| {
-                    let outcome = evaluate_episode(config, &episode);
+                    let outcome = evaluate_episode(config, &episode, continued);
                     on_progress();
                     outcome
                 }));
@@ -86,6 +86,19 @@ pub fn replay_stream<E: Send>(
         // chain breaks found when an episode was read, by its place in the stream.
         let mut links: BTreeMap<u64, ChainLink> = BTreeMap::new();
         let mut chain_breaks: BTreeMap<usize, Divergence> = BTreeMap::new();
+        // A continued episode is replayed only after the one it continues: from its snapshot
+        // when that hashes to the other's verified end, else not at all (`replay::VerifiedEnd`).
+        // The ends of the episodes replayed so far; the episodes read but not yet replayed, by
+        // id; and the continued episodes waiting for them, by the id they continue.
+        let mut ends = VerifiedEnds::default();
+        let mut unreplayed: BTreeMap<u64, usize> = BTreeMap::new();
+        let mut deferred: BTreeMap<u64, Vec<(usize, Episode)>> = BTreeMap::new();
+        let send = |place: usize, episode: Episode, ends: &VerifiedEnds| {
+            let continued = ends.of_predecessor(&episode);
+            job_sender
+                .send((place, episode, continued))
+                .expect("the replay threads wait for episodes until the stream ends");
+        };
         // Episodes replayed but not yet handed back (an earlier one is still being replayed).
         let mut waiting: BTreeMap<usize, (Episode, EpisodeOutcome)> = BTreeMap::new();
         let (mut read, mut handed_back) = (0usize, 0usize);
@@ -106,9 +119,17 @@ pub fn replay_stream<E: Send>(
                         if let Some(l) = ChainLink::of(&episode) {
                             links.insert(episode.start.episode_id, l);
                         }
-                        job_sender
-                            .send((read, episode))
-                            .expect("the replay threads wait for episodes until the stream ends");
+                        // Waits when the episode it continues is read but not replayed yet
+                        // (it came earlier, so it is replayed or waits itself: no deadlock).
+                        let waits_for = episode
+                            .start
+                            .continues_episode
+                            .filter(|id| unreplayed.contains_key(id));
+                        *unreplayed.entry(episode.start.episode_id).or_default() += 1;
+                        match waits_for {
+                            Some(id) => deferred.entry(id).or_default().push((read, episode)),
+                            None => send(read, episode, &ends),
+                        }
                         read += 1;
                     }
                     Some(Err(e)) => {
@@ -125,6 +146,17 @@ pub fn replay_stream<E: Send>(
                 .recv()
                 .expect("every episode handed out comes back");
             let outcome = outcome.unwrap_or_else(|panic| resume_unwind(panic));
+            let id = episode.start.episode_id;
+            ends.record(&outcome.verdict);
+            if let Some(n) = unreplayed.get_mut(&id) {
+                *n -= 1;
+                if *n == 0 {
+                    unreplayed.remove(&id);
+                }
+            }
+            for (place, next) in deferred.remove(&id).unwrap_or_default() {
+                send(place, next, &ends);
+            }
             waiting.insert(place, (episode, outcome));
             while let Some((episode, mut outcome)) = waiting.remove(&handed_back) {
                 if let Some(d) = chain_breaks.remove(&handed_back) {
@@ -184,8 +216,10 @@ mod tests {
     #[test]
     fn the_stream_gives_the_outcomes_of_one_by_one_replay_and_holds_what_it_may() {
         let (world, eps) = episodes(5);
-        let one_by_one: Vec<EpisodeOutcome> =
-            eps.iter().map(|e| evaluate_episode(&world, e)).collect();
+        let one_by_one: Vec<EpisodeOutcome> = eps
+            .iter()
+            .map(|e| evaluate_episode(&world, e, None))
+            .collect();
         for (threads, held) in [(1, 1), (1, 3), (2, 4), (2, 64)] {
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use super::{world_for, Error, Progress};
 use crate::analysis::baseline::{random_action_episode, random_policy_success};
-use crate::analysis::replay::{replay_episode, world_config};
+use crate::analysis::replay::{replay_episode_after, replay_in_order, world_config, VerifiedEnds};
 use crate::learn::agent::{self, AnySac, Arch, Dims, EdgeFeatures, Pooling, SacConfig};
 use crate::learn::train::collective::{Collective, SingleProcess};
 use crate::learn::train::run::{NotWritten, Trainer};
@@ -78,11 +78,12 @@ pub fn replay(
             (config, episodes, source)
         }
     };
-    if let Some(v) = episodes
-        .iter()
-        .map(|ep| replay_episode(&config, ep))
-        .find(|v| v.divergence.is_some())
-    {
+    // Verified first, in order (a continued episode after the one it continues): the timed
+    // loops below then restore only snapshots that a verified replay vouches for.
+    let verdicts = replay_in_order(&config, &episodes);
+    let mut ends = VerifiedEnds::default();
+    verdicts.iter().for_each(|v| ends.record(v));
+    if let Some(v) = verdicts.into_iter().find(|v| v.divergence.is_some()) {
         return Err(Error::Failed(format!(
             "bench replay: {source}: episode {} does not replay ({}); a benchmark needs a trace that does",
             v.episode_id,
@@ -102,7 +103,7 @@ pub fn replay(
             step_recorded_actions(&config, std::slice::from_ref(ep))?;
             stepping_secs += start.elapsed().as_secs_f64();
             let start = Instant::now();
-            std::hint::black_box(replay_episode(&config, ep));
+            std::hint::black_box(replay_episode_after(&config, ep, ends.of_predecessor(ep)));
             replay_secs += start.elapsed().as_secs_f64();
         }
         stepping.push(steps as f64 / stepping_secs);

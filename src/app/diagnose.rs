@@ -9,7 +9,9 @@ use super::report::{verify_traces, ReportOptions};
 use super::{write_files, Completion, Error, Progress};
 use crate::analysis::diagnose::{self, Case, Departure, Diagnosis};
 use crate::analysis::eval::FailureKind;
-use crate::analysis::replay::{replay_episode_with, world_config};
+use crate::analysis::replay::{
+    replay_episode_after, replay_episode_with, world_config, VerifiedEnds,
+};
 use crate::output::viz::rrd::{self, RerunSink, RerunTarget};
 use crate::output::viz::scene;
 use crate::sim::world::WorldConfig;
@@ -74,28 +76,54 @@ pub fn diagnose(
     Ok(completion)
 }
 
-/// The world configuration of the trace at `path` and its episodes `ids`, read by streaming
-/// it once.
+/// The world configuration of the trace at `path`, its episodes `ids` and the verified ends of
+/// the episodes they continue: the trace is streamed once, and once more for each link of a
+/// chain the first pass passed before it knew it was wanted (a continued episode is replayed
+/// only after the one it continues, `replay::VerifiedEnd`).
 fn fetch_episodes(
     path: &Path,
     ids: &BTreeSet<u64>,
-) -> Result<(WorldConfig, BTreeMap<u64, Episode>), Error> {
+) -> Result<(WorldConfig, BTreeMap<u64, Episode>, VerifiedEnds), Error> {
     let reader = TraceReader::open(path).map_err(|e| Error::trace(path, e))?;
     let config = world_config(reader.header()).map_err(|source| Error::Header {
         path: path.to_path_buf(),
         source,
     })?;
-    let mut found = BTreeMap::new();
-    for ep in reader.episodes() {
-        let ep = ep.map_err(|e| Error::trace(path, e))?;
-        if ids.contains(&ep.start.episode_id) {
-            found.insert(ep.start.episode_id, ep);
-            if found.len() == ids.len() {
-                break;
+    let mut found: BTreeMap<u64, Episode> = BTreeMap::new();
+    let mut wanted = ids.clone();
+    while !wanted.is_empty() {
+        let reader = TraceReader::open(path).map_err(|e| Error::trace(path, e))?;
+        let mut pass = 0;
+        for ep in reader.episodes() {
+            let ep = ep.map_err(|e| Error::trace(path, e))?;
+            if wanted.contains(&ep.start.episode_id) {
+                found.insert(ep.start.episode_id, ep);
+                pass += 1;
+                if pass == wanted.len() {
+                    break;
+                }
             }
         }
+        // The episodes continued by those found, not read yet; none new ends the chains (an
+        // episode the trace does not hold is then said by its replay).
+        let next: BTreeSet<u64> = found
+            .values()
+            .filter_map(|ep| ep.start.continues_episode)
+            .filter(|id| !found.contains_key(id) && !wanted.contains(id))
+            .collect();
+        wanted = next;
     }
-    Ok((config, found))
+    // The continued ones, oldest first: a chain's earlier links are replayed before its later.
+    let continued: BTreeSet<u64> = found
+        .values()
+        .filter_map(|ep| ep.start.continues_episode)
+        .collect();
+    let mut ends = VerifiedEnds::default();
+    for ep in continued.iter().filter_map(|id| found.get(id)) {
+        let verdict = replay_episode_after(&config, ep, ends.of_predecessor(ep));
+        ends.record(&verdict);
+    }
+    Ok((config, found, ends))
 }
 
 /// Streams, per departure with a contrast, its first failed episode beside the other seed's
@@ -131,10 +159,12 @@ fn stream_side_by_sides(
         wanted.entry(trace).or_default().insert(*ok_id);
     }
     let mut configs = BTreeMap::new();
+    let mut ends = BTreeMap::new();
     let mut episodes: BTreeMap<(&str, u64), Episode> = BTreeMap::new();
     for (trace, ids) in &wanted {
-        let (config, found) = fetch_episodes(Path::new(trace), ids)?;
+        let (config, found, trace_ends) = fetch_episodes(Path::new(trace), ids)?;
         configs.insert(*trace, config);
+        ends.insert(*trace, trace_ends);
         for (id, ep) in found {
             episodes.insert((trace, id), ep);
         }
@@ -152,7 +182,8 @@ fn stream_side_by_sides(
             let ep = episodes
                 .get(&(tr, id))
                 .ok_or_else(|| missing("not found"))?;
-            let (_, trajectory) = replay_episode_with(&configs[tr], ep, true);
+            let continued = ends[tr].of_predecessor(ep);
+            let (_, trajectory) = replay_episode_with(&configs[tr], ep, true, continued);
             let trajectory = trajectory.ok_or_else(|| missing("does not replay"))?;
             let root = format!("diagnose/{k:02}/{which}");
             let mut s = scene::build(&root, tr, ep, &trajectory, kind)

@@ -12,7 +12,7 @@ use crate::analysis::compare::{
 };
 use crate::analysis::eval::cases::CaseSelection;
 use crate::analysis::health::{self, HealthContext};
-use crate::analysis::replay::{replay_episode_with, world_config};
+use crate::analysis::replay::{replay_episode_with, world_config, VerifiedEnds};
 use crate::analysis::stream::{episodes_held, replay_stream};
 use crate::learn::train::session::{TIMING_FILE, TRACE_FILE};
 use crate::output::report::{
@@ -452,7 +452,19 @@ pub fn verify_trace(
         progress.warn(&format!("{}: {}", path.display(), loss_reason(&summary)));
     }
     let default_file = out.join("failures.rrd");
-    match stream_failures(&config, &name, &stem, &default_file, opts, cases, progress) {
+    // What each replayed episode vouches for, for the cases that continue one.
+    let mut ends = VerifiedEnds::default();
+    outcomes.iter().for_each(|o| ends.record(&o.verdict));
+    let failures = FailureCases { cases, ends };
+    match stream_failures(
+        &config,
+        &name,
+        &stem,
+        &default_file,
+        opts,
+        failures,
+        progress,
+    ) {
         Ok(r) => summary.rerun = r,
         // Said now: a later step that fails would otherwise take it with it.
         Err(source) => completion.fail(
@@ -645,6 +657,13 @@ fn throughput_panels(path: &Path) -> Vec<crate::output::viz::LineChart> {
     ]
 }
 
+/// The failure cases selected for rerun, and the verified ends of the trace's episodes (a case
+/// that continues another episode is replayed after it).
+struct FailureCases {
+    cases: CaseSelection,
+    ends: VerifiedEnds,
+}
+
 /// Streams the selected failure cases to rerun as `opts.rerun` says (default `default_file`);
 /// what went where, or `None` with nothing to show or `--rerun off`.
 fn stream_failures(
@@ -653,7 +672,7 @@ fn stream_failures(
     stem: &str,
     default_file: &Path,
     opts: &ReportOptions,
-    cases: CaseSelection,
+    FailureCases { cases, ends }: FailureCases,
     progress: &dyn Progress,
 ) -> Result<Option<RerunCases>, rrd::RrdError> {
     let Some(sink) = opts.rerun.sink(default_file) else {
@@ -670,7 +689,7 @@ fn stream_failures(
     let mut scenes = Vec::new();
     let mut names = Vec::new();
     for (k, (kind, ep)) in cases.into_cases().into_iter().enumerate() {
-        let (_, trajectory) = replay_episode_with(config, &ep, true);
+        let (_, trajectory) = replay_episode_with(config, &ep, true, ends.of_predecessor(&ep));
         let Some(trajectory) = trajectory else {
             continue;
         };

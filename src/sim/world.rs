@@ -895,7 +895,11 @@ impl World {
         written.expect("serialising the world to memory cannot fail");
     }
 
-    /// The world a snapshot describes.
+    /// The world a snapshot describes. Refuses bytes that do not decode, a configuration
+    /// that does not validate, and the rapier settings and counts this world never has
+    /// ([`WorldError`] says which). Rapier's own indices are not checked (they are its private
+    /// fields), so restore only bytes this crate wrote: the replay restores a recorded snapshot
+    /// only when it hashes to a state the replay itself reached (`analysis::replay`).
     pub fn restore(bytes: &[u8]) -> Result<World, WorldError> {
         let bad = |e: bincode::Error| WorldError::BadSnapshot {
             reason: e.to_string(),

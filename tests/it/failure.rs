@@ -81,8 +81,8 @@ fn kept_trajectory_matches_the_plain_replay() {
     let config = world_config(&trace.header).unwrap();
     for ep in &trace.episodes {
         let plain = replay_episode(&config, ep);
-        let (without, none) = replay_episode_with(&config, ep, false);
-        let (with, traj) = replay_episode_with(&config, ep, true);
+        let (without, none) = replay_episode_with(&config, ep, false, None);
+        let (with, traj) = replay_episode_with(&config, ep, true, None);
         assert_eq!(plain, without);
         assert_eq!(plain, with);
         assert!(none.is_none());
@@ -117,7 +117,7 @@ fn s4_top_first_fixture_failures_are_top_first_carry() {
     let trace = read_trace_file(fixture("s4-top-first")).unwrap();
     let config = world_config(&trace.header).unwrap();
     for ep in &trace.episodes {
-        let o = evaluate_episode(&config, ep);
+        let o = evaluate_episode(&config, ep, None);
         assert_eq!(o.failure, Some(FailureKind::TopFirstCarryCollapse));
     }
 }

@@ -200,3 +200,74 @@ fn regression_a_snapshot_with_a_body_of_40448_extra_solver_iterations_is_refused
         }
     }
 }
+
+/// Regression: a continued episode's snapshot was restored on the trace's word alone. In the
+/// `s2-bottom-up` fixture's first snapshot, byte 300 with its top bit flipped (an index of
+/// rapier's island manager) restores, and the first step asks for 51,539,607,576 bytes: an
+/// episode made to continue another from that snapshot aborted `autotelic-report`. Flipping the
+/// top bit of each of that snapshot's 8,318 bytes in turn, 7 flips abort the first steps and
+/// 265 panic in the physics. The replay now restores a continued episode's snapshot only when
+/// it hashes to the verified end of the episode it continues: here it diverges at its start,
+/// as it does when the trace forges that episode's last world hash to match, and when the
+/// episode it continues is not in the trace.
+#[test]
+fn regression_a_continued_snapshot_with_a_hostile_island_index_is_not_restored() {
+    let fixture = std::fs::read(crate::helpers::fixture("s2-bottom-up")).unwrap();
+    let trace = autotelic::trace::read_trace(&fixture).unwrap();
+    let mut hostile = trace.episodes[0].start.initial_snapshot.clone();
+    assert_eq!(hostile.len(), 8_318, "the fixture's first snapshot");
+    hostile[300] ^= 0x80;
+    let continuing = |trace: &mut autotelic::trace::Trace, continues: u64| {
+        let first = trace.episodes[0].start.clone();
+        let start = &mut trace.episodes[1].start;
+        start.reset_kind = autotelic::trace::rollout::CONTINUED.into();
+        start.continues_episode = Some(continues);
+        start.reset_seed = first.reset_seed;
+        start.desired_goal = first.desired_goal;
+        // The first episode's start, as the snapshot says (the flip changes no observation).
+        start.initial_observation = first.initial_observation;
+        start.initial_achieved_goal = first.initial_achieved_goal;
+        start.initial_snapshot = hostile.clone();
+    };
+    let flipped = {
+        let mut t = trace.clone();
+        continuing(&mut t, 0);
+        t
+    };
+    let forged = {
+        let mut t = flipped.clone();
+        let last = t.episodes[0].steps.last_mut().unwrap();
+        last.world_xxh3 = xxhash_rust::xxh3::xxh3_128(&hostile).to_be_bytes().to_vec();
+        t
+    };
+    let orphan = {
+        let mut t = trace.clone();
+        continuing(&mut t, 99);
+        t
+    };
+    let dir = TempDir::new("hostile_continued_snapshot");
+    let not_its_end = "initial snapshot against the replayed end of the continued episode (hash)";
+    let no_end = "continued episode's start";
+    for (name, t, episode_0_verifies, quantity) in [
+        ("flipped", &flipped, true, not_its_end),
+        ("forged", &forged, false, no_end),
+        ("orphan", &orphan, true, no_end),
+    ] {
+        let file = format!("{name}.mcap");
+        dir.write(&file, &crate::helpers::write_trace(t));
+        let out = format!("r-{name}");
+        let run = report(dir.path(), &[&file, "--out", &out, "--rerun", "off"]);
+        assert_eq!(run.code, 3, "{name}: {}", run.stderr);
+        let summary = crate::helpers::summary_json(&dir.join(&out));
+        let divergences = summary["divergences"].as_array().unwrap();
+        let of = |id: u64| divergences.iter().find(|d| d["episode_id"] == id);
+        assert_eq!(
+            of(0).is_none(),
+            episode_0_verifies,
+            "{name}: {divergences:?}"
+        );
+        let d = of(1).unwrap_or_else(|| panic!("{name}: episode 1 diverges: {divergences:?}"));
+        assert!(d["step"].is_null(), "{name}: at its start: {d}");
+        assert_eq!(d["quantity"], quantity, "{name}: {d}");
+    }
+}

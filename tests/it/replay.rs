@@ -194,3 +194,50 @@ fn replay_bench_gives_both_speeds_and_refuses_a_trace_that_diverges() {
         diverged.stderr
     );
 }
+
+/// A training trace whose cycles continue their first episode: the stream replays each
+/// continued episode after the one it continues (from that one's verified end), on any number
+/// of threads and with any read-ahead, and gives what one-by-one replay in order gives.
+#[test]
+fn continued_episodes_replay_after_the_episode_they_continue_in_the_stream() {
+    use autotelic::analysis::eval::evaluate_episode;
+    use autotelic::analysis::replay::{world_config, VerifiedEnds};
+    use autotelic::analysis::stream::replay_stream;
+    use autotelic::trace::rollout::CONTINUED;
+
+    let dir = TempDir::new("continued_stream");
+    dir.write("every.toml", b"trace_train_every = 1\n");
+    let mut args = crate::helpers::tiny_train("flat", "2", "1", "run");
+    args.extend(["--config", "every.toml"]);
+    let trained = crate::helpers::autotelic(dir.path(), &args);
+    assert_eq!(trained.code, 0, "{}", trained.stderr);
+    let trace = autotelic::trace::read_trace_file(dir.join("run/trace.mcap")).unwrap();
+    let config = world_config(&trace.header).unwrap();
+    let continued = trace
+        .episodes
+        .iter()
+        .filter(|e| e.start.reset_kind == CONTINUED)
+        .count();
+    assert!(continued > 0, "some cycle continued");
+    let mut ends = VerifiedEnds::default();
+    let in_order: Vec<_> = trace
+        .episodes
+        .iter()
+        .map(|ep| {
+            let outcome = evaluate_episode(&config, ep, ends.of_predecessor(ep));
+            ends.record(&outcome.verdict);
+            outcome
+        })
+        .collect();
+    assert!(in_order.iter().all(|o| o.verdict.verified()));
+    for (threads, held) in [(1, 1), (2, 1), (2, 2), (2, 64)] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let mut stream = trace.episodes.iter().cloned().map(Ok::<_, ()>);
+        let outcomes =
+            replay_stream(&config, &mut stream, &pool, held, &|| {}, &mut |_, _| {}).unwrap();
+        assert_eq!(outcomes, in_order, "{threads} threads, {held} held");
+    }
+}

@@ -309,8 +309,8 @@ fn a_scene_has_one_state_per_step_plus_the_start_and_the_goal_targets() {
     let trace = read_trace_file(fixture("s4-top-first")).unwrap();
     let config = world_config(&trace.header).unwrap();
     let ep = &trace.episodes[0];
-    let outcome = evaluate_episode(&config, ep);
-    let (_, t) = replay_episode_with(&config, ep, true);
+    let outcome = evaluate_episode(&config, ep, None);
+    let (_, t) = replay_episode_with(&config, ep, true, None);
     let t = t.unwrap();
     let s = scene::build("x", "s4-top-first.mcap", ep, &t, outcome.failure).unwrap();
     assert_eq!(s.states.len(), ep.steps.len() + 1);

@@ -110,6 +110,7 @@ mod tests {
             final_reward: 0.0,
             final_positions: Vec::new(),
             goal_key: 0,
+            verified_end: None,
         };
         let episode = Episode {
             start,

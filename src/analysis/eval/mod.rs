@@ -9,7 +9,7 @@ pub mod failure;
 
 pub use failure::{classify, FailureKind, UnmetEntries};
 
-use crate::analysis::replay::{replay_episode_with, EpisodeVerdict};
+use crate::analysis::replay::{replay_episode_with, EpisodeVerdict, VerifiedEnd};
 use crate::sim::goals::GoalLayout;
 use crate::sim::world::WorldConfig;
 use crate::trace::Episode;
@@ -24,11 +24,16 @@ pub struct EpisodeOutcome {
     pub unmet: Option<UnmetEntries>,
 }
 
-/// Replays `episode` keeping its trajectory, classifies it if it verified and failed, and drops
+/// Replays `episode` (after the episode it continues, whose verified end is `continued`, if it
+/// continues one) keeping its trajectory, classifies it if it verified and failed, and drops
 /// the trajectory. Keeping it costs a small fraction of the replay (the states are copied out
 /// of a world that is stepped anyway), so every episode is replayed once.
-pub fn evaluate_episode(config: &WorldConfig, episode: &Episode) -> EpisodeOutcome {
-    let (verdict, trajectory) = replay_episode_with(config, episode, true);
+pub fn evaluate_episode(
+    config: &WorldConfig,
+    episode: &Episode,
+    continued: Option<VerifiedEnd>,
+) -> EpisodeOutcome {
+    let (verdict, trajectory) = replay_episode_with(config, episode, true, continued);
     let goal = &episode.start.desired_goal;
     let (failure, unmet) = match (&trajectory, GoalLayout::new(config.n_blocks)) {
         (Some(t), Ok(layout)) if verdict.verified() => {

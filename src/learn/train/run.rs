@@ -1634,7 +1634,9 @@ fn to_stored(rec: &Recorded, goal: &[f32], class: usize) -> StoredEpisode {
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use crate::analysis::replay::{replay_episode, world_config};
+    use crate::analysis::replay::{
+        replay_episode, replay_episode_after, replay_in_order, world_config,
+    };
     use crate::sim::goals::GoalKind;
     use crate::trace::read_trace;
     use crate::trace::rollout::CONTINUED;
@@ -1686,8 +1688,7 @@ pub(crate) mod tests {
                 .filter(|e| e.start.phase == pb::Phase::Eval as i32)
                 .count();
             assert_eq!(evals, 6);
-            for ep in &trace.episodes {
-                let v = replay_episode(&config, ep);
+            for v in replay_in_order(&config, &trace.episodes) {
                 assert!(v.verified(), "{arch}: {:?}", v.divergence);
             }
         }
@@ -1836,8 +1837,7 @@ pub(crate) mod tests {
                 train.iter().any(|e| e.start.reset_kind == CONTINUED),
                 "{kind}: some cycle continued"
             );
-            for ep in &trace.episodes {
-                let v = replay_episode(&world, ep);
+            for v in replay_in_order(&world, &trace.episodes) {
                 assert!(v.verified(), "{kind}: {:?}", v.divergence);
             }
         }
@@ -1916,37 +1916,74 @@ pub(crate) mod tests {
         assert_eq!(seeds.len(), 4, "a reset of its own for every episode");
     }
 
+    /// A continued episode's snapshot is decoded only when it hashes to the replayed end of
+    /// the episode it continues: without that episode's replay, or with any other snapshot
+    /// (here a world of another configuration), the episode diverges at its start and its
+    /// snapshot is never restored.
     #[test]
-    fn a_continued_snapshot_of_another_world_does_not_replay() {
+    fn a_continued_snapshot_is_restored_only_after_the_verified_end_it_hashes_to() {
         let config = TrainConfig {
             trace_train_every: 1,
             ..tiny("flat")
         };
         let trace = read_trace(&run(config, 4)).unwrap();
         let world = world_config(&trace.header).unwrap();
-        let mut ep = training(&trace)
-            .into_iter()
-            .find(|e| e.start.reset_kind == CONTINUED)
-            .expect("a continued episode")
-            .clone();
-        // The snapshot of a world with another hand command: refused at the start.
-        let other = WorldConfig {
-            hand_command: crate::sim::world::HandCommand::Accumulated,
-            ..world.clone()
+        let at = trace
+            .episodes
+            .iter()
+            .position(|e| e.start.reset_kind == CONTINUED)
+            .expect("a continued episode");
+        let ep = trace.episodes[at].clone();
+        let verdicts = replay_in_order(&world, &trace.episodes[..at]);
+        let first = verdicts
+            .iter()
+            .find(|v| Some(v.episode_id) == ep.start.continues_episode)
+            .expect("the episode it continues comes before it");
+        let end = first.verified_end.expect("which verified");
+        assert!(replay_episode_after(&world, &ep, Some(end)).verified());
+        let start_quantity = |v: crate::analysis::replay::EpisodeVerdict| {
+            let d = v.divergence.expect("diverges");
+            assert_eq!((d.step, v.steps_verified), (None, 0));
+            d.quantity
         };
-        ep.start.initial_snapshot = World::new(&other, ResetKind::Semantic, 1)
-            .unwrap()
-            .snapshot();
-        let v = replay_episode(&world, &ep);
-        let d = v.divergence.expect("diverges");
+        // Alone, or after another episode's end: not restored.
         assert_eq!(
-            (d.step, d.quantity.as_str()),
-            (None, "initial snapshot's world configuration")
+            start_quantity(replay_episode(&world, &ep)),
+            "continued episode's start"
         );
-        // Without the episode it continues: refused too.
-        let mut ep2 = ep.clone();
-        ep2.start.continues_episode = None;
-        assert!(replay_episode(&world, &ep2).divergence.is_some());
+        let other_end = verdicts
+            .iter()
+            .find_map(|v| v.verified_end.filter(|e| e.episode_id != end.episode_id));
+        if let Some(other_end) = other_end {
+            assert_eq!(
+                start_quantity(replay_episode_after(&world, &ep, Some(other_end))),
+                "continued episode's start"
+            );
+        }
+        // The snapshot of a world with another hand command, after the right episode: its hash
+        // is not that episode's end.
+        let mut other = ep.clone();
+        other.start.initial_snapshot = World::new(
+            &WorldConfig {
+                hand_command: crate::sim::world::HandCommand::Accumulated,
+                ..world.clone()
+            },
+            ResetKind::Semantic,
+            1,
+        )
+        .unwrap()
+        .snapshot();
+        assert_eq!(
+            start_quantity(replay_episode_after(&world, &other, Some(end))),
+            "initial snapshot against the replayed end of the continued episode (hash)"
+        );
+        // Without the episode it continues named: refused too.
+        let mut unnamed = ep.clone();
+        unnamed.start.continues_episode = None;
+        assert_eq!(
+            start_quantity(replay_episode_after(&world, &unnamed, Some(end))),
+            "continued episode"
+        );
     }
 
     #[test]
@@ -1965,8 +2002,8 @@ pub(crate) mod tests {
             .filter(|e| e.start.phase == pb::Phase::Train as i32)
             .collect();
         assert!(!train.is_empty());
-        for ep in &t.episodes {
-            assert!(replay_episode(&world, ep).verified());
+        for (ep, v) in t.episodes.iter().zip(replay_in_order(&world, &t.episodes)) {
+            assert!(v.verified());
             // The finger command is "close" in every episode, evaluation included.
             assert!(ep.steps.iter().all(|s| s.action[3] == -1.0));
         }
@@ -2158,8 +2195,8 @@ pub(crate) mod tests {
         assert_ne!(a, run(tiny("rn"), 3), "one worker is another run");
         let trace = read_trace(&a).unwrap();
         let world = world_config(&trace.header).unwrap();
-        for ep in &trace.episodes {
-            assert!(replay_episode(&world, ep).verified());
+        for v in replay_in_order(&world, &trace.episodes) {
+            assert!(v.verified());
         }
         let mut trainer = Trainer::new(config, 3).unwrap();
         let mut writer = TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
@@ -2216,10 +2253,10 @@ pub(crate) mod tests {
             "{names:?}"
         );
         let mut stacked = 0;
-        for ep in &trace.episodes {
+        let verdicts = replay_in_order(&world, &trace.episodes);
+        for (ep, v) in trace.episodes.iter().zip(verdicts) {
             assert_eq!(ep.start.goal_kind, pb::GoalKind::Continuous as i32);
             stacked += ep.start.reset_kind.starts_with("stacked") as usize;
-            let v = replay_episode(&world, ep);
             assert!(v.verified(), "{:?}", v.divergence);
         }
         let _ = stacked;
@@ -2251,7 +2288,11 @@ pub(crate) mod tests {
         let [sx, sy, _] = world.gripper_start_m;
         let from_start = |p: &[f32]| ((p[0] - sx).powi(2) + (p[1] - sy).powi(2)).sqrt();
         let mut kinds = std::collections::BTreeSet::new();
-        for ep in &trace.episodes {
+        for (ep, v) in trace
+            .episodes
+            .iter()
+            .zip(replay_in_order(&world, &trace.episodes))
+        {
             let phase = ep.start.phase;
             kinds.insert((phase, ep.start.reset_kind.clone()));
             assert!(
@@ -2264,7 +2305,6 @@ pub(crate) mod tests {
                 let block0 = snapshot.block_positions()[0];
                 assert!(from_start(&block0) >= goals::BASE_CLEAR_OF_START_XY_M);
             }
-            let v = replay_episode(&world, ep);
             assert!(v.verified(), "{:?}", v.divergence);
         }
         let train = pb::Phase::Train as i32;
@@ -2311,13 +2351,16 @@ pub(crate) mod tests {
         let trace = read_trace(&writer.finish().unwrap().into_inner()).unwrap();
         let world = world_config(&trace.header).unwrap();
         assert_eq!(world.n_blocks, 1);
-        for ep in &trace.episodes {
+        for (ep, v) in trace
+            .episodes
+            .iter()
+            .zip(replay_in_order(&world, &trace.episodes))
+        {
             assert!(
                 ["semantic", CONTINUED].contains(&ep.start.reset_kind.as_str()),
                 "no stack of one block: {}",
                 ep.start.reset_kind
             );
-            let v = replay_episode(&world, ep);
             assert!(v.verified(), "{:?}", v.divergence);
         }
     }
