@@ -1478,6 +1478,67 @@ mod determinism_tests {
         let new = WorldConfig::from_recorded_json(&new_json).unwrap();
         assert_eq!(new, WorldConfig::default());
     }
+
+    /// Each refusal of `World::restore` beyond the decoding, by the edit that trips it: the
+    /// engine's parameters and gravity against the configuration's, the bodies' solver
+    /// settings, and the counts of bodies and colliders. The reason names the value.
+    #[test]
+    fn a_snapshot_with_physics_this_world_never_has_is_refused_naming_it() {
+        type Edit = fn(&mut PhysicsWorld);
+        let edits: [(&str, Edit, &str); 7] = [
+            (
+                "solver iterations",
+                |p| p.integration_parameters.num_solver_iterations = 1_000_000_000,
+                "1000000000 solver iterations where its configuration gives",
+            ),
+            (
+                "engine step",
+                |p| p.integration_parameters.dt *= 2.0,
+                "an engine step of",
+            ),
+            (
+                "gravity",
+                |p| p.gravity = Vector::new(0.0, 0.0, 9.81),
+                "gravity [0.0, 0.0, 9.81] m/s^2",
+            ),
+            (
+                "another engine parameter",
+                |p| p.integration_parameters.max_ccd_substeps = 1000,
+                "engine parameters",
+            ),
+            (
+                "PGS iterations",
+                |p| {
+                    let h = p.bodies.iter().next().unwrap().0;
+                    p.bodies[h].set_additional_pgs_iterations(7);
+                },
+                "7 additional PGS iterations",
+            ),
+            (
+                "CCD",
+                |p| {
+                    let h = p.bodies.iter().next().unwrap().0;
+                    p.bodies[h].enable_ccd(true);
+                },
+                "a body with CCD",
+            ),
+            (
+                "an extra body",
+                |p| {
+                    p.bodies
+                        .insert(rapier3d::dynamics::RigidBodyBuilder::dynamic().build());
+                },
+                "7 bodies",
+            ),
+        ];
+        for (what, edit, reason) in edits {
+            let mut w = world(3, 1);
+            edit(w.physics_mut());
+            let refused = World::restore(&w.snapshot()).err();
+            let message = refused.map(|e| e.to_string()).unwrap_or_default();
+            assert!(message.contains(reason), "{what}: {message:?}");
+        }
+    }
 }
 
 #[cfg(test)]
