@@ -271,3 +271,22 @@ fn regression_a_continued_snapshot_with_a_hostile_island_index_is_not_restored()
         assert_eq!(d["quantity"], quantity, "{name}: {d}");
     }
 }
+
+/// Regression: a configuration setting an unsigned count above `i64::MAX` (the fuzzer's input,
+/// `workers = 12222229999999999999`) read into the configuration, whose counts are unsigned,
+/// and then panicked where the loader reread the text as a TOML table ("parsed above"): a
+/// TOML value holds no integer that large. It is now a parse error naming the file and line.
+#[test]
+fn regression_a_config_count_above_i64_max_is_an_error_not_a_panic() {
+    let dir = TempDir::new("config_count_above_i64");
+    dir.write(
+        "huge.toml",
+        b"# S-s S-slat\"\n\nworkers = 12222229999999999999",
+    );
+    let run = crate::helpers::autotelic(
+        dir.path(),
+        &["train", "--config", "huge.toml", "--out", "run"],
+    );
+    crate::helpers::assert_one_line_error_of("autotelic", &run, 1, "huge.toml", "line 3");
+    assert!(!dir.join("run").exists(), "refused before any work");
+}

@@ -295,7 +295,7 @@ impl TrainConfig {
                 return TrainConfig::from_recorded_toml(text, path);
             }
         }
-        let mut config: TrainConfig = toml::from_str(text).map_err(|e| {
+        let parse_error = |e: toml::de::Error| {
             // One line: where, then what (toml's own text spans several lines).
             let line = e
                 .span()
@@ -305,8 +305,11 @@ impl TrainConfig {
                 path: path.into(),
                 reason: format!("{at}{}", e.message()),
             }
-        })?;
-        let keys: toml::Table = toml::from_str(text).expect("parsed above");
+        };
+        let mut config: TrainConfig = toml::from_str(text).map_err(parse_error)?;
+        // The keys as written. Not always a table when the configuration parsed: a TOML value
+        // holds no integer above i64::MAX, which an unsigned setting still reads.
+        let keys: toml::Table = toml::from_str(text).map_err(parse_error)?;
         if keys.contains_key("matched") {
             if !keys.contains_key("flat_hidden_layers") {
                 config.flat_hidden_layers = if config.stacked_mlp { 3 } else { 2 };
