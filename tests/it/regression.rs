@@ -290,3 +290,26 @@ fn regression_a_config_count_above_i64_max_is_an_error_not_a_panic() {
     crate::helpers::assert_one_line_error_of("autotelic", &run, 1, "huge.toml", "line 3");
     assert!(!dir.join("run").exists(), "refused before any work");
 }
+
+/// Regression: `--eval-goals 18446744073709551615` validated, trained, and wrote a
+/// `config.toml` (and checkpoints) holding a count above `i64::MAX`, which the loader refuses,
+/// so the run could never be resumed, and its first evaluation would have drawn 2^64 goals per
+/// class. The override is now a usage error naming the setting, before any work.
+#[test]
+fn regression_an_eval_goals_override_no_config_toml_could_hold_is_a_usage_error() {
+    let dir = TempDir::new("eval_goals_above_i64");
+    dir.write("noeval.toml", b"eval_every_epochs = 0\n");
+    let mut args = crate::helpers::tiny_train("rn", "1", "1", "run");
+    let at = args.iter().position(|a| *a == "--eval-goals").unwrap();
+    args[at + 1] = "18446744073709551615";
+    args.extend(["--config", "noeval.toml"]);
+    let run = crate::helpers::autotelic(dir.path(), &args);
+    crate::helpers::assert_one_line_error_of(
+        "autotelic",
+        &run,
+        2,
+        "command line",
+        "eval_goals_per_class = 18446744073709551615: 0..=100000",
+    );
+    assert!(!dir.join("run").exists(), "refused before any work");
+}

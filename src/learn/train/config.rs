@@ -424,6 +424,44 @@ impl TrainConfig {
         if !(self.lr > 0.0 && self.lr.is_finite()) {
             return bad("lr", self.lr.to_string(), "positive");
         }
+        if !(0.0..=1.0).contains(&self.polyak) {
+            return bad("polyak", self.polyak.to_string(), "in [0, 1]");
+        }
+        // A tuned weight is learned as its logarithm: it starts above zero.
+        let alpha_ok =
+            self.alpha.is_finite() && (self.alpha > 0.0 || (self.alpha == 0.0 && !self.tune_alpha));
+        if !alpha_ok {
+            let reason = if self.tune_alpha {
+                "positive"
+            } else {
+                "0 or more"
+            };
+            return bad("alpha", self.alpha.to_string(), reason);
+        }
+        // The update counts modulo this (a zero divides by zero).
+        if !(1..=1_000_000_000).contains(&self.target_update_every) {
+            return bad(
+                "target_update_every",
+                self.target_update_every.to_string(),
+                "1..=1000000000",
+            );
+        }
+        // The large counts are bounded so that the configuration written into a run directory
+        // and a checkpoint reads back: a TOML value holds no integer above i64::MAX.
+        if self.buffer_episodes > 10_000_000 {
+            return bad(
+                "buffer_episodes",
+                self.buffer_episodes.to_string(),
+                "1..=10000000",
+            );
+        }
+        if self.eval_goals_per_class > 100_000 {
+            return bad(
+                "eval_goals_per_class",
+                self.eval_goals_per_class.to_string(),
+                "0..=100000",
+            );
+        }
         Ok(())
     }
 }
@@ -443,6 +481,36 @@ mod tests {
             n += 1;
         }
         assert!(n >= 5);
+    }
+
+    /// Regression: `target_update_every = 0` validated, and the first update then took the
+    /// update count modulo zero (a panic in `sac.rs`). Each setting that no update can run
+    /// with, or that the run directory's `config.toml` could not hold, is refused by name.
+    #[test]
+    fn regression_a_target_update_every_of_zero_is_refused_not_divided_by() {
+        for (line, field) in [
+            ("target_update_every = 0", "target_update_every"),
+            (
+                "target_update_every = 9223372036854775807",
+                "target_update_every",
+            ),
+            ("polyak = 1.5", "polyak"),
+            ("polyak = nan", "polyak"),
+            ("alpha = -0.1", "alpha"),
+            ("alpha = inf", "alpha"),
+            ("alpha = 0.0\ntune_alpha = true", "alpha"),
+            ("buffer_episodes = 9223372036854775807", "buffer_episodes"),
+            ("eval_goals_per_class = 100001", "eval_goals_per_class"),
+        ] {
+            match TrainConfig::from_toml(line, "t.toml") {
+                Err(ConfigError::Invalid { path, field: f, .. }) => {
+                    assert_eq!((path.as_str(), f), ("t.toml", field), "{line}")
+                }
+                other => panic!("{line}: {other:?}"),
+            }
+        }
+        let zero_alpha = TrainConfig::from_toml("alpha = 0.0\ntune_alpha = false", "t").unwrap();
+        assert_eq!(zero_alpha.alpha, 0.0, "no entropy term: allowed");
     }
 
     #[test]
