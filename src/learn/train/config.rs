@@ -82,27 +82,29 @@ pub struct TrainConfig {
     pub updates_per_cycle: u32,
     /// Transitions per update (paper: 256).
     pub batch_size: usize,
-    /// Replay capacity per worker, in whole episodes (paper: 5000 = 1e6 transitions).
+    /// Replay capacity per worker, in whole episodes (paper: 5000 = 1e6 transitions; at
+    /// most 1e7).
     pub buffer_episodes: usize,
     /// Control steps per episode (paper: 200).
     pub episode_steps: u32,
     /// Discount (the original code's 0.98; the paper's table says 0.99).
     pub gamma: f64,
-    /// Entropy weight; the initial one when `tune_alpha`.
+    /// Entropy weight, 0 or more; the initial one, above 0, when `tune_alpha`.
     pub alpha: f64,
     /// Tune the entropy weight towards the target entropy -4 (off in the paper).
     pub tune_alpha: bool,
     /// Adam learning rate of actor and critics.
     pub lr: f64,
-    /// Polyak factor of the target critics: target <- polyak target + (1 - polyak) online.
+    /// Polyak factor of the target critics: target <- polyak target + (1 - polyak) online
+    /// (in [0, 1]).
     pub polyak: f64,
-    /// Target critics are averaged every this many updates.
+    /// Target critics are averaged every this many updates (1..=1e9).
     pub target_update_every: u64,
     /// MC-HER: probability of relabelling each block of a sampled transition (k = 4: 0.8).
     pub her_future_p: f64,
     /// Evaluate every this many epochs (0: never).
     pub eval_every_epochs: u32,
-    /// Evaluation goals per class (paper: 24).
+    /// Evaluation goals per class (paper: 24; at most 1e5).
     pub eval_goals_per_class: usize,
     /// Write about one training episode in this many to the trace in full (0: none): every
     /// this many-th episode, or with `cycle_reset = "continue"` every this many-th worker
