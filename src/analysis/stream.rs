@@ -11,7 +11,7 @@ use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
 use std::sync::{mpsc, Mutex};
 
 use super::eval::{evaluate_episode, EpisodeOutcome};
-use super::replay::{check_continuation, ChainLink, Divergence, VerifiedEnd, VerifiedEnds};
+use super::replay::{check_continuation, ChainLink, Divergence, VerifiedEnd};
 use crate::sim::world::WorldConfig;
 use crate::trace::Episode;
 
@@ -88,13 +88,15 @@ pub fn replay_stream<E: Send>(
         let mut chain_breaks: BTreeMap<usize, Divergence> = BTreeMap::new();
         // A continued episode is replayed only after the one it continues: from its snapshot
         // when that hashes to the other's verified end, else not at all (`replay::VerifiedEnd`).
-        // The ends of the episodes replayed so far; the episodes read but not yet replayed, by
-        // id; and the continued episodes waiting for them, by the id they continue.
-        let mut ends = VerifiedEnds::default();
-        let mut unreplayed: BTreeMap<u64, usize> = BTreeMap::new();
-        let mut deferred: BTreeMap<u64, Vec<(usize, Episode)>> = BTreeMap::new();
-        let send = |place: usize, episode: Episode, ends: &VerifiedEnds| {
-            let continued = ends.of_predecessor(&episode);
+        // The one it continues is the last episode of that id read before it, as in
+        // `replay_in_order`, found by its place in the stream, so that the end it is checked
+        // against does not depend on which replay thread finishes first (a hostile trace may
+        // repeat an id). The place of each id's last episode read; the ends of the episodes
+        // replayed, by place; the continued episodes waiting, by the place they wait for.
+        let mut last_place_of: BTreeMap<u64, usize> = BTreeMap::new();
+        let mut end_at: BTreeMap<usize, Option<VerifiedEnd>> = BTreeMap::new();
+        let mut deferred: BTreeMap<usize, Vec<(usize, Episode)>> = BTreeMap::new();
+        let send = |place: usize, episode: Episode, continued: Option<VerifiedEnd>| {
             job_sender
                 .send((place, episode, continued))
                 .expect("the replay threads wait for episodes until the stream ends");
@@ -121,14 +123,17 @@ pub fn replay_stream<E: Send>(
                         }
                         // Waits when the episode it continues is read but not replayed yet
                         // (it came earlier, so it is replayed or waits itself: no deadlock).
-                        let waits_for = episode
+                        let previous = episode
                             .start
                             .continues_episode
-                            .filter(|id| unreplayed.contains_key(id));
-                        *unreplayed.entry(episode.start.episode_id).or_default() += 1;
-                        match waits_for {
-                            Some(id) => deferred.entry(id).or_default().push((read, episode)),
-                            None => send(read, episode, &ends),
+                            .and_then(|id| last_place_of.get(&id).copied());
+                        last_place_of.insert(episode.start.episode_id, read);
+                        match previous.map(|at| (at, end_at.get(&at).copied())) {
+                            None => send(read, episode, None),
+                            Some((_, Some(end))) => send(read, episode, end),
+                            Some((at, None)) => {
+                                deferred.entry(at).or_default().push((read, episode))
+                            }
                         }
                         read += 1;
                     }
@@ -146,16 +151,10 @@ pub fn replay_stream<E: Send>(
                 .recv()
                 .expect("every episode handed out comes back");
             let outcome = outcome.unwrap_or_else(|panic| resume_unwind(panic));
-            let id = episode.start.episode_id;
-            ends.record(&outcome.verdict);
-            if let Some(n) = unreplayed.get_mut(&id) {
-                *n -= 1;
-                if *n == 0 {
-                    unreplayed.remove(&id);
-                }
-            }
-            for (place, next) in deferred.remove(&id).unwrap_or_default() {
-                send(place, next, &ends);
+            let end = outcome.verdict.verified_end;
+            end_at.insert(place, end);
+            for (later, next) in deferred.remove(&place).unwrap_or_default() {
+                send(later, next, end);
             }
             waiting.insert(place, (episode, outcome));
             while let Some((episode, mut outcome)) = waiting.remove(&handed_back) {
