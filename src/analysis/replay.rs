@@ -245,11 +245,6 @@ impl VerifiedEnds {
         self.by_id.insert(verdict.episode_id, verdict.verified_end);
     }
 
-    /// Whether the episode of this id was replayed.
-    pub fn holds(&self, episode_id: u64) -> bool {
-        self.by_id.contains_key(&episode_id)
-    }
-
     /// The verified end of the episode `episode` continues, when it has one.
     pub fn of_predecessor(&self, episode: &Episode) -> Option<VerifiedEnd> {
         let id = episode.start.continues_episode?;
