@@ -150,7 +150,9 @@ train_one() {
 verify_one() {
     local name=$1 dir="$out/$1"
     [ -e "$record/$name.json" ] && return 0
-    "$report" "$dir/trace.mcap" --out "$dir/report" --rerun off --quiet --jobs 1 \
+    # From inside OUT, so that the recorded run.json names the trace as <condition>-<seed>/trace.mcap
+    # and not by a path of this machine.
+    (cd "$out" && "$report_abs" "$name/trace.mcap" --out "$name/report" --rerun off --quiet --jobs 1) \
         > "$dir/report.log" 2>&1
     local rc=$?
     # 3 is expected: a run stopped by its time budget has no summary section. The run.json is
@@ -238,6 +240,7 @@ one)
     ;;
 verify)
     need "$report"
+    report_abs="$(realpath "$report")"
     for done in "$out"/*/done; do
         [ -e "$done" ] || continue
         verify_one "$(basename "$(dirname "$done")")" || status=1
