@@ -38,11 +38,15 @@ pub fn agent_name(header: &RunHeader) -> String {
     if let Some(strategy) = config.get("strategy").and_then(|s| s.as_str()) {
         return format!("scripted:{strategy}");
     }
-    let arch = config
+    // The paper's spelling: S-GN, S-IN, S-RN, S-DS, S-Flat (an unknown name in capitals).
+    let arch = match config
         .get("arch")
         .and_then(|a| a.as_str())
         .unwrap_or("unknown")
-        .to_uppercase();
+    {
+        "flat" => "Flat".to_string(),
+        other => other.to_uppercase(),
+    };
     let kind = match config.get("goal_kind").and_then(|g| g.as_str()) {
         Some("continuous") => "C",
         _ => "S",
@@ -55,6 +59,19 @@ pub fn agent_name(header: &RunHeader) -> String {
         Some(label) if !label.is_empty() => format!("{agent} {label}"),
         _ => agent,
     }
+}
+
+/// An agent's name as [`agent_name`] spells it today: names written before the paper's
+/// spelling ("S-FLAT", "C-FLAT/scenario-1 label") become "S-Flat", "C-Flat/scenario-1 label".
+pub fn canonical_agent(name: &str) -> String {
+    for kind in ["S-", "C-"] {
+        if let Some(tail) = name.strip_prefix(kind).and_then(|r| r.strip_prefix("FLAT")) {
+            if tail.is_empty() || tail.starts_with(['/', ' ']) {
+                return format!("{kind}Flat{tail}");
+            }
+        }
+    }
+    name.to_string()
 }
 
 /// Success of one agent in one class at one epoch, over seeds.
@@ -493,16 +510,25 @@ pub fn render_window(c: &Comparison) -> String {
         let p = p_text(row.welch_vs_reference);
         let _ = writeln!(
             out,
-            "    {:10} {:.3} +- {:.3}  ({} seeds)  {}{}",
+            "    {:10} {:.3} +- {:.3}  ({})  {}{}",
             row.class,
             row.mean,
             row.std,
-            row.per_seed.len(),
+            seeds_text(row.per_seed.len()),
             p,
             if row.star { " *" } else { "" }
         );
     }
     out
+}
+
+/// "1 seed", "3 seeds".
+fn seeds_text(n: usize) -> String {
+    if n == 1 {
+        "1 seed".into()
+    } else {
+        format!("{n} seeds")
+    }
 }
 
 /// The comparison at each agent's last epoch, as text.
@@ -539,12 +565,12 @@ pub fn render_comparison(c: &Comparison) -> String {
         let p = p_text(row.welch_vs_reference);
         let _ = writeln!(
             out,
-            "  {:24} epoch {:>4}  {:.3} +- {:.3}  ({} seeds)  {}{}",
+            "  {:24} epoch {:>4}  {:.3} +- {:.3}  ({})  {}{}",
             row.agent,
             row.epoch,
             row.mean,
             row.std,
-            row.seeds,
+            seeds_text(row.seeds),
             p,
             if row.star { " *" } else { "" }
         );
@@ -756,6 +782,7 @@ mod tests {
             },
             failure: None,
             unmet: None,
+            handling: None,
         }
     }
 
@@ -904,6 +931,16 @@ mod tests {
         };
         assert_eq!(agent_name(&header("")), "S-RN");
         assert_eq!(agent_name(&header("paper")), "S-RN paper");
+        for (old, now) in [
+            ("S-FLAT", "S-Flat"),
+            ("C-FLAT/scenario-1 x", "C-Flat/scenario-1 x"),
+            ("S-FLAT before", "S-Flat before"),
+            ("S-FLATTER", "S-FLATTER"),
+            ("S-RN", "S-RN"),
+            ("scripted:bottom-up", "scripted:bottom-up"),
+        ] {
+            assert_eq!(canonical_agent(old), now);
+        }
         let runs = vec![
             run("S-RN paper", 0, 4, 3),
             run("S-RN paper", 1, 4, 4),
@@ -953,12 +990,12 @@ mod tests {
             at("S-RN", 0, 60, 4),
             at("S-RN", 1, 65, 3),
             at("S-RN", 2, 61, 4),
-            at("S-FLAT", 0, 108, 0),
-            at("S-FLAT", 1, 110, 1),
-            at("S-FLAT", 2, 99, 0),
+            at("S-Flat", 0, 108, 0),
+            at("S-Flat", 1, 110, 1),
+            at("S-Flat", 2, 99, 0),
         ];
         let c = compare(&tallied(&runs), "rn");
-        let flat = c.last.iter().find(|r| r.agent == "S-FLAT").unwrap();
+        let flat = c.last.iter().find(|r| r.agent == "S-Flat").unwrap();
         assert_eq!(
             flat.per_seed,
             vec![(0, 108, 0.0), (1, 110, 0.25), (2, 99, 0.0)]

@@ -564,6 +564,7 @@ mod tests {
             },
             failure: (!success).then_some(FailureKind::NeverGrasped),
             unmet: None,
+            handling: None,
         }
     }
 

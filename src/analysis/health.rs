@@ -20,6 +20,12 @@
 //!    simulates).
 //! 6. **blocks-swept**: in an epoch, most training episodes ([`SWEPT_SHARE`] or more) end with a
 //!    block off the table.
+//! 7. **stacks-unseen**: after [`STUCK_AFTER_EPOCHS`] epochs, fewer than [`STACKS_SEEN_SHARE`]
+//!    of the recorded training episodes so far ever had a block directly on another (counted
+//!    by the report from the re-simulated states, [`crate::analysis::eval::BlockHandling`]).
+//!    Hindsight relabelling makes goals only of what the episodes achieved: with no stack in
+//!    them, no stack goal is ever relabelled, and the stack classes can only be learned from
+//!    the rare stack the policy stumbles on.
 //!
 //! Pure functions of the metrics records and a [`HealthContext`]; a rule whose metric a trace
 //! lacks (older traces record only the losses and alpha) is reported as not checked.
@@ -41,6 +47,9 @@ pub const STUCK_AFTER_EPOCHS: u32 = 10;
 pub const STUCK_MARGIN: f64 = 0.05;
 /// The share of training episodes ending off the table that counts as "most".
 pub const SWEPT_SHARE: f64 = 0.5;
+/// The share of recorded training episodes with a stack at some step below which stacks count
+/// as unseen.
+pub const STACKS_SEEN_SHARE: f64 = 0.01;
 
 /// The action's dimensions (dx, dy, dz, fingers).
 const ACTION_DIMS: f64 = 4.0;
@@ -54,6 +63,7 @@ pub enum HealthRule {
     EntropyCollapsed,
     StuckAtRandom,
     BlocksSwept,
+    StacksUnseen,
 }
 
 crate::named_enum!(HealthRule, "health rule", {
@@ -63,16 +73,18 @@ crate::named_enum!(HealthRule, "health rule", {
     EntropyCollapsed => "entropy-collapsed",
     StuckAtRandom => "stuck-at-random",
     BlocksSwept => "blocks-swept",
+    StacksUnseen => "stacks-unseen",
 });
 
 impl HealthRule {
-    pub const ALL: [HealthRule; 6] = [
+    pub const ALL: [HealthRule; 7] = [
         HealthRule::NonFinite,
         HealthRule::QAboveBound,
         HealthRule::CriticLossGrowing,
         HealthRule::EntropyCollapsed,
         HealthRule::StuckAtRandom,
         HealthRule::BlocksSwept,
+        HealthRule::StacksUnseen,
     ];
 
     /// The rule in one line, with the run's numbers.
@@ -109,13 +121,18 @@ impl HealthRule {
                 "{:.0}% or more of an epoch's training episodes end with a block off the table",
                 SWEPT_SHARE * 100.0
             ),
+            HealthRule::StacksUnseen => format!(
+                "after {STUCK_AFTER_EPOCHS} epochs, fewer than {:.0}% of the recorded training \
+                 episodes so far had a block on another at any step",
+                STACKS_SEEN_SHARE * 100.0
+            ),
         }
     }
 
     /// The metric a rule reads (`None`: the success rates, or every value).
     fn needs(&self) -> Option<&'static str> {
         match self {
-            HealthRule::NonFinite | HealthRule::StuckAtRandom => None,
+            HealthRule::NonFinite | HealthRule::StuckAtRandom | HealthRule::StacksUnseen => None,
             HealthRule::QAboveBound => Some("q_max"),
             HealthRule::CriticLossGrowing => Some("critic_loss"),
             HealthRule::EntropyCollapsed => Some("entropy"),
@@ -134,6 +151,20 @@ pub struct HealthContext {
     pub alpha: f64,
     /// The random policy's global success on the run's world and classes, when computed.
     pub random_global_success: Option<f64>,
+    /// What the recorded training episodes did with the blocks, per epoch in epoch order, from
+    /// their re-simulated states (`None`: not counted).
+    pub training_handling: Option<Vec<EpochHandling>>,
+}
+
+/// What one epoch's recorded training episodes that verified did with the blocks.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct EpochHandling {
+    pub epoch: u32,
+    pub episodes: u64,
+    /// Episodes with a block lifted at some step.
+    pub lifted_episodes: u64,
+    /// Episodes with a block on another at some step.
+    pub stacked_episodes: u64,
 }
 
 impl HealthContext {
@@ -338,6 +369,71 @@ fn verdict(rule: HealthRule, metrics: &[EpochMetrics], ctx: &HealthContext) -> H
             }
             HealthVerdict::Passed
         }
+        HealthRule::StacksUnseen => stacks_unseen(metrics, ctx),
+    }
+}
+
+/// The stacks-unseen rule: the first epoch from [`STUCK_AFTER_EPOCHS`] on at which the recorded
+/// training episodes so far hold too few stacks, with the whole run's counts.
+fn stacks_unseen(metrics: &[EpochMetrics], ctx: &HealthContext) -> HealthVerdict {
+    if ctx.n_blocks < 2 {
+        return HealthVerdict::NotChecked {
+            reason: "one block: nothing to stack".into(),
+        };
+    }
+    let Some(handling) = ctx.training_handling.as_ref() else {
+        return HealthVerdict::NotChecked {
+            reason: "the training episodes were not counted".into(),
+        };
+    };
+    let last_epoch = metrics.iter().map(|m| m.epoch).max().unwrap_or(0);
+    let total = handling.iter().fold(EpochHandling::default(), |mut t, h| {
+        t.episodes += h.episodes;
+        t.lifted_episodes += h.lifted_episodes;
+        t.stacked_episodes += h.stacked_episodes;
+        t
+    });
+    if total.episodes == 0 {
+        return HealthVerdict::NotChecked {
+            reason: "the trace records no training episode that verified".into(),
+        };
+    }
+    if last_epoch.saturating_add(1) < STUCK_AFTER_EPOCHS {
+        return HealthVerdict::NotChecked {
+            reason: format!("fewer than {STUCK_AFTER_EPOCHS} epochs"),
+        };
+    }
+    let share = |n: u64, of: u64| n as f64 / of as f64;
+    let (mut episodes, mut stacked, mut checked) = (0u64, 0u64, false);
+    for h in handling {
+        episodes += h.episodes;
+        stacked += h.stacked_episodes;
+        if h.epoch.saturating_add(1) < STUCK_AFTER_EPOCHS || episodes == 0 {
+            continue;
+        }
+        checked = true;
+        if share(stacked, episodes) < STACKS_SEEN_SHARE {
+            return HealthVerdict::Fired {
+                epoch: h.epoch,
+                detail: format!(
+                    "{stacked} of {episodes} recorded training episodes to epoch {} had a block \
+                     on another; over the run {} of {} ({:.2}%), and {} ({:.1}%) lifted a block",
+                    h.epoch,
+                    total.stacked_episodes,
+                    total.episodes,
+                    100.0 * share(total.stacked_episodes, total.episodes),
+                    total.lifted_episodes,
+                    100.0 * share(total.lifted_episodes, total.episodes),
+                ),
+            };
+        }
+    }
+    if checked {
+        HealthVerdict::Passed
+    } else {
+        HealthVerdict::NotChecked {
+            reason: format!("no recorded training episode from epoch {STUCK_AFTER_EPOCHS} on"),
+        }
     }
 }
 
@@ -352,7 +448,28 @@ mod tests {
             gamma: 0.98,
             alpha: 0.2,
             random_global_success: Some(0.02),
+            training_handling: Some(handling(20, 2)),
         }
+    }
+
+    /// `n` epochs of 10 recorded training episodes, 5 lifting a block and `stacked` stacking.
+    fn handling(n: u32, stacked: u64) -> Vec<EpochHandling> {
+        (0..n)
+            .map(|epoch| EpochHandling {
+                epoch,
+                episodes: 10,
+                lifted_episodes: 5,
+                stacked_episodes: stacked,
+            })
+            .collect()
+    }
+
+    fn stacks_verdict(ctx: &HealthContext) -> HealthVerdict {
+        check(&run(20), ctx)
+            .into_iter()
+            .find(|f| f.rule == HealthRule::StacksUnseen)
+            .unwrap()
+            .verdict
     }
 
     /// A healthy epoch: losses flat, Q well below 150, entropy -4, few blocks off the table,
@@ -497,6 +614,63 @@ mod tests {
     }
 
     #[test]
+    fn training_episodes_without_stacks_fire_stacks_unseen_from_epoch_ten() {
+        let mut h = handling(20, 0);
+        // One stack in 100 episodes by epoch 9 is not below 1%; none after it brings the share
+        // below at epoch 10 (1 of 110).
+        h[0].stacked_episodes = 1;
+        let c = HealthContext {
+            training_handling: Some(h.clone()),
+            ..ctx()
+        };
+        match stacks_verdict(&c) {
+            HealthVerdict::Fired { epoch, detail } => {
+                assert_eq!(epoch, 10);
+                assert!(
+                    detail.starts_with("1 of 110 recorded training episodes to epoch 10"),
+                    "{detail}"
+                );
+                assert!(
+                    detail.contains("over the run 1 of 200 (0.50%), and 100 (50.0%) lifted"),
+                    "{detail}"
+                );
+            }
+            v => panic!("{v:?}"),
+        }
+        // Stacks in 2 of every 10 episodes: passes.
+        assert_eq!(stacks_verdict(&ctx()), HealthVerdict::Passed);
+    }
+
+    #[test]
+    fn stacks_unseen_is_not_checked_without_what_it_reads() {
+        let not_checked = |c: HealthContext| {
+            assert!(
+                matches!(stacks_verdict(&c), HealthVerdict::NotChecked { .. }),
+                "{:?}",
+                stacks_verdict(&c)
+            )
+        };
+        not_checked(HealthContext {
+            training_handling: None,
+            ..ctx()
+        });
+        not_checked(HealthContext {
+            n_blocks: 1,
+            training_handling: Some(handling(20, 0)),
+            ..ctx()
+        });
+        // Recorded training episodes only before epoch 9 (or none at all).
+        not_checked(HealthContext {
+            training_handling: Some(handling(5, 0)),
+            ..ctx()
+        });
+        not_checked(HealthContext {
+            training_handling: Some(Vec::new()),
+            ..ctx()
+        });
+    }
+
+    #[test]
     fn an_old_trace_without_the_signals_is_not_checked_for_them() {
         let mut r = run(20);
         for m in &mut r {
@@ -541,7 +715,8 @@ mod tests {
                 "critic-loss-growing",
                 "entropy-collapsed",
                 "stuck-at-random",
-                "blocks-swept"
+                "blocks-swept",
+                "stacks-unseen"
             ]
         );
         for r in HealthRule::ALL {

@@ -11,7 +11,8 @@ use crate::analysis::compare::{
     RunOutcomes, RunRates,
 };
 use crate::analysis::eval::cases::CaseSelection;
-use crate::analysis::health::{self, HealthContext};
+use crate::analysis::eval::EpisodeOutcome;
+use crate::analysis::health::{self, EpochHandling, HealthContext};
 use crate::analysis::replay::{replay_episode_with, world_config, VerifiedEnds};
 use crate::analysis::stream::{episodes_held, replay_stream};
 use crate::learn::train::session::{TIMING_FILE, TRACE_FILE};
@@ -432,7 +433,8 @@ pub fn verify_trace(
     }
     if !metrics.is_empty() {
         // A training run: its health, read against a random policy on its own world.
-        let (lines, baseline) = health_of(&header, &config, &metrics, progress)?;
+        let handling = training_handling(&outcomes);
+        let (lines, baseline) = health_of(&header, &config, &metrics, handling, progress)?;
         summary.health = lines;
         summary.random_baseline = baseline;
     }
@@ -554,6 +556,25 @@ pub fn verify_trace(
     Ok(VerifiedTrace { run, completion })
 }
 
+/// What the recorded training episodes that verified did with the blocks, per epoch in epoch
+/// order (the stacks-unseen health rule reads it).
+fn training_handling(outcomes: &[EpisodeOutcome]) -> Vec<EpochHandling> {
+    let mut by_epoch: std::collections::BTreeMap<u32, EpochHandling> = Default::default();
+    for o in outcomes {
+        let (crate::trace::Phase::Train, Some(h)) = (o.verdict.phase, o.handling) else {
+            continue;
+        };
+        let e = by_epoch.entry(o.verdict.epoch).or_insert(EpochHandling {
+            epoch: o.verdict.epoch,
+            ..EpochHandling::default()
+        });
+        e.episodes += 1;
+        e.lifted_episodes += u64::from(h.lifted_steps > 0);
+        e.stacked_episodes += u64::from(h.stacked_steps > 0);
+    }
+    by_epoch.into_values().collect()
+}
+
 /// Random-policy episodes per class for the baseline of the health checks.
 pub const BASELINE_GOALS_PER_CLASS: usize = 20;
 
@@ -564,6 +585,7 @@ fn health_of(
     header: &crate::trace::RunHeader,
     world: &WorldConfig,
     metrics: &[crate::trace::EpochMetrics],
+    training_handling: Vec<EpochHandling>,
     progress: &dyn Progress,
 ) -> Result<(Vec<HealthLine>, Vec<BaselineLine>), Error> {
     let config: serde_json::Value = serde_json::from_str(&header.config_json).unwrap_or_default();
@@ -602,6 +624,7 @@ fn health_of(
         gamma,
         alpha,
         random_global_success: (!classes.is_empty()).then(|| baseline::global_success(&classes)),
+        training_handling: Some(training_handling),
     };
     let lines = HealthLine::of(&health::check(metrics, &ctx), &ctx);
     let baseline = classes

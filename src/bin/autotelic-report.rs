@@ -37,8 +37,11 @@ const COMPARE: &str = "autotelic-report compare";
     stack-not-built, unwanted-stack, arrangement-off, blocks-not-placed, other) by rules on the\n\
     replayed states, which the summary prints. A training trace is also checked for health (non-finite\n\
     values, Q above the largest return, a growing critic loss, collapsed entropy, success at a random\n\
-    policy's level, blocks swept off the table; each rule names the epoch where it first fires), the\n\
-    random policy simulated here on the trace's world, and its training signals are plotted.\n\n\
+    policy's level, blocks swept off the table, stacks never seen in the recorded training episodes;\n\
+    each rule names the epoch where it first fires), the random policy simulated here on the trace's\n\
+    world, and its training signals are plotted. Per class, the summary gives the shares of verified episodes\n\
+    that lifted a block and that had a block on another at some step: the experience hindsight\n\
+    relabelling can turn into stack goals.\n\n\
     Writes to OUT (default reports/<trace stem>): index.html (self-contained) and report.md, summary.json,\n\
     run.json (what a comparison needs, for `autotelic-report compare`), episodes.csv, the per-epoch table epochs.csv and epochs.parquet, and plots/ (success per epoch and\n\
     class, the curriculum, failure counts; SVG and PNG), and failures.rrd: up to --rerun-cases failed\n\

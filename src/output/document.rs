@@ -23,11 +23,16 @@ fn pct(x: f64) -> String {
 }
 
 /// Rows of the class table: class, phase, episodes, replayed last-step and ever success,
-/// recorded last-step success, disagreements (flagged).
-fn class_rows(s: &Summary) -> Vec<[String; 7]> {
+/// recorded last-step success, disagreements (flagged), and the shares of verified episodes
+/// that lifted a block and that had a block on another at some step.
+fn class_rows(s: &Summary) -> Vec<[String; 9]> {
     s.classes
         .iter()
         .map(|c| {
+            let (lifted, stacked) = match c.handling_shares() {
+                Some((l, k)) => (pct(l), pct(k)),
+                None => ("-".into(), "-".into()),
+            };
             [
                 class_label(&c.class).to_string(),
                 c.phase.clone(),
@@ -40,12 +45,14 @@ fn class_rows(s: &Summary) -> Vec<[String; 7]> {
                 } else {
                     "0".into()
                 },
+                lifted,
+                stacked,
             ]
         })
         .collect()
 }
 
-const CLASS_HEAD: [&str; 7] = [
+const CLASS_HEAD: [&str; 9] = [
     "class",
     "phase",
     "episodes",
@@ -53,6 +60,8 @@ const CLASS_HEAD: [&str; 7] = [
     "success (ever, replayed)",
     "success (last step, recorded)",
     "recorded vs replayed disagreements",
+    "a block lifted (share)",
+    "a block on another (share)",
 ];
 
 fn verification_lines(s: &Summary) -> Vec<String> {

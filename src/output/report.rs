@@ -29,6 +29,26 @@ pub struct ClassSummary {
     pub disagreements: usize,
     /// Failed episodes of the class by kind: every kind, in priority order.
     pub failures: Vec<FailureCount>,
+    /// What the episodes did with the blocks ([`crate::analysis::eval::BlockHandling`]), over
+    /// those that verified: how many, how many lifted a block at some step and how many had a
+    /// block on another at some step.
+    pub handled_episodes: usize,
+    pub lifted_episodes: usize,
+    pub stacked_episodes: usize,
+}
+
+impl ClassSummary {
+    /// The share of verified episodes that lifted a block, and that stacked one (`None`
+    /// without a verified episode).
+    pub fn handling_shares(&self) -> Option<(f64, f64)> {
+        let n = self.handled_episodes as f64;
+        (self.handled_episodes > 0).then(|| {
+            (
+                self.lifted_episodes as f64 / n,
+                self.stacked_episodes as f64 / n,
+            )
+        })
+    }
 }
 
 /// How many episodes failed in one way.
@@ -232,7 +252,11 @@ pub fn summarise(
             let n = vs.len() as f64;
             let rate =
                 |f: &dyn Fn(&EpisodeVerdict) -> bool| vs.iter().filter(|v| f(v)).count() as f64 / n;
+            let handled: Vec<_> = os.iter().filter_map(|o| o.handling).collect();
             ClassSummary {
+                handled_episodes: handled.len(),
+                lifted_episodes: handled.iter().filter(|h| h.lifted_steps > 0).count(),
+                stacked_episodes: handled.iter().filter(|h| h.stacked_steps > 0).count(),
                 class,
                 phase,
                 episodes: vs.len(),
@@ -378,20 +402,34 @@ pub fn render_text(s: &Summary) -> String {
     if !s.classes.is_empty() {
         let _ = writeln!(
             out,
-            "{:10} {:8} {:>8} {:>10} {:>8} {:>10} {:>9}",
-            "phase", "class", "episodes", "last-step", "ever", "recorded", "disagree"
+            "{:10} {:8} {:>8} {:>10} {:>8} {:>10} {:>9} {:>7} {:>7}",
+            "phase",
+            "class",
+            "episodes",
+            "last-step",
+            "ever",
+            "recorded",
+            "disagree",
+            "lifted",
+            "stacked"
         );
         for c in &s.classes {
+            let (lifted, stacked) = match c.handling_shares() {
+                Some((l, k)) => (format!("{l:.3}"), format!("{k:.3}")),
+                None => ("-".into(), "-".into()),
+            };
             let _ = writeln!(
                 out,
-                "{:10} {:8} {:>8} {:>10.3} {:>8.3} {:>10.3} {:>9}",
+                "{:10} {:8} {:>8} {:>10.3} {:>8.3} {:>10.3} {:>9} {:>7} {:>7}",
                 c.phase,
                 class_label(&c.class),
                 c.episodes,
                 c.success_last_step,
                 c.success_ever,
                 c.recorded_success_last_step,
-                c.disagreements
+                c.disagreements,
+                lifted,
+                stacked
             );
         }
     }
@@ -537,7 +575,7 @@ fn yes(b: bool) -> &'static str {
 /// Per-episode CSV: one row per episode, in trace order. `failure` is the kind of a verified
 /// failed episode, empty otherwise.
 pub fn episodes_csv(outcomes: &[EpisodeOutcome]) -> String {
-    let mut out = String::from("episode_id,phase,goal_kind,goal_class,policy,epoch,steps_recorded,steps_verified,complete,verified,success_last_step,success_ever,recorded_success_last_step,recorded_success_ever,final_reward,failure,unmet_close,unmet_far,unmet_above,unmet_not_above,unmet_not_placed,divergence\n");
+    let mut out = String::from("episode_id,phase,goal_kind,goal_class,policy,epoch,steps_recorded,steps_verified,complete,verified,success_last_step,success_ever,recorded_success_last_step,recorded_success_ever,final_reward,failure,unmet_close,unmet_far,unmet_above,unmet_not_above,unmet_not_placed,lifted_steps,stacked_steps,stacked_at_end,divergence\n");
     for o in outcomes {
         let v = &o.verdict;
         let opt = |b: Option<bool>| b.map(|b| b.to_string()).unwrap_or_default();
@@ -548,7 +586,7 @@ pub fn episodes_csv(outcomes: &[EpisodeOutcome]) -> String {
             .unwrap_or_default();
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},\"{}\"",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},\"{}\"",
             v.episode_id,
             v.phase,
             v.goal_kind,
@@ -566,10 +604,23 @@ pub fn episodes_csv(outcomes: &[EpisodeOutcome]) -> String {
             v.final_reward,
             o.failure.map(|k| k.name()).unwrap_or_default(),
             unmet_fields(o.unmet),
+            handling_fields(o.handling),
             div
         );
     }
     out
+}
+
+/// A verified episode's lifted and stacked step counts and whether it ended stacked (empty
+/// fields otherwise).
+fn handling_fields(h: Option<crate::analysis::eval::BlockHandling>) -> String {
+    match h {
+        Some(h) => format!(
+            "{},{},{}",
+            h.lifted_steps, h.stacked_steps, h.stacked_at_end
+        ),
+        None => ",,".into(),
+    }
 }
 
 /// The five unmet-entry counts of a failure (empty fields otherwise).

@@ -94,7 +94,10 @@ pub fn decode(bytes: &[u8]) -> Result<RunFile, RunFileError> {
             supported: VERSION,
         });
     }
-    let file: RunFile = serde_json::from_slice(bytes)?;
+    let mut file: RunFile = serde_json::from_slice(bytes)?;
+    // Files written before the paper's spelling call the flat agent "S-FLAT": one agent
+    // whichever build wrote its seeds.
+    file.run.agent = crate::analysis::compare::canonical_agent(&file.run.agent);
     if let Some(t) = file
         .run
         .evaluations
@@ -171,6 +174,13 @@ mod tests {
     fn a_run_file_reads_back_as_written() {
         let f = sample();
         assert_eq!(decode(encode(&f).as_bytes()).unwrap(), f);
+    }
+
+    #[test]
+    fn a_run_file_naming_the_flat_agent_in_capitals_reads_as_s_flat() {
+        let mut f = sample();
+        f.run.agent = "S-FLAT".into();
+        assert_eq!(decode(encode(&f).as_bytes()).unwrap().run.agent, "S-Flat");
     }
 
     #[test]

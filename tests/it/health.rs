@@ -86,7 +86,7 @@ fn each_health_rule_fires_at_the_epoch_a_trace_trips_it() {
             .take_while(|l| !l.starts_with("health rules"))
             .collect();
         assert!(
-            lines[0].starts_with("health     1 of 6 rules fired"),
+            lines[0].starts_with("health     1 of 7 rules fired"),
             "{rule}: {lines:#?}"
         );
         let fired = lines
@@ -104,4 +104,60 @@ fn each_health_rule_fires_at_the_epoch_a_trace_trips_it() {
             "{md}"
         );
     }
+}
+
+#[test]
+fn training_episodes_that_never_stack_fire_stacks_unseen() {
+    // A tiny run's recorded training episodes (none stacks a block), moved to epoch 10 with the
+    // metrics copied to twelve epochs: the rule reads the replayed states, so it fires there.
+    let dir = TempDir::new("stacks_unseen");
+    let run = autotelic(dir.path(), &tiny_train("rn", "1", "1", "run"));
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    let mut trace = read_trace(&std::fs::read(dir.join("run/trace.mcap")).unwrap()).unwrap();
+    let first = trace.metrics[0].clone();
+    trace.metrics = (0..12)
+        .map(|e| EpochMetrics {
+            epoch: e,
+            global_success_rate: Some(0.5),
+            ..first.clone()
+        })
+        .collect();
+    let train = autotelic::trace::Phase::Train as i32;
+    let mut moved = 0;
+    for ep in trace
+        .episodes
+        .iter_mut()
+        .filter(|ep| ep.start.phase == train)
+    {
+        ep.start.epoch = 10;
+        moved += 1;
+    }
+    assert!(moved > 0, "the tiny run records training episodes");
+    dir.write("moved.mcap", &write_trace(&trace));
+    let r = report(dir.path(), &["moved.mcap", "--out", "r", "--rerun", "off"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let line = r
+        .stdout
+        .lines()
+        .find(|l| l.trim_start().starts_with("stacks-unseen"))
+        .unwrap_or_else(|| panic!("{}", r.stdout));
+    assert!(
+        line.contains(&format!(
+            "FIRED at epoch 10: 0 of {moved} recorded training episodes to epoch 10 had a block on another"
+        )),
+        "{line}"
+    );
+    // The class table gives the shares that lifted and stacked, per class and phase.
+    let header = r
+        .stdout
+        .lines()
+        .find(|l| l.starts_with("phase "))
+        .unwrap_or_else(|| panic!("{}", r.stdout));
+    assert!(header.ends_with("lifted stacked"), "{header}");
+    let csv = std::fs::read_to_string(dir.join("r/episodes.csv")).unwrap();
+    assert!(csv
+        .lines()
+        .next()
+        .unwrap()
+        .contains(",lifted_steps,stacked_steps,stacked_at_end,divergence"));
 }

@@ -25,11 +25,11 @@ fn tiny_training_run_writes_a_trace_that_verifies() {
     assert!(dir.path().join("reports/run/summary.json").is_file());
     let md = std::fs::read_to_string(dir.path().join("reports/run/report.md")).unwrap();
     assert!(
-        md.starts_with("# Report: run: S-FLAT, seed 0\n\nTrace: `trace.mcap`"),
+        md.starts_with("# Report: run: S-Flat, seed 0\n\nTrace: `trace.mcap`"),
         "{md}"
     );
     let html = std::fs::read_to_string(dir.path().join("reports/run/index.html")).unwrap();
-    assert!(html.contains("<title>run: S-FLAT, seed 0</title>"));
+    assert!(html.contains("<title>run: S-Flat, seed 0</title>"));
     assert!(md.contains("- trained on: 1 process x 1 worker\n"), "{md}");
     let csv = std::fs::read_to_string(dir.path().join("run/metrics.csv")).unwrap();
     assert!(
@@ -62,7 +62,7 @@ fn tiny_training_run_writes_a_trace_that_verifies() {
         "{md}"
     );
     assert!(md.contains("Random policy on this run's world, 20 episodes per class"));
-    assert!(verified.stdout.contains("health     0 of 6 rules fired"));
+    assert!(verified.stdout.contains("health     0 of 7 rules fired"));
     let page = std::fs::read_to_string(dir.path().join("reports/run/signals.html")).unwrap();
     assert!(
         page.contains("<figure id=\"signals\"><svg"),

@@ -122,6 +122,7 @@ mod tests {
                 verdict,
                 failure: kind,
                 unmet: None,
+                handling: None,
             },
             episode,
         )

@@ -1,18 +1,57 @@
 //! Analysis of replayed episodes: what the re-simulated states say beyond the verdict.
 //!
 //! [`evaluate_episode`] replays an episode keeping its trajectory and, for a verified failure,
-//! names its kind ([`failure::classify`]). Only verified episodes are classified: after a
-//! divergence the replayed states are no longer the recorded episode's.
+//! names its kind ([`failure::classify`]) and counts what it did with the blocks
+//! ([`BlockHandling`]). Only verified episodes are classified and counted: after a divergence
+//! the replayed states are no longer the recorded episode's.
 
 pub mod cases;
 pub mod failure;
 
 pub use failure::{classify, FailureKind, UnmetEntries};
 
-use crate::analysis::replay::{replay_episode_with, EpisodeVerdict, VerifiedEnd};
-use crate::sim::goals::GoalLayout;
-use crate::sim::world::WorldConfig;
+use crate::analysis::replay::{replay_episode_with, EpisodeVerdict, Trajectory, VerifiedEnd};
+use crate::sim::goals::{above, GoalLayout};
+use crate::sim::world::{WorldConfig, BLOCK_REST_Z_M};
 use crate::trace::Episode;
+
+/// How far above its resting height on the table a block's centre must be, with no block under
+/// it, to count as lifted (m). A cube tipped onto an edge while pushed rises about 1 cm.
+pub const LIFTED_ABOVE_REST_M: f32 = 0.02;
+
+/// What an episode did with the blocks, from its re-simulated states: the experience that
+/// hindsight relabelling can turn into goals. A stack goal can only be relabelled from an
+/// episode in which a block was, at some step, directly on another.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct BlockHandling {
+    /// Steps after which some block was lifted: its centre [`LIFTED_ABOVE_REST_M`] or more
+    /// above its resting height, with no block under it.
+    pub lifted_steps: u32,
+    /// Steps after which some block was directly on another (the *above* predicate).
+    pub stacked_steps: u32,
+    /// A block was on another after the last step (the configuration goal discovery keeps).
+    pub stacked_at_end: bool,
+}
+
+impl BlockHandling {
+    /// Counted over every step of `trajectory` (not its start state).
+    pub fn of(trajectory: &Trajectory) -> BlockHandling {
+        let mut h = BlockHandling::default();
+        let mut last_stacked = false;
+        for step in &trajectory.steps {
+            let b = &step.blocks;
+            let on = |i: usize| (0..b.len()).any(|j| j != i && above(b[i], b[j]));
+            let stacked = (0..b.len()).any(&on);
+            let lifted =
+                (0..b.len()).any(|i| b[i][2] >= BLOCK_REST_Z_M + LIFTED_ABOVE_REST_M && !on(i));
+            h.stacked_steps += u32::from(stacked);
+            h.lifted_steps += u32::from(lifted);
+            last_stacked = stacked;
+        }
+        h.stacked_at_end = last_stacked;
+        h
+    }
+}
 
 /// One episode's replay verdict and, for a verified failure, its kind.
 #[derive(Clone, Debug, PartialEq)]
@@ -22,6 +61,8 @@ pub struct EpisodeOutcome {
     pub failure: Option<FailureKind>,
     /// A verified failure's goal entries unmet at its last step, by kind.
     pub unmet: Option<UnmetEntries>,
+    /// What a verified episode did with the blocks (`None` for one that did not verify).
+    pub handling: Option<BlockHandling>,
 }
 
 /// Replays `episode` (after the episode it continues, whose verified end is `continued`, if it
@@ -35,6 +76,10 @@ pub fn evaluate_episode(
 ) -> EpisodeOutcome {
     let (verdict, trajectory) = replay_episode_with(config, episode, true, continued);
     let goal = &episode.start.desired_goal;
+    let handling = trajectory
+        .as_ref()
+        .filter(|_| verdict.verified())
+        .map(BlockHandling::of);
     let (failure, unmet) = match (&trajectory, GoalLayout::new(config.n_blocks)) {
         (Some(t), Ok(layout)) if verdict.verified() => {
             let failure = classify(
@@ -56,5 +101,6 @@ pub fn evaluate_episode(
         verdict,
         failure,
         unmet,
+        handling,
     }
 }

@@ -118,6 +118,14 @@ pub struct TrainConfig {
     /// Continuous goals: probability that a training episode starts from an exact stack of
     /// 2..5 blocks (the biased reset; 0 is the ablation).
     pub biased_reset_p: f64,
+    /// Semantic goals: probability that a training cycle starts from a stack of 2 blocks (the
+    /// others on the table) instead of the unbiased reset. Not the paper's: its semantic runs
+    /// never bias their resets (0, the default). The authors' earlier semantic agent (DECSTR)
+    /// starts 30% of its episodes stacked, most of them 2 high: with no stack in an episode,
+    /// hindsight relabelling makes no stack goal of it. Evaluation resets stay unbiased. Not
+    /// written into a run's recorded configuration while 0, so runs without it keep their bytes.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub semantic_stacked_reset_p: f64,
     /// Write a checkpoint every this many epochs (0: only at the end).
     pub checkpoint_every_epochs: u32,
     /// Probability that a training step takes a uniform random action in [-1, 1]^4 instead of
@@ -162,6 +170,10 @@ pub struct TrainConfig {
     /// paper"): runs of one architecture that differ in other settings are told apart by it.
     /// Empty: the agent's name alone.
     pub label: String,
+}
+
+fn is_zero(p: &f64) -> bool {
+    *p == 0.0
 }
 
 /// Settings added after the first recorded runs, with the value that reproduces a run made
@@ -218,6 +230,7 @@ impl Default for TrainConfig {
             curriculum: true,
             self_eval_p: 0.1,
             biased_reset_p: 0.2,
+            semantic_stacked_reset_p: 0.0,
             checkpoint_every_epochs: 1,
             random_action_p: 0.0,
             fingers_closed: false,
@@ -375,11 +388,19 @@ impl TrainConfig {
         for (field, p) in [
             ("self_eval_p", self.self_eval_p),
             ("biased_reset_p", self.biased_reset_p),
+            ("semantic_stacked_reset_p", self.semantic_stacked_reset_p),
             ("random_action_p", self.random_action_p),
         ] {
             if !(0.0..=1.0).contains(&p) {
                 return bad(field, p.to_string(), "a probability");
             }
+        }
+        if self.semantic_stacked_reset_p > 0.0 && self.goal_kind != GoalKind::Semantic {
+            return bad(
+                "semantic_stacked_reset_p",
+                self.semantic_stacked_reset_p.to_string(),
+                "0 with continuous goals (their biased reset is biased_reset_p)",
+            );
         }
         if self.cycles_per_epoch == 0 {
             return bad("cycles_per_epoch", "0".into(), "at least 1");

@@ -2,7 +2,8 @@
 //!
 //! for each epoch, for each cycle:
 //!   1. every worker runs `episodes_per_cycle` episodes in its own thread with the
-//!      stochastic policy: semantic goals drawn uniformly from the discovered ones; continuous
+//!      stochastic policy: semantic goals drawn uniformly from the discovered ones (from a
+//!      stack of 2 with probability `semantic_stacked_reset_p`, 0 in the paper); continuous
 //!      goals of a class drawn by learning progress, from the biased reset with probability
 //!      `biased_reset_p`. With `cycle_reset = "continue"` (the paper's) a worker draws one
 //!      goal and one reset per cycle and each later episode continues from where the previous
@@ -474,7 +475,15 @@ impl Trainer {
                 let class = goals::classify_semantic(layout, &goal)
                     .map(|c| c.name().to_string())
                     .unwrap_or_default();
-                (0, class, goal, ResetKind::Semantic)
+                // Drawn only when the setting is on, so that runs without it draw the goals
+                // they always drew (validation keeps n_blocks >= 2 for semantic goals).
+                let p = self.config.semantic_stacked_reset_p;
+                let reset = if p > 0.0 && rng.bernoulli(p) {
+                    ResetKind::Stacked { height: 2 }
+                } else {
+                    ResetKind::Semantic
+                };
+                (0, class, goal, reset)
             }
             GoalKind::Continuous => {
                 let n_classes = self.curriculum.n_classes();
@@ -2331,6 +2340,64 @@ pub(crate) mod tests {
             .episodes
             .iter()
             .all(|ep| ["semantic", CONTINUED].contains(&ep.start.reset_kind.as_str())));
+    }
+
+    #[test]
+    fn semantic_stacked_resets_start_training_cycles_on_a_stack_of_two_and_replay() {
+        let config = |p: f64| TrainConfig {
+            semantic_stacked_reset_p: p,
+            cycles_per_epoch: 4,
+            trace_train_every: 1,
+            ..tiny("rn")
+        };
+        let traced = |p: f64| {
+            let mut trainer = Trainer::new(config(p), 5).unwrap();
+            let mut writer = TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
+            writer.write_header(&trainer.header("test")).unwrap();
+            trainer.epoch(0, &mut writer, |_| {}).unwrap();
+            writer.finish().unwrap().into_inner()
+        };
+        let trace = read_trace(&traced(1.0)).unwrap();
+        assert!(trace
+            .header
+            .config_json
+            .contains("\"semantic_stacked_reset_p\":1.0"));
+        let world = world_config(&trace.header).unwrap();
+        let mut starts = 0;
+        for (ep, v) in trace
+            .episodes
+            .iter()
+            .zip(replay_in_order(&world, &trace.episodes))
+        {
+            assert!(v.verified(), "{:?}", v.divergence);
+            let kind = ep.start.reset_kind.as_str();
+            if ep.start.phase == pb::Phase::Train as i32 {
+                // A cycle's first episode starts on the stack; a later one continues (or,
+                // after a fall, starts on a fresh stack).
+                assert!(["stacked:2", CONTINUED].contains(&kind), "{kind}");
+                starts += usize::from(kind == "stacked:2");
+            } else {
+                assert_eq!(kind, "semantic", "evaluation resets stay unbiased");
+            }
+        }
+        assert!(starts >= 4, "one stacked start per cycle: {starts}");
+        // At 0 the setting is not recorded and nothing is drawn for it: the run's bytes are
+        // those of a build without the setting (the golden training hashes check those).
+        let plain = traced(0.0);
+        let trace = read_trace(&plain).unwrap();
+        assert!(!trace
+            .header
+            .config_json
+            .contains("semantic_stacked_reset_p"));
+        assert!(trace
+            .episodes
+            .iter()
+            .all(|ep| ["semantic", CONTINUED].contains(&ep.start.reset_kind.as_str())));
+        let continuous = TrainConfig {
+            goal_kind: GoalKind::Continuous,
+            ..config(0.5)
+        };
+        assert!(continuous.validate("c.toml").is_err());
     }
 
     #[test]
