@@ -35,6 +35,9 @@ pub struct RunOutcomes {
 /// the transfer scenario when there is one.
 pub fn agent_name(header: &RunHeader) -> String {
     let config: serde_json::Value = serde_json::from_str(&header.config_json).unwrap_or_default();
+    if is_demo(header) && config.get("policy").and_then(|s| s.as_str()) == Some("random") {
+        return "random".into();
+    }
     if let Some(strategy) = config.get("strategy").and_then(|s| s.as_str()) {
         return format!("scripted:{strategy}");
     }
@@ -59,6 +62,15 @@ pub fn agent_name(header: &RunHeader) -> String {
         Some(label) if !label.is_empty() => format!("{agent} {label}"),
         _ => agent,
     }
+}
+
+/// Whether a run header is a demo's (`autotelic demo`: scripted or random actions, no
+/// training epochs).
+pub fn is_demo(header: &RunHeader) -> bool {
+    let config: serde_json::Value = serde_json::from_str(&header.config_json).unwrap_or_default();
+    // A training configuration has neither key; a scripted demo has always named its strategy.
+    config.get("command").and_then(|c| c.as_str()) == Some("demo")
+        || config.get("strategy").is_some()
 }
 
 /// An agent's name as [`agent_name`] spells it today: names written before the paper's

@@ -200,6 +200,7 @@ mod tests {
             goal: None,
             episodes: per_class,
             seed: 11,
+            policy: crate::app::demo::DemoPolicy::Scripted,
             strategy: Strategy::BottomUp,
             carry_max_action: crate::sim::demo::CARRY_MAX_ACTION,
             carry_ramp_per_step: crate::sim::demo::CARRY_RAMP_PER_STEP,

@@ -12,6 +12,22 @@ use crate::sim::world::{ResetKind, World, WorldConfig};
 use crate::trace::rollout::{run_episode, run_header, EpisodeSpec, WriterSink, EPISODE_STEPS};
 use crate::trace::{pb, TraceWriter};
 
+/// Who acts in a demo.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DemoPolicy {
+    /// The scripted builder, by its strategy.
+    Scripted,
+    /// Uniform random actions in [-1, 1]^4 (the random policy of the baselines), from stream
+    /// `actions` of the run seed for each episode: the floor a trained agent is read against,
+    /// as a trace that the report replays like any other.
+    Random,
+}
+
+crate::named_enum!(DemoPolicy, "demo policy", {
+    Scripted => "scripted",
+    Random => "random",
+});
+
 /// What `autotelic demo` runs.
 #[derive(Clone, Debug)]
 pub struct DemoOptions {
@@ -21,6 +37,8 @@ pub struct DemoOptions {
     pub goal: Option<Vec<f32>>,
     pub episodes: usize,
     pub seed: u64,
+    pub policy: DemoPolicy,
+    /// The scripted builder's strategy (unused by the random policy).
     pub strategy: Strategy,
     /// How the builder carries a stack: largest action and its largest change per step.
     pub carry_max_action: f32,
@@ -91,6 +109,8 @@ pub struct ClassTally {
     pub episodes: usize,
     pub success_last_step: usize,
     pub success_ever: usize,
+    /// Episodes the builder could make no plan for (every episode of the random policy, which
+    /// makes none).
     pub plan_failures: usize,
 }
 
@@ -102,7 +122,7 @@ pub fn run_demo<W: Write + Seek>(
     mut progress: impl FnMut(usize, usize),
 ) -> Result<Vec<ClassTally>, Error> {
     let layout = GoalLayout::new(opts.world.n_blocks)?;
-    let seeds = vec![
+    let mut seeds = vec![
         pb::NamedSeed {
             name: "run".into(),
             seed: opts.seed,
@@ -120,16 +140,33 @@ pub fn run_demo<W: Write + Seek>(
             seed: Rng::derive_seed(opts.seed, "plan", 0),
         },
     ];
-    let config_json = serde_json::json!({
-        "command": "demo",
-        "strategy": opts.strategy.name(),
-        "carry_max_action": opts.carry_max_action,
-        "carry_ramp_per_step": opts.carry_ramp_per_step,
-        "episodes_per_class": opts.episodes,
-        "classes": opts.classes.iter().map(|c| c.name()).collect::<Vec<_>>(),
-        "goal": opts.goal,
-    })
+    let classes: Vec<&str> = opts.classes.iter().map(|c| c.name()).collect();
+    let config_json = match opts.policy {
+        // The scripted demo's configuration as it always was: its traces keep their bytes.
+        DemoPolicy::Scripted => serde_json::json!({
+            "command": "demo",
+            "strategy": opts.strategy.name(),
+            "carry_max_action": opts.carry_max_action,
+            "carry_ramp_per_step": opts.carry_ramp_per_step,
+            "episodes_per_class": opts.episodes,
+            "classes": classes,
+            "goal": opts.goal,
+        }),
+        DemoPolicy::Random => serde_json::json!({
+            "command": "demo",
+            "policy": "random",
+            "episodes_per_class": opts.episodes,
+            "classes": classes,
+            "goal": opts.goal,
+        }),
+    }
     .to_string();
+    if opts.policy == DemoPolicy::Random {
+        seeds.push(pb::NamedSeed {
+            name: "actions".into(),
+            seed: Rng::derive_seed(opts.seed, "actions", 0),
+        });
+    }
     writer
         .write_header(&run_header(
             &opts.world,
@@ -170,15 +207,23 @@ pub fn run_demo<W: Write + Seek>(
             reset_kind: ResetKind::Semantic,
             reset_seed: Rng::derive_seed(opts.seed, "reset", episode_id),
             continues: None,
-            policy: format!("scripted:{}", opts.strategy.name()),
+            policy: match opts.policy {
+                DemoPolicy::Scripted => format!("scripted:{}", opts.strategy.name()),
+                DemoPolicy::Random => "random".into(),
+            },
             epoch: 0,
             steps: EPISODE_STEPS,
         };
+        let mut actions = Rng::derive(opts.seed, "actions", episode_id);
         let mut plan_rng = Rng::derive(opts.seed, "plan", episode_id);
         let mut builder: Option<Builder> = None;
         let mut plan_failed = false;
         let strategy = opts.strategy;
+        let random = opts.policy == DemoPolicy::Random;
         let mut policy = |world: &World| -> [f32; 4] {
+            if random {
+                return [0; 4].map(|_: i32| actions.range_f32(-1.0, 1.0));
+            }
             if builder.is_none() && !plan_failed {
                 match plan(
                     layout,
@@ -225,7 +270,7 @@ pub fn run_demo<W: Write + Seek>(
         tally.episodes += 1;
         tally.success_last_step += outcome.success_last_step as usize;
         tally.success_ever += outcome.success_ever as usize;
-        tally.plan_failures += plan_failed as usize;
+        tally.plan_failures += (plan_failed || random) as usize;
         progress(episode_id as usize + 1, total);
     }
     Ok(tallies)

@@ -483,7 +483,7 @@ pub fn verify_trace(
         agent: agent_name(&header),
         seed: header.run_seed,
         // A training run's epochs end with a metrics record; a demo (scripted) has none.
-        complete_epochs: (!agent_name(&header).starts_with("scripted:"))
+        complete_epochs: (!crate::analysis::compare::is_demo(&header))
             .then(|| metrics.iter().map(|m| m.epoch).collect()),
         outcomes,
         metrics: metrics.clone(),

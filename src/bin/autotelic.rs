@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use autotelic::app::console::{self, Console, TrainBar};
-use autotelic::app::demo::{ClassChoice, DemoOptions};
+use autotelic::app::demo::{ClassChoice, DemoOptions, DemoPolicy};
 use autotelic::app::{self, bench, Completion, Error};
 use autotelic::learn::agent::Arch;
 use autotelic::sim::demo::{Strategy, CARRY_MAX_ACTION, CARRY_RAMP_PER_STEP};
@@ -87,6 +87,11 @@ struct DemoArgs {
     /// Run seed: goals, resets and plans all derive from it.
     #[arg(long, default_value_t = 7)]
     seed: u64,
+    /// Who acts: `scripted` (the builder, by --strategy) or `random` (uniform random actions in
+    /// [-1, 1]^4, the floor a trained agent is read against; `autotelic-report` replays its trace
+    /// like any other).
+    #[arg(long, default_value = "scripted")]
+    policy: DemoPolicy,
     /// bottom-up (every block onto its final support) or top-first (stack tops built first, then carried).
     #[arg(long, default_value = "bottom-up")]
     strategy: Strategy,
@@ -239,6 +244,7 @@ fn demo(args: DemoArgs) -> Result<Completion, Error> {
             .transpose()?,
         episodes: args.episodes,
         seed: args.seed,
+        policy: args.policy,
         strategy: args.strategy,
         carry_max_action: args.carry_max,
         carry_ramp_per_step: args.carry_ramp,

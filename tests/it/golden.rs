@@ -125,6 +125,7 @@ impl Fixture {
             goal: None,
             episodes: 2,
             seed: self.seed,
+            policy: autotelic::app::demo::DemoPolicy::Scripted,
             strategy: self.strategy,
             carry_max_action: autotelic::sim::demo::CARRY_MAX_ACTION,
             carry_ramp_per_step: autotelic::sim::demo::CARRY_RAMP_PER_STEP,

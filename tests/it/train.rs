@@ -2,8 +2,8 @@
 //! clear errors for bad configuration files.
 
 use crate::helpers::{
-    assert_killed_runs_trace_verifies, assert_one_line_error_of, autotelic, report, tiny_train,
-    TempDir,
+    assert_killed_runs_trace_verifies, assert_one_line_error_of, autotelic, report, summary_json,
+    tiny_train, TempDir,
 };
 
 #[test]
@@ -295,4 +295,70 @@ fn train_bench_times_each_worker_count_of_one_config() {
     );
     assert_eq!(too_few.code, 2, "{}", too_few.stderr);
     assert!(too_few.stderr.contains("--cycles 1"), "{}", too_few.stderr);
+}
+
+/// `autotelic demo --policy random` writes the random policy's episodes as a trace: the same
+/// goals, resets and actions as `bench random-policy` (so the same success per class), which
+/// the report replays bit for bit and names "random".
+#[test]
+fn a_random_policy_demo_is_the_random_policy_bench_as_a_trace() {
+    let dir = TempDir::new("random_demo");
+    let demo = autotelic(
+        dir.path(),
+        &[
+            "demo",
+            "--policy",
+            "random",
+            "--n-blocks",
+            "3",
+            "--episodes",
+            "3",
+            "--seed",
+            "1",
+            "--out",
+            "random.mcap",
+            "--quiet",
+        ],
+    );
+    assert_eq!(demo.code, 0, "{}", demo.stderr);
+    let bench = autotelic(
+        dir.path(),
+        &[
+            "bench",
+            "random-policy",
+            "--n-blocks",
+            "3",
+            "--goals",
+            "3",
+            "--seed",
+            "1",
+        ],
+    );
+    assert_eq!(bench.code, 0, "{}", bench.stderr);
+    let rates = |text: &str, skip: &dyn Fn(&str) -> bool, column: usize| -> Vec<(String, f64)> {
+        text.lines()
+            .filter(|l| !skip(l))
+            .filter_map(|l| {
+                let w: Vec<&str> = l.split_whitespace().collect();
+                Some((w.first()?.to_string(), w.get(column)?.parse().ok()?))
+            })
+            .collect()
+    };
+    let from_demo = rates(
+        &demo.stdout,
+        &|l| l.starts_with("class") || l.starts_with("wrote"),
+        2,
+    );
+    let from_bench = rates(
+        &bench.stdout,
+        &|l| l.starts_with('#') || l.starts_with("random_policy"),
+        1,
+    );
+    assert_eq!(from_demo.len(), 6, "{}", demo.stdout);
+    assert_eq!(from_demo, from_bench, "{}\n{}", demo.stdout, bench.stdout);
+    let r = report(dir.path(), &["random.mcap", "--out", "r", "--rerun", "off"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    assert!(r.stdout.contains("all verified"), "{}", r.stdout);
+    let summary = summary_json(&dir.join("r"));
+    assert_eq!(summary["title"], "random: random, seed 1", "{summary}");
 }
