@@ -28,6 +28,13 @@ pub struct ClassBaseline {
     pub episodes: usize,
 }
 
+/// One uniform random action, each of the four values in [-1, 1], from `rng`: the random
+/// policy of the baselines and of `autotelic demo --policy random` (stream `actions` of the
+/// seed, one per episode), which therefore act alike.
+pub fn random_action(rng: &mut Rng) -> [f32; 4] {
+    [0; 4].map(|_: i32| rng.range_f32(-1.0, 1.0))
+}
+
 /// One episode of `steps` uniform random actions (each of the four in [-1, 1]) on `goal`, from
 /// the semantic reset of stream `reset` of `seed` for `episode_id`; actions from stream
 /// `actions`. Recorded as an evaluation episode of policy "random".
@@ -54,7 +61,7 @@ pub fn random_action_episode(
         steps,
     };
     let mut actions = Rng::derive(seed, "actions", episode_id);
-    let mut policy = |_: &World| [0; 4].map(|_: i32| actions.range_f32(-1.0, 1.0));
+    let mut policy = |_: &World| random_action(&mut actions);
     let mut sink = Recorded::default();
     let outcome = run_episode(config, &spec, &mut policy, &mut sink)?;
     Ok((sink, outcome))

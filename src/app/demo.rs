@@ -222,7 +222,7 @@ pub fn run_demo<W: Write + Seek>(
         let random = opts.policy == DemoPolicy::Random;
         let mut policy = |world: &World| -> [f32; 4] {
             if random {
-                return [0; 4].map(|_: i32| actions.range_f32(-1.0, 1.0));
+                return crate::analysis::baseline::random_action(&mut actions);
             }
             if builder.is_none() && !plan_failed {
                 match plan(
