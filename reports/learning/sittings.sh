@@ -45,6 +45,10 @@ if [ -n "$until" ]; then
         echo "sittings.sh: UNTIL='$until' is not a time date reads" >&2
         exit 2
     }
+    if [ "$deadline" -le "$(date +%s)" ]; then
+        echo "sittings.sh: UNTIL='$until' is $(date -u -d "@$deadline" +%FT%TZ), already past (date reads a bare time as today's: give the date, as in '2026-12-22 01:30')" >&2
+        exit 2
+    fi
 fi
 release="${CARGO_TARGET_DIR:-target}/release"
 bin="${BIN:-$release/autotelic}"

@@ -34,8 +34,10 @@ pub const K: f64 = 2.0;
 /// Failure cases listed per departure.
 pub const MAX_CASES: usize = 10;
 /// The training signals compared, by metric name.
-pub const SIGNALS: [&str; 13] = [
+pub const SIGNALS: [&str; 15] = [
     "off_table_share",
+    "lifted_share",
+    "stacked_share",
     "critic_loss",
     "policy_loss",
     "q_mean",

@@ -21,8 +21,11 @@
 //! 6. **blocks-swept**: in an epoch, most training episodes ([`SWEPT_SHARE`] or more) end with a
 //!    block off the table.
 //! 7. **stacks-unseen**: after [`STUCK_AFTER_EPOCHS`] epochs, fewer than [`STACKS_SEEN_SHARE`]
-//!    of the recorded training episodes so far ever had a block directly on another (counted
-//!    by the report from the re-simulated states, [`crate::analysis::eval::BlockHandling`]).
+//!    of the training episodes so far ever had a block directly on another: all of them as
+//!    the training counted them (the `stacked_share` metric, by
+//!    [`crate::sim::goals::lifted_stacked`] of each step), or, in a trace recorded before that
+//!    metric, the recorded ones as the report counts them from their re-simulated states
+//!    ([`crate::analysis::eval::BlockHandling`]).
 //!    Hindsight relabelling makes goals only of what the episodes achieved: with no stack in
 //!    them, no stack goal is ever relabelled, and the stack classes can only be learned from
 //!    the rare stack the policy stumbles on.
@@ -47,8 +50,8 @@ pub const STUCK_AFTER_EPOCHS: u32 = 10;
 pub const STUCK_MARGIN: f64 = 0.05;
 /// The share of training episodes ending off the table that counts as "most".
 pub const SWEPT_SHARE: f64 = 0.5;
-/// The share of recorded training episodes with a stack at some step below which stacks count
-/// as unseen.
+/// The share of training episodes with a stack at some step below which stacks count as
+/// unseen.
 pub const STACKS_SEEN_SHARE: f64 = 0.01;
 
 /// The action's dimensions (dx, dy, dz, fingers).
@@ -122,9 +125,10 @@ impl HealthRule {
                 SWEPT_SHARE * 100.0
             ),
             HealthRule::StacksUnseen => format!(
-                "after {STUCK_AFTER_EPOCHS} epochs, fewer than {:.0}% of the recorded training \
+                "after {STUCK_AFTER_EPOCHS} epochs, fewer than {:.0}% of the {}training \
                  episodes so far had a block on another at any step",
-                STACKS_SEEN_SHARE * 100.0
+                STACKS_SEEN_SHARE * 100.0,
+                ctx.training_episodes_counted.adjective()
             ),
         }
     }
@@ -151,12 +155,35 @@ pub struct HealthContext {
     pub alpha: f64,
     /// The random policy's global success on the run's world and classes, when computed.
     pub random_global_success: Option<f64>,
-    /// What the recorded training episodes did with the blocks, per epoch in epoch order, from
-    /// their re-simulated states (`None`: not counted).
+    /// What the training episodes did with the blocks, per epoch in epoch order (`None`: not
+    /// counted)...
     pub training_handling: Option<Vec<EpochHandling>>,
+    /// ... and which of them it counts.
+    pub training_episodes_counted: EpisodesCounted,
 }
 
-/// What one epoch's recorded training episodes that verified did with the blocks.
+/// Which training episodes [`HealthContext::training_handling`] counts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EpisodesCounted {
+    /// Every one, as the training counted them (the `lifted_share` and `stacked_share` metrics).
+    Every,
+    /// The recorded ones that verified, from their re-simulated states (a trace recorded before
+    /// those metrics).
+    Recorded,
+}
+
+impl EpisodesCounted {
+    /// "recorded " or nothing, before "training episodes".
+    fn adjective(self) -> &'static str {
+        match self {
+            EpisodesCounted::Every => "",
+            EpisodesCounted::Recorded => "recorded ",
+        }
+    }
+}
+
+/// What one epoch's training episodes (every one, or the recorded ones that verified) did with
+/// the blocks.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct EpochHandling {
     pub epoch: u32,
@@ -373,8 +400,8 @@ fn verdict(rule: HealthRule, metrics: &[EpochMetrics], ctx: &HealthContext) -> H
     }
 }
 
-/// The stacks-unseen rule: the first epoch from [`STUCK_AFTER_EPOCHS`] on at which the recorded
-/// training episodes so far hold too few stacks, with the whole run's counts.
+/// The stacks-unseen rule: the first epoch from [`STUCK_AFTER_EPOCHS`] on at which the training
+/// episodes so far hold too few stacks, with the whole run's counts.
 fn stacks_unseen(metrics: &[EpochMetrics], ctx: &HealthContext) -> HealthVerdict {
     if ctx.n_blocks < 2 {
         return HealthVerdict::NotChecked {
@@ -395,7 +422,12 @@ fn stacks_unseen(metrics: &[EpochMetrics], ctx: &HealthContext) -> HealthVerdict
     });
     if total.episodes == 0 {
         return HealthVerdict::NotChecked {
-            reason: "the trace records no training episode that verified".into(),
+            reason: match ctx.training_episodes_counted {
+                EpisodesCounted::Every => "the run has no training episode".into(),
+                EpisodesCounted::Recorded => {
+                    "the trace records no training episode that verified".into()
+                }
+            },
         };
     }
     if last_epoch.saturating_add(1) < STUCK_AFTER_EPOCHS {
@@ -416,8 +448,9 @@ fn stacks_unseen(metrics: &[EpochMetrics], ctx: &HealthContext) -> HealthVerdict
             return HealthVerdict::Fired {
                 epoch: h.epoch,
                 detail: format!(
-                    "{stacked} of {episodes} recorded training episodes to epoch {} had a block \
-                     on another; over the run {} of {} ({:.2}%), and {} ({:.1}%) lifted a block",
+                    "{stacked} of {episodes} {}training episodes to epoch {} had a block on \
+                     another; over the run {} of {} ({:.2}%), and {} ({:.1}%) lifted a block",
+                    ctx.training_episodes_counted.adjective(),
                     h.epoch,
                     total.stacked_episodes,
                     total.episodes,
@@ -432,7 +465,10 @@ fn stacks_unseen(metrics: &[EpochMetrics], ctx: &HealthContext) -> HealthVerdict
         HealthVerdict::Passed
     } else {
         HealthVerdict::NotChecked {
-            reason: format!("no recorded training episode from epoch {STUCK_AFTER_EPOCHS} on"),
+            reason: format!(
+                "no {}training episode from epoch {STUCK_AFTER_EPOCHS} on",
+                ctx.training_episodes_counted.adjective()
+            ),
         }
     }
 }
@@ -449,6 +485,7 @@ mod tests {
             alpha: 0.2,
             random_global_success: Some(0.02),
             training_handling: Some(handling(20, 2)),
+            training_episodes_counted: EpisodesCounted::Recorded,
         }
     }
 
@@ -639,6 +676,19 @@ mod tests {
         }
         // Stacks in 2 of every 10 episodes: passes.
         assert_eq!(stacks_verdict(&ctx()), HealthVerdict::Passed);
+        // Counted by the training, of every episode: said so.
+        let every = HealthContext {
+            training_episodes_counted: EpisodesCounted::Every,
+            ..c
+        };
+        match stacks_verdict(&every) {
+            HealthVerdict::Fired { epoch: 10, detail } => {
+                assert!(detail.starts_with("1 of 110 training episodes to epoch 10"), "{detail}")
+            }
+            v => panic!("{v:?}"),
+        }
+        assert!(!HealthRule::StacksUnseen.rule(&every).contains("recorded"));
+        assert!(HealthRule::StacksUnseen.rule(&ctx()).contains("recorded training"));
     }
 
     #[test]

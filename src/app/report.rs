@@ -12,7 +12,7 @@ use crate::analysis::compare::{
 };
 use crate::analysis::eval::cases::CaseSelection;
 use crate::analysis::eval::EpisodeOutcome;
-use crate::analysis::health::{self, EpochHandling, HealthContext};
+use crate::analysis::health::{self, EpisodesCounted, EpochHandling, HealthContext};
 use crate::analysis::replay::{replay_episode_with, world_config, VerifiedEnds};
 use crate::analysis::stream::{episodes_held, replay_stream};
 use crate::learn::train::session::{TIMING_FILE, TRACE_FILE};
@@ -433,7 +433,7 @@ pub fn verify_trace(
     }
     if !metrics.is_empty() {
         // A training run: its health, read against a random policy on its own world.
-        let handling = training_handling(&outcomes);
+        let handling = training_handling(&metrics, &outcomes);
         let (lines, baseline) = health_of(&header, &config, &metrics, handling, progress)?;
         summary.health = lines;
         summary.random_baseline = baseline;
@@ -556,9 +556,47 @@ pub fn verify_trace(
     Ok(VerifiedTrace { run, completion })
 }
 
+/// What the training episodes did with the blocks, per epoch in epoch order (the stacks-unseen
+/// health rule reads it): every one, from the training's own counts where each epoch with
+/// training episodes has them (`lifted_share`, `stacked_share`), else the recorded ones that
+/// verified.
+fn training_handling(
+    metrics: &[crate::trace::EpochMetrics],
+    outcomes: &[EpisodeOutcome],
+) -> (Vec<EpochHandling>, EpisodesCounted) {
+    let value = |m: &crate::trace::EpochMetrics, name: &str| {
+        m.metrics
+            .iter()
+            .find(|x| x.name == name)
+            .and_then(|x| x.value)
+    };
+    let every: Option<Vec<EpochHandling>> = metrics
+        .iter()
+        .filter_map(|m| {
+            let episodes = value(m, "train_episodes").filter(|n| *n > 0.0)?;
+            // The shares are counts over `episodes`: rounding gives the counts back.
+            let count = |name| value(m, name).map(|share| (share * episodes).round() as u64);
+            Some(
+                count("lifted_share")
+                    .zip(count("stacked_share"))
+                    .map(|(lifted, stacked)| EpochHandling {
+                        epoch: m.epoch,
+                        episodes: episodes as u64,
+                        lifted_episodes: lifted,
+                        stacked_episodes: stacked,
+                    }),
+            )
+        })
+        .collect();
+    if let Some(every) = every.filter(|e| !e.is_empty()) {
+        return (every, EpisodesCounted::Every);
+    }
+    (recorded_handling(outcomes), EpisodesCounted::Recorded)
+}
+
 /// What the recorded training episodes that verified did with the blocks, per epoch in epoch
-/// order (the stacks-unseen health rule reads it).
-fn training_handling(outcomes: &[EpisodeOutcome]) -> Vec<EpochHandling> {
+/// order.
+fn recorded_handling(outcomes: &[EpisodeOutcome]) -> Vec<EpochHandling> {
     let mut by_epoch: std::collections::BTreeMap<u32, EpochHandling> = Default::default();
     for o in outcomes {
         let (crate::trace::Phase::Train, Some(h)) = (o.verdict.phase, o.handling) else {
@@ -585,7 +623,7 @@ fn health_of(
     header: &crate::trace::RunHeader,
     world: &WorldConfig,
     metrics: &[crate::trace::EpochMetrics],
-    training_handling: Vec<EpochHandling>,
+    (training_handling, counted): (Vec<EpochHandling>, EpisodesCounted),
     progress: &dyn Progress,
 ) -> Result<(Vec<HealthLine>, Vec<BaselineLine>), Error> {
     let config: serde_json::Value = serde_json::from_str(&header.config_json).unwrap_or_default();
@@ -625,6 +663,7 @@ fn health_of(
         alpha,
         random_global_success: (!classes.is_empty()).then(|| baseline::global_success(&classes)),
         training_handling: Some(training_handling),
+        training_episodes_counted: counted,
     };
     let lines = HealthLine::of(&health::check(metrics, &ctx), &ctx);
     let baseline = classes

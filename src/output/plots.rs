@@ -193,7 +193,7 @@ fn one_epoch_bars(c: &Comparison, agents: &[String], epoch: u32) -> Option<(Stri
 
 /// The training signals, one panel each (the metric, its panel title): what
 /// `autotelic-report` plots of every training run, in this order.
-pub const SIGNALS: [(&str, &str); 16] = [
+pub const SIGNALS: [(&str, &str); 18] = [
     ("global_success_rate", "global success (evaluation)"),
     ("critic_loss", "critic loss"),
     ("policy_loss", "policy loss"),
@@ -210,6 +210,8 @@ pub const SIGNALS: [(&str, &str); 16] = [
     ("buffer_episodes", "episodes in the buffers"),
     ("discovered_goals", "discovered goals"),
     ("off_table_share", "training episodes ending off table"),
+    ("lifted_share", "training episodes lifting a block"),
+    ("stacked_share", "training episodes holding a stack"),
 ];
 
 /// The value of signal `name` in an epoch's metrics (`global_success_rate` is the record's

@@ -32,9 +32,11 @@ fn each_health_rule_fires_at_the_epoch_a_trace_trips_it() {
         set(&mut m, "entropy", 2.0);
         set(&mut m, "q_max", 10.0);
         set(&mut m, "off_table_share", 0.0);
+        set(&mut m, "lifted_share", 0.5);
+        set(&mut m, "stacked_share", 0.5);
         m
     };
-    let cases: [(&str, u32, fn(&mut EpochMetrics, u32)); 6] = [
+    let cases: [(&str, u32, fn(&mut EpochMetrics, u32)); 7] = [
         ("non-finite", 4, |m, e| {
             if e == 4 {
                 set(m, "alpha", f64::NAN)
@@ -64,6 +66,8 @@ fn each_health_rule_fires_at_the_epoch_a_trace_trips_it() {
                 set(m, "off_table_share", 0.8)
             }
         }),
+        // No training episode holds a stack: the rule first looks at epoch 9 (ten epochs).
+        ("stacks-unseen", 9, |m, _| set(m, "stacked_share", 0.0)),
     ];
     for (rule, epoch, trip) in cases {
         let mut trace = base.clone();
@@ -107,14 +111,18 @@ fn each_health_rule_fires_at_the_epoch_a_trace_trips_it() {
 }
 
 #[test]
-fn training_episodes_that_never_stack_fire_stacks_unseen() {
+fn recorded_training_episodes_that_never_stack_fire_stacks_unseen_in_an_older_trace() {
     // A tiny run's recorded training episodes (none stacks a block), moved to epoch 10 with the
-    // metrics copied to twelve epochs: the rule reads the replayed states, so it fires there.
+    // metrics copied to twelve epochs and stripped of the training's own counts (as a trace
+    // written before them): the rule reads the replayed states, so it fires at epoch 10.
     let dir = TempDir::new("stacks_unseen");
     let run = autotelic(dir.path(), &tiny_train("rn", "1", "1", "run"));
     assert_eq!(run.code, 0, "{}", run.stderr);
     let mut trace = read_trace(&std::fs::read(dir.join("run/trace.mcap")).unwrap()).unwrap();
-    let first = trace.metrics[0].clone();
+    let mut first = trace.metrics[0].clone();
+    first
+        .metrics
+        .retain(|m| m.name != "lifted_share" && m.name != "stacked_share");
     trace.metrics = (0..12)
         .map(|e| EpochMetrics {
             epoch: e,
@@ -160,4 +168,66 @@ fn training_episodes_that_never_stack_fire_stacks_unseen() {
         .next()
         .unwrap()
         .contains(",lifted_steps,stacked_steps,stacked_at_end,divergence"));
+}
+
+#[test]
+fn the_trainings_stack_counts_are_the_reports_counts_of_the_replayed_episodes() {
+    // Every training episode recorded, and every cycle started from a stack of two: the
+    // training's lifted and stacked shares, counted on its observations, are the report's
+    // counts from the re-simulated states, episode for episode.
+    let dir = TempDir::new("stack_counts");
+    dir.write(
+        "stacked.toml",
+        b"arch = \"rn\"\nn_blocks = 3\nepochs = 2\ncycles_per_epoch = 3\nupdates_per_cycle = 1\n\
+          eval_goals_per_class = 1\ntrace_train_every = 1\nsemantic_stacked_reset_p = 1.0\n",
+    );
+    let run = autotelic(
+        dir.path(),
+        &["train", "--config", "stacked.toml", "--out", "run", "--quiet"],
+    );
+    assert_eq!(run.code, 0, "{}", run.stderr);
+    let trace = read_trace(&std::fs::read(dir.join("run/trace.mcap")).unwrap()).unwrap();
+    let value = |m: &EpochMetrics, name: &str| {
+        m.metrics
+            .iter()
+            .find(|x| x.name == name)
+            .and_then(|x| x.value)
+            .unwrap_or_else(|| panic!("{name} missing at epoch {}", m.epoch))
+    };
+    let r = report(dir.path(), &["run/trace.mcap", "--out", "r", "--rerun", "off"]);
+    assert_eq!(r.code, 0, "{}", r.stderr);
+    let csv = std::fs::read_to_string(dir.join("r/episodes.csv")).unwrap();
+    let mut rows = csv.lines();
+    let header: Vec<&str> = rows.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (phase, epoch, lifted, stacked) = (
+        col("phase"),
+        col("epoch"),
+        col("lifted_steps"),
+        col("stacked_steps"),
+    );
+    let rows: Vec<Vec<&str>> = rows.map(|l| l.split(',').collect()).collect();
+    let mut stacks_seen = 0;
+    for m in &trace.metrics {
+        let train: Vec<&Vec<&str>> = rows
+            .iter()
+            .filter(|r| r[phase] == "train" && r[epoch] == m.epoch.to_string())
+            .collect();
+        let n = value(m, "train_episodes");
+        assert_eq!(train.len() as f64, n, "epoch {}: every training episode recorded", m.epoch);
+        let count = |c: usize| train.iter().filter(|r| r[c] != "0").count() as f64;
+        // Shares of n episodes: times n, rounded, the counts.
+        let times_n = |share: f64| (share * n).round();
+        assert_eq!(times_n(value(m, "lifted_share")), count(lifted), "epoch {}", m.epoch);
+        assert_eq!(times_n(value(m, "stacked_share")), count(stacked), "epoch {}", m.epoch);
+        stacks_seen += count(stacked) as u32;
+    }
+    assert!(stacks_seen > 0, "cycles started from stacks hold stacks");
+    // The health rule reads the training's counts, of every episode.
+    let rule = r
+        .stdout
+        .lines()
+        .find(|l| l.trim_start().starts_with("stacks-unseen") && l.contains("fewer than 1%"))
+        .unwrap_or_else(|| panic!("{}", r.stdout));
+    assert!(rule.contains("fewer than 1% of the training episodes"), "{rule}");
 }

@@ -11,13 +11,11 @@ pub mod failure;
 pub use failure::{classify, FailureKind, UnmetEntries};
 
 use crate::analysis::replay::{replay_episode_with, EpisodeVerdict, Trajectory, VerifiedEnd};
-use crate::sim::goals::{above, GoalLayout};
-use crate::sim::world::{WorldConfig, BLOCK_REST_Z_M};
+use crate::sim::goals::{lifted_stacked, GoalLayout};
+use crate::sim::world::WorldConfig;
 use crate::trace::Episode;
 
-/// How far above its resting height on the table a block's centre must be, with no block under
-/// it, to count as lifted (m). A cube tipped onto an edge while pushed rises about 1 cm.
-pub const LIFTED_ABOVE_REST_M: f32 = 0.02;
+pub use crate::sim::goals::LIFTED_ABOVE_REST_M;
 
 /// What an episode did with the blocks, from its re-simulated states: the experience that
 /// hindsight relabelling can turn into goals. A stack goal can only be relabelled from an
@@ -39,14 +37,10 @@ impl BlockHandling {
         let mut h = BlockHandling::default();
         let mut last_stacked = false;
         for step in &trajectory.steps {
-            let b = &step.blocks;
-            let on = |i: usize| (0..b.len()).any(|j| j != i && above(b[i], b[j]));
-            let stacked = (0..b.len()).any(&on);
-            let lifted =
-                (0..b.len()).any(|i| b[i][2] >= BLOCK_REST_Z_M + LIFTED_ABOVE_REST_M && !on(i));
-            h.stacked_steps += u32::from(stacked);
-            h.lifted_steps += u32::from(lifted);
-            last_stacked = stacked;
+            let state = lifted_stacked(&step.blocks);
+            h.stacked_steps += u32::from(state.stacked);
+            h.lifted_steps += u32::from(state.lifted);
+            last_stacked = state.stacked;
         }
         h.stacked_at_end = last_stacked;
         h

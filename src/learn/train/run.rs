@@ -44,7 +44,7 @@ use crate::learn::train::discovery::{touches_held_out, DiscoveredGoals};
 use crate::learn::train::her::{relabelled_goals, ReplayClasses};
 use crate::learn::train::learner::Learner;
 use crate::learn::train::normalizer::Normalizer;
-use crate::sim::goals::{self, GoalKind, GoalLayout};
+use crate::sim::goals::{self, lifted_stacked, GoalKind, GoalLayout, LiftedStacked};
 use crate::sim::rng::Rng;
 use crate::sim::world::{
     is_fallen, ResetKind, World, WorldConfig, ACTION_LEN, BLOCK_OBS_LEN, BODY_OBS_LEN,
@@ -75,6 +75,10 @@ pub struct EpochReport {
     /// Training episodes (self-evaluations not counted) that ended with a block below the
     /// table top.
     pub off_table_episodes: u64,
+    /// Training episodes with a block lifted, and with a block on another, at some step
+    /// ([`crate::sim::goals::lifted_stacked`] of each step's observed block positions).
+    pub lifted_episodes: u64,
+    pub stacked_episodes: u64,
     /// Episodes in the replay buffers of all the run's workers after the epoch.
     pub buffer_episodes: u64,
     pub self_eval_episodes: u64,
@@ -848,6 +852,9 @@ impl Trainer {
             } else {
                 counts.train_episodes += 1;
                 counts.off_table_episodes += u64::from(ended_off_table(&rec));
+                let held = lifted_stacked_at_some_step(&rec);
+                counts.lifted_episodes += u64::from(held.lifted);
+                counts.stacked_episodes += u64::from(held.stacked);
             }
             if job.traced {
                 traced.push(rec);
@@ -950,6 +957,8 @@ impl Trainer {
         acc.env_steps += totals.env_steps;
         acc.train_episodes += totals.train_episodes;
         acc.off_table_episodes += totals.off_table_episodes;
+        acc.lifted_episodes += totals.lifted_episodes;
+        acc.stacked_episodes += totals.stacked_episodes;
         acc.self_eval_episodes += totals.self_eval_episodes;
         self.held_out_dropped += totals.held_out_dropped;
         for k in kept {
@@ -1168,6 +1177,8 @@ impl Trainer {
             env_steps: acc.env_steps,
             updates: acc.updates,
             off_table_episodes: acc.off_table_episodes,
+            lifted_episodes: acc.lifted_episodes,
+            stacked_episodes: acc.stacked_episodes,
             buffer_episodes,
             alpha: self.sac().alpha(),
             train_episodes: acc.train_episodes,
@@ -1198,6 +1209,8 @@ struct EpochAccumulator {
     signals: SignalAccumulator,
     train_episodes: u64,
     off_table_episodes: u64,
+    lifted_episodes: u64,
+    stacked_episodes: u64,
     self_eval_episodes: u64,
 }
 
@@ -1454,10 +1467,12 @@ struct CycleCounts {
     self_eval_episodes: u64,
     held_out_dropped: u64,
     off_table_episodes: u64,
+    lifted_episodes: u64,
+    stacked_episodes: u64,
 }
 
 impl CycleCounts {
-    const LEN: usize = 5;
+    const LEN: usize = 7;
 
     fn add_to(&self, sums: &mut [f64]) {
         let mine = [
@@ -1466,6 +1481,8 @@ impl CycleCounts {
             self.self_eval_episodes,
             self.held_out_dropped,
             self.off_table_episodes,
+            self.lifted_episodes,
+            self.stacked_episodes,
         ];
         for (s, v) in sums.iter_mut().zip(mine) {
             *s += v as f64;
@@ -1479,8 +1496,34 @@ impl CycleCounts {
             self_eval_episodes: sums[2] as u64,
             held_out_dropped: sums[3] as u64,
             off_table_episodes: sums[4] as u64,
+            lifted_episodes: sums[5] as u64,
+            stacked_episodes: sums[6] as u64,
         }
     }
+}
+
+/// Whether some step's observation has a block lifted, and has a block on another (the start
+/// state not counted, as the report counts the steps of a replayed episode).
+fn lifted_stacked_at_some_step(rec: &Recorded) -> LiftedStacked {
+    let mut held = LiftedStacked::default();
+    let mut positions = Vec::new();
+    for step in &rec.steps {
+        positions.clear();
+        positions.extend(
+            step.observation
+                .get(BODY_OBS_LEN..)
+                .unwrap_or_default()
+                .chunks_exact(BLOCK_OBS_LEN)
+                .map(|b| [b[0], b[1], b[2]]),
+        );
+        let state = lifted_stacked(&positions);
+        held.lifted |= state.lifted;
+        held.stacked |= state.stacked;
+        if held.lifted && held.stacked {
+            break;
+        }
+    }
+    held
 }
 
 /// Whether the episode's last observation has a block's centre below the table top.
@@ -1601,10 +1644,10 @@ pub(crate) fn metrics_record(r: &EpochReport, per_class: usize) -> pb::EpochMetr
                 }
             }
             m.push(metric("buffer_episodes", r.buffer_episodes as f64));
-            m.push(metric(
-                "off_table_share",
-                r.off_table_episodes as f64 / r.train_episodes.max(1) as f64,
-            ));
+            let of_train = |n: u64| n as f64 / r.train_episodes.max(1) as f64;
+            m.push(metric("off_table_share", of_train(r.off_table_episodes)));
+            m.push(metric("lifted_share", of_train(r.lifted_episodes)));
+            m.push(metric("stacked_share", of_train(r.stacked_episodes)));
             m.push(metric("env_steps", r.env_steps as f64));
             m.push(metric("updates", r.updates as f64));
             // The curriculum state: per class, learning progress, competence, probability.

@@ -57,6 +57,7 @@ pub use transfer::{
 };
 
 use crate::sim::rng::Rng;
+use crate::sim::world::BLOCK_REST_Z_M;
 use std::sync::OnceLock;
 
 /// Two blocks are close when the 3-D distance between their centres is strictly below this
@@ -421,6 +422,31 @@ pub fn close(a: [f32; 3], b: [f32; 3]) -> bool {
 pub fn above(a: [f32; 3], b: [f32; 3]) -> bool {
     let dz = a[2] - b[2];
     distance_xy(a, b) < ABOVE_XY_M && dz > ABOVE_DZ_MIN_M && dz < ABOVE_DZ_MAX_M
+}
+
+/// How far above its resting height on the table a block's centre must be, with no block under
+/// it, to count as lifted (m). A cube tipped onto an edge while pushed rises about 1 cm.
+pub const LIFTED_ABOVE_REST_M: f32 = 0.02;
+
+/// What one state does with the blocks: the experience hindsight relabelling can turn into
+/// goals (a stack goal can only be relabelled from a state with a block on another).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LiftedStacked {
+    /// Some block's centre is [`LIFTED_ABOVE_REST_M`] or more above its resting height on the
+    /// table, with no block under it.
+    pub lifted: bool,
+    /// Some block is directly on another (the [`above`] predicate).
+    pub stacked: bool,
+}
+
+/// [`LiftedStacked`] of the block centres `positions` (one per block).
+pub fn lifted_stacked(positions: &[[f32; 3]]) -> LiftedStacked {
+    let b = positions;
+    let on = |i: usize| (0..b.len()).any(|j| j != i && above(b[i], b[j]));
+    LiftedStacked {
+        lifted: (0..b.len()).any(|i| b[i][2] >= BLOCK_REST_Z_M + LIFTED_ABOVE_REST_M && !on(i)),
+        stacked: (0..b.len()).any(on),
+    }
 }
 
 /// The semantic configuration of block centres `positions` (one per block), as a new vector.

@@ -1025,3 +1025,43 @@ fn random_semantic_goals_are_sign_vectors() {
     assert!(validate_goal(GoalKind::Semantic, l, &g).is_ok());
     assert_eq!(random_semantic_goal(l, &mut Rng::new(1)), g);
 }
+
+#[test]
+fn lifted_stacked_tells_a_block_in_the_air_from_one_on_another() {
+    let rest = BLOCK_REST_Z_M;
+    let on_table = [[1.2, 0.7, rest], [1.4, 0.7, rest]];
+    assert_eq!(lifted_stacked(&on_table), LiftedStacked::default());
+    // Raised by the threshold, nothing under it: lifted (a tipped cube rises about 1 cm).
+    let raised = [[1.2, 0.7, rest + LIFTED_ABOVE_REST_M], [1.4, 0.7, rest]];
+    let tipped = [[1.2, 0.7, rest + 0.01], [1.4, 0.7, rest]];
+    assert_eq!(
+        lifted_stacked(&raised),
+        LiftedStacked {
+            lifted: true,
+            stacked: false
+        }
+    );
+    assert_eq!(lifted_stacked(&tipped), LiftedStacked::default());
+    // On the other block: stacked, and the block on top is not "lifted".
+    let stacked = [[1.2, 0.7, rest + 0.05], [1.2, 0.7, rest]];
+    assert_eq!(
+        lifted_stacked(&stacked),
+        LiftedStacked {
+            lifted: false,
+            stacked: true
+        }
+    );
+    // A stack and a third block held in the air: both.
+    let both = [
+        [1.2, 0.7, rest + 0.05],
+        [1.2, 0.7, rest],
+        [1.4, 0.9, rest + 0.1],
+    ];
+    assert_eq!(
+        lifted_stacked(&both),
+        LiftedStacked {
+            lifted: true,
+            stacked: true
+        }
+    );
+}
