@@ -683,12 +683,17 @@ mod tests {
         };
         match stacks_verdict(&every) {
             HealthVerdict::Fired { epoch: 10, detail } => {
-                assert!(detail.starts_with("1 of 110 training episodes to epoch 10"), "{detail}")
+                assert!(
+                    detail.starts_with("1 of 110 training episodes to epoch 10"),
+                    "{detail}"
+                )
             }
             v => panic!("{v:?}"),
         }
         assert!(!HealthRule::StacksUnseen.rule(&every).contains("recorded"));
-        assert!(HealthRule::StacksUnseen.rule(&ctx()).contains("recorded training"));
+        assert!(HealthRule::StacksUnseen
+            .rule(&ctx())
+            .contains("recorded training"));
     }
 
     #[test]

@@ -183,7 +183,14 @@ fn the_trainings_stack_counts_are_the_reports_counts_of_the_replayed_episodes() 
     );
     let run = autotelic(
         dir.path(),
-        &["train", "--config", "stacked.toml", "--out", "run", "--quiet"],
+        &[
+            "train",
+            "--config",
+            "stacked.toml",
+            "--out",
+            "run",
+            "--quiet",
+        ],
     );
     assert_eq!(run.code, 0, "{}", run.stderr);
     let trace = read_trace(&std::fs::read(dir.join("run/trace.mcap")).unwrap()).unwrap();
@@ -194,7 +201,10 @@ fn the_trainings_stack_counts_are_the_reports_counts_of_the_replayed_episodes() 
             .and_then(|x| x.value)
             .unwrap_or_else(|| panic!("{name} missing at epoch {}", m.epoch))
     };
-    let r = report(dir.path(), &["run/trace.mcap", "--out", "r", "--rerun", "off"]);
+    let r = report(
+        dir.path(),
+        &["run/trace.mcap", "--out", "r", "--rerun", "off"],
+    );
     assert_eq!(r.code, 0, "{}", r.stderr);
     let csv = std::fs::read_to_string(dir.join("r/episodes.csv")).unwrap();
     let mut rows = csv.lines();
@@ -214,12 +224,27 @@ fn the_trainings_stack_counts_are_the_reports_counts_of_the_replayed_episodes() 
             .filter(|r| r[phase] == "train" && r[epoch] == m.epoch.to_string())
             .collect();
         let n = value(m, "train_episodes");
-        assert_eq!(train.len() as f64, n, "epoch {}: every training episode recorded", m.epoch);
+        assert_eq!(
+            train.len() as f64,
+            n,
+            "epoch {}: every training episode recorded",
+            m.epoch
+        );
         let count = |c: usize| train.iter().filter(|r| r[c] != "0").count() as f64;
         // Shares of n episodes: times n, rounded, the counts.
         let times_n = |share: f64| (share * n).round();
-        assert_eq!(times_n(value(m, "lifted_share")), count(lifted), "epoch {}", m.epoch);
-        assert_eq!(times_n(value(m, "stacked_share")), count(stacked), "epoch {}", m.epoch);
+        assert_eq!(
+            times_n(value(m, "lifted_share")),
+            count(lifted),
+            "epoch {}",
+            m.epoch
+        );
+        assert_eq!(
+            times_n(value(m, "stacked_share")),
+            count(stacked),
+            "epoch {}",
+            m.epoch
+        );
         stacks_seen += count(stacked) as u32;
     }
     assert!(stacks_seen > 0, "cycles started from stacks hold stacks");
@@ -229,5 +254,8 @@ fn the_trainings_stack_counts_are_the_reports_counts_of_the_replayed_episodes() 
         .lines()
         .find(|l| l.trim_start().starts_with("stacks-unseen") && l.contains("fewer than 1%"))
         .unwrap_or_else(|| panic!("{}", r.stdout));
-    assert!(rule.contains("fewer than 1% of the training episodes"), "{rule}");
+    assert!(
+        rule.contains("fewer than 1% of the training episodes"),
+        "{rule}"
+    );
 }
