@@ -8,7 +8,8 @@
 # The first sitting starts RUN (`autotelic train --config CONFIG --seed SEED --out RUN`); every
 # later one resumes it (`autotelic train --resume RUN`), so the run has the same bytes as one
 # never stopped. A sitting runs under `timeout` for what is left of BUDGET_SECS, or until UNTIL
-# (anything `date -d` reads, read once at the start) when that comes first. CONFIG and SEED only
+# (anything `date -d` reads, read once at the start; a bare time is today's, and one already
+# past is refused) when that comes first. CONFIG and SEED only
 # matter to the first sitting; a run stopped before its first checkpoint starts again from
 # nothing (its wall clock still counts).
 #
@@ -24,8 +25,8 @@
 # sittings (copy it with its commit in the name). MIN_SITTING_SECS (default 600) is the shortest
 # sitting worth starting: one shorter may end before its first checkpoint. Exit status: 0 when
 # the sitting ended by its budget or UNTIL, or the budget was already spent, or the run trained
-# all its epochs; 1 when the training failed, was interrupted (Ctrl-C, TERM) or another
-# sittings.sh holds RUN; 2 for a usage error.
+# all its epochs; 1 when the training failed, was interrupted (Ctrl-C, TERM, a hangup) or
+# another sittings.sh holds RUN; 2 for a usage error.
 set -uo pipefail
 cd "$(dirname "$0")/../.." || exit 1
 usage="usage: sittings.sh RUN CONFIG SEED BUDGET_SECS [UNTIL]"
@@ -39,6 +40,10 @@ if ! [[ "$seed" =~ ^[0-9]+$ && "$budget_secs" =~ ^[0-9]+$ ]]; then
     exit 2
 fi
 min_secs="${MIN_SITTING_SECS:-600}"
+if ! [[ "$min_secs" =~ ^[0-9]+$ ]]; then
+    echo "sittings.sh: MIN_SITTING_SECS is a non-negative integer, not '$min_secs'" >&2
+    exit 2
+fi
 deadline=""
 if [ -n "$until" ]; then
     deadline=$(date -d "$until" +%s) || {
@@ -83,16 +88,22 @@ rows() { tail -n +2 "$ledger" | grep -c . ; }
 spent() { tail -n +2 "$ledger" | awk -F, '{ s += $4 } END { print s + 0 }'; }
 
 # A sitting the machine stopped: its start is in the alive file's first line, its last
-# heartbeat in the second.
+# heartbeat in the second (a sitting whose row was written before it stopped is not closed
+# twice).
 if [ -e "$alive" ]; then
     { read -r started; read -r beat; read -r beat_bin; } < "$alive"
-    if [[ "$started" =~ ^[0-9]+$ && "$beat" =~ ^[0-9]+$ ]]; then
+    if [[ "$started" =~ ^[0-9]+$ && "$beat" =~ ^[0-9]+$ ]] &&
+        ! tail -n +2 "$ledger" | cut -d, -f2 | grep -qx "$(iso "$started")"; then
         echo "$(($(rows) + 1)),$(iso "$started"),$(iso "$beat"),$((beat - started)),$(last_epoch),stopped,$beat_bin" >> "$ledger"
         echo "sittings.sh: closed the stopped sitting $(rows) at its last heartbeat, $(iso "$beat")"
     fi
     rm -f "$alive"
 fi
 
+if [ "$(tail -n +2 "$ledger" | tail -n1 | cut -d, -f6)" = done ]; then
+    echo "sittings.sh: $run has trained all its epochs ($(spent) s in $(rows) sittings)"
+    exit 0
+fi
 left=$((budget_secs - $(spent)))
 if [ "$left" -le 0 ]; then
     echo "sittings.sh: $run has spent its budget: $(spent) of $budget_secs s in $(rows) sittings"
@@ -117,27 +128,31 @@ fi
 started=$(date +%s)
 n=$(($(rows) + 1))
 echo "sittings.sh: sitting $n of $run from $(iso "$started"), up to $secs s ($(spent) of $budget_secs s spent before it)"
-# The heartbeat ends with this script (killed or not); its sleep does not hold the lock.
+# Ctrl-C, a TERM or a hangup ends the training and closes the sitting's row (`timeout` runs in
+# a process group of its own: the signal is passed on).
+train_pid=
+trap '[ -n "$train_pid" ] && kill -TERM "$train_pid" 2>/dev/null' INT TERM HUP
+timeout "$secs" "${train[@]}" > "$run/sitting-$n.log" 2>&1 &
+train_pid=$!
+# The heartbeat beats while the training runs (if this script is killed, the training goes on
+# to its timeout and the heartbeat with it); it and the training hold the lock while they run
+# (its sleep does not: a sleep left over would hold it after the end).
 heartbeat() {
-    local script_pid=$1
-    while kill -0 "$script_pid" 2>/dev/null; do
+    while kill -0 "$train_pid" 2>/dev/null; do
         printf '%s\n%s\n%s\n' "$started" "$(date +%s)" "$(basename "$bin")" > "$alive.tmp" && mv "$alive.tmp" "$alive"
         sleep 30 9>&-
     done
 }
-heartbeat $$ &
+heartbeat &
 beat_pid=$!
-# Ctrl-C or a TERM ends the training and closes the sitting's row.
-trap 'kill -TERM "$train_pid" 2>/dev/null' INT TERM
-timeout "$secs" "${train[@]}" > "$run/sitting-$n.log" 2>&1 &
-train_pid=$!
+# A signal interrupts a wait: wait again until the training has ended.
 wait "$train_pid"
 rc=$?
-# A signal interrupts the first wait; the second waits for the training to end.
-if kill -0 "$train_pid" 2>/dev/null; then
+while kill -0 "$train_pid" 2>/dev/null; do
     wait "$train_pid"
     rc=$?
-fi
+done
+trap : INT TERM HUP
 ended=$(date +%s)
 kill "$beat_pid" 2>/dev/null
 wait "$beat_pid" 2>/dev/null

@@ -466,8 +466,9 @@ fn stacks_unseen(metrics: &[EpochMetrics], ctx: &HealthContext) -> HealthVerdict
     } else {
         HealthVerdict::NotChecked {
             reason: format!(
-                "no {}training episode from epoch {STUCK_AFTER_EPOCHS} on",
-                ctx.training_episodes_counted.adjective()
+                "no {}training episode from epoch {} on",
+                ctx.training_episodes_counted.adjective(),
+                STUCK_AFTER_EPOCHS - 1
             ),
         }
     }

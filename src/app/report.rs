@@ -570,10 +570,16 @@ fn training_handling(
             .find(|x| x.name == name)
             .and_then(|x| x.value)
     };
+    // Every epoch with training episodes must have the counts (a run resumed across builds may
+    // have them for some epochs only: then none is used).
+    let counted = metrics.iter().any(|m| value(m, "stacked_share").is_some());
     let every: Option<Vec<EpochHandling>> = metrics
         .iter()
         .filter_map(|m| {
-            let episodes = value(m, "train_episodes").filter(|n| *n > 0.0)?;
+            let episodes = value(m, "train_episodes").unwrap_or(0.0);
+            if episodes <= 0.0 {
+                return None;
+            }
             // The shares are counts over `episodes`: rounding gives the counts back.
             let count = |name| value(m, name).map(|share| (share * episodes).round() as u64);
             Some(
@@ -588,7 +594,8 @@ fn training_handling(
             )
         })
         .collect();
-    if let Some(every) = every.filter(|e| !e.is_empty()) {
+    if let Some(mut every) = every.filter(|_| counted) {
+        every.sort_by_key(|h| h.epoch);
         return (every, EpisodesCounted::Every);
     }
     (recorded_handling(outcomes), EpisodesCounted::Recorded)

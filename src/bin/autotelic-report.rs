@@ -37,7 +37,7 @@ const COMPARE: &str = "autotelic-report compare";
     stack-not-built, unwanted-stack, arrangement-off, blocks-not-placed, other) by rules on the\n\
     replayed states, which the summary prints. A training trace is also checked for health (non-finite\n\
     values, Q above the largest return, a growing critic loss, collapsed entropy, success at a random\n\
-    policy's level, blocks swept off the table, stacks never seen in the recorded training episodes;\n\
+    policy's level, blocks swept off the table, stacks never seen in the training episodes;\n\
     each rule names the epoch where it first fires), the random policy simulated here on the trace's\n\
     world, and its training signals are plotted. Per class, the summary gives the shares of verified episodes\n\
     that lifted a block and that had a block on another at some step: the experience hindsight\n\

@@ -172,14 +172,14 @@ fn recorded_training_episodes_that_never_stack_fire_stacks_unseen_in_an_older_tr
 
 #[test]
 fn the_trainings_stack_counts_are_the_reports_counts_of_the_replayed_episodes() {
-    // Every training episode recorded, and every cycle started from a stack of two: the
+    // Every training episode recorded, and half the cycles started from a stack of two: the
     // training's lifted and stacked shares, counted on its observations, are the report's
     // counts from the re-simulated states, episode for episode.
     let dir = TempDir::new("stack_counts");
     dir.write(
         "stacked.toml",
         b"arch = \"rn\"\nn_blocks = 3\nepochs = 2\ncycles_per_epoch = 3\nupdates_per_cycle = 1\n\
-          eval_goals_per_class = 1\ntrace_train_every = 1\nsemantic_stacked_reset_p = 1.0\n",
+          eval_goals_per_class = 1\ntrace_train_every = 1\nsemantic_stacked_reset_p = 0.5\n",
     );
     let run = autotelic(
         dir.path(),
@@ -210,14 +210,15 @@ fn the_trainings_stack_counts_are_the_reports_counts_of_the_replayed_episodes() 
     let mut rows = csv.lines();
     let header: Vec<&str> = rows.next().unwrap().split(',').collect();
     let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
-    let (phase, epoch, lifted, stacked) = (
+    let (phase, epoch, verified, lifted, stacked) = (
         col("phase"),
         col("epoch"),
+        col("verified"),
         col("lifted_steps"),
         col("stacked_steps"),
     );
     let rows: Vec<Vec<&str>> = rows.map(|l| l.split(',').collect()).collect();
-    let mut stacks_seen = 0;
+    let (mut stacks_seen, mut episodes) = (0, 0);
     for m in &trace.metrics {
         let train: Vec<&Vec<&str>> = rows
             .iter()
@@ -228,6 +229,11 @@ fn the_trainings_stack_counts_are_the_reports_counts_of_the_replayed_episodes() 
             train.len() as f64,
             n,
             "epoch {}: every training episode recorded",
+            m.epoch
+        );
+        assert!(
+            train.iter().all(|r| r[verified] == "true"),
+            "epoch {}",
             m.epoch
         );
         let count = |c: usize| train.iter().filter(|r| r[c] != "0").count() as f64;
@@ -246,8 +252,12 @@ fn the_trainings_stack_counts_are_the_reports_counts_of_the_replayed_episodes() 
             m.epoch
         );
         stacks_seen += count(stacked) as u32;
+        episodes += train.len() as u32;
     }
-    assert!(stacks_seen > 0, "cycles started from stacks hold stacks");
+    assert!(
+        stacks_seen > 0 && stacks_seen < episodes,
+        "{stacks_seen} of {episodes}: some episodes hold stacks, not all"
+    );
     // The health rule reads the training's counts, of every episode.
     let rule = r
         .stdout
