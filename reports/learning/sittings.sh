@@ -27,6 +27,8 @@
 # the sitting ended by its budget or UNTIL, or the budget was already spent, or the run trained
 # all its epochs; 1 when the training failed, was interrupted (Ctrl-C, TERM, a hangup) or
 # another sittings.sh holds RUN; 2 for a usage error.
+# One block, read whole before any of it runs: the file may be edited while a run goes on.
+{
 set -uo pipefail
 cd "$(dirname "$0")/../.." || exit 1
 usage="usage: sittings.sh RUN CONFIG SEED BUDGET_SECS [UNTIL]"
@@ -172,3 +174,4 @@ rm -f "$alive" "$alive.tmp"
 echo "sittings.sh: sitting $n ended ($end_kind) at $(iso "$ended"), epoch $(last_epoch); $(spent) of $budget_secs s spent in $(rows) sittings"
 [ "$status" -ne 0 ] && echo "sittings.sh: see $run/sitting-$n.log" >&2
 exit $status
+}

@@ -37,6 +37,8 @@
 # the runs of a study (copy it under runs/bin/ with its commit in the name). Exit status: 0
 # when every run asked for was trained (or verified), 1 when one failed or the deadline
 # stopped the study, 2 for a usage error.
+# One block, read whole before any of it runs: the file may be edited while a run goes on.
+{
 set -uo pipefail
 cd "$(dirname "$0")/../.." || exit 1
 usage="usage: study.sh STUDY train [OUT [SEED...]] | study.sh STUDY verify [OUT] | study.sh STUDY one OUT CONDITION SEED CORE"
@@ -248,3 +250,4 @@ verify)
     ;;
 esac
 exit $status
+}
