@@ -568,7 +568,7 @@ pub fn render_comparison(c: &Comparison) -> String {
             seeds.join("; ")
         );
     }
-    let _ = writeln!(out, "agents (global success rate at the last evaluated epoch, mean +- std over seeds; * p < {ALPHA} against {})", if c.reference.is_empty() { "no reference" } else { &c.reference });
+    let _ = writeln!(out, "agents (global success rate at the curve's last epoch, mean +- std over the seeds that reached it; * p < {ALPHA} against {})", if c.reference.is_empty() { "no reference" } else { &c.reference });
     let mut last: BTreeMap<&str, &GlobalRow> = BTreeMap::new();
     for row in &c.global {
         last.insert(&row.agent, row);

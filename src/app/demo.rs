@@ -135,9 +135,16 @@ pub fn run_demo<W: Write + Seek>(
             name: "reset".into(),
             seed: Rng::derive_seed(opts.seed, "reset", 0),
         },
-        pb::NamedSeed {
-            name: "plan".into(),
-            seed: Rng::derive_seed(opts.seed, "plan", 0),
+        // The stream that drives the hand: the builder's plans, or the random actions.
+        match opts.policy {
+            DemoPolicy::Scripted => pb::NamedSeed {
+                name: "plan".into(),
+                seed: Rng::derive_seed(opts.seed, "plan", 0),
+            },
+            DemoPolicy::Random => pb::NamedSeed {
+                name: "actions".into(),
+                seed: Rng::derive_seed(opts.seed, "actions", 0),
+            },
         },
     ];
     let classes: Vec<&str> = opts.classes.iter().map(|c| c.name()).collect();

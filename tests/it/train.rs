@@ -361,4 +361,13 @@ fn a_random_policy_demo_is_the_random_policy_bench_as_a_trace() {
     assert!(r.stdout.contains("all verified"), "{}", r.stdout);
     let summary = summary_json(&dir.join("r"));
     assert_eq!(summary["title"], "random: random, seed 1", "{summary}");
+    // The header names the stream that drew the actions, not the builder's unused one.
+    let seed_names: Vec<&str> = summary["seeds"]
+        .as_array()
+        .expect("seeds")
+        .iter()
+        .filter_map(|s| s[0].as_str())
+        .collect();
+    assert!(seed_names.contains(&"actions"), "{summary}");
+    assert!(!seed_names.contains(&"plan"), "{summary}");
 }

@@ -1509,13 +1509,7 @@ fn lifted_stacked_at_some_step(rec: &Recorded) -> LiftedStacked {
     let mut positions = Vec::new();
     for step in &rec.steps {
         positions.clear();
-        positions.extend(
-            step.observation
-                .get(BODY_OBS_LEN..)
-                .unwrap_or_default()
-                .chunks_exact(BLOCK_OBS_LEN)
-                .map(|b| [b[0], b[1], b[2]]),
-        );
+        positions.extend(block_positions(&step.observation));
         let state = lifted_stacked(&positions);
         held.lifted |= state.lifted;
         held.stacked |= state.stacked;
@@ -1535,10 +1529,17 @@ fn ended_off_table(rec: &Recorded) -> bool {
             None => return false,
         },
     };
-    last.get(BODY_OBS_LEN..)
+    block_positions(last).any(is_fallen)
+}
+
+/// The blocks' centres (x, y, z in metres, world frame) in an observation: the first three
+/// numbers of each block's part after the body's.
+fn block_positions(observation: &[f32]) -> impl Iterator<Item = [f32; 3]> + '_ {
+    observation
+        .get(BODY_OBS_LEN..)
         .unwrap_or_default()
         .chunks_exact(BLOCK_OBS_LEN)
-        .any(|b| is_fallen([b[0], b[1], b[2]]))
+        .map(|b| [b[0], b[1], b[2]])
 }
 
 /// Episode records as bytes, for another process: per record its start, step count, steps
