@@ -36,12 +36,15 @@ enum Command {
     ///
     /// The builder plans a layout that realises the goal with margins, then picks and places blocks
     /// through the 4-D action interface an agent has. Prints per-class success (last step and any step).
+    /// With `--policy random` the episodes take uniform random actions instead: the same goals,
+    /// resets and actions as `autotelic bench random-policy`, as a trace the report replays.
     Demo(DemoArgs),
     /// Train a SAC + MC-HER agent (semantic or continuous goals) and write its trace.
     ///
     /// Writes OUT/trace.mcap (run header, every evaluation episode in full, a sample of training
     /// episodes, per-epoch metrics: losses, alpha, entropy, Q statistics, critic targets,
-    /// gradient norms, buffer size, relabelled share, off-table share, the curriculum state),
+    /// gradient norms, buffer size, relabelled share, the shares of training episodes that end
+    /// off the table, lift a block and hold a stack, the curriculum state),
     /// OUT/checkpoint.safetensors (the whole learner after the last epoch), OUT/config.toml (the
     /// configuration used), OUT/metrics.csv (the metrics as a table) and OUT/timing.csv (wall
     /// seconds and throughput per epoch, the one file not determined by the seed). Every
@@ -51,11 +54,10 @@ enum Command {
     /// A run stopped at any moment (Ctrl-C, a kill, a crash) continues with
     /// `autotelic train --resume OUT`: from the last checkpoint, with the trace cut back to it,
     /// giving the same bytes as a run never stopped.
-    ///
-    /// Examples:
-    ///   autotelic train --config configs/s-rn.toml --seed 0 --out runs/s-rn-0
-    ///   autotelic train --config configs/c-gn.toml --workers 2 --out runs/c-gn-0
-    ///   autotelic train --resume runs/s-rn-0 --epochs 200
+    #[command(after_long_help = "Examples:\n  \
+        autotelic train --config configs/s-rn.toml --seed 0 --out runs/s-rn-0\n  \
+        autotelic train --config configs/c-gn.toml --workers 2 --out runs/c-gn-0\n  \
+        autotelic train --resume runs/s-rn-0 --epochs 200")]
     Train(TrainArgs),
     /// Measure throughput; the last line printed is `NAME VALUE UNIT`.
     Bench {

@@ -371,3 +371,22 @@ fn a_random_policy_demo_is_the_random_policy_bench_as_a_trace() {
     assert!(seed_names.contains(&"actions"), "{summary}");
     assert!(!seed_names.contains(&"plan"), "{summary}");
 }
+
+/// Regression: the examples of `autotelic train --help` were one run-on paragraph, joined by
+/// the doc comment's line wrapping; each is now a line of its own that can be copied.
+#[test]
+fn train_help_gives_each_example_on_its_own_line() {
+    let dir = TempDir::new("train_help");
+    let help = autotelic(dir.path(), &["train", "--help"]);
+    assert_eq!(help.code, 0, "{}", help.stderr);
+    for example in [
+        "autotelic train --config configs/s-rn.toml --seed 0 --out runs/s-rn-0",
+        "autotelic train --resume runs/s-rn-0 --epochs 200",
+    ] {
+        assert!(
+            help.stdout.lines().any(|l| l.trim() == example),
+            "{example:?} is not a line of:\n{}",
+            help.stdout
+        );
+    }
+}
