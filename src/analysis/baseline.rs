@@ -73,7 +73,9 @@ pub fn random_action_episode(
 /// `kind` picks the classes: the semantic evaluation classes (C1 ... S5), or the continuous
 /// classes 0..=min(n - 1, 4) (no stack, S~2 ...) with their targets drawn around the gripper
 /// start as in training's evaluation, the base drawn as `base` says (training's
-/// `base_clear_of_gripper`). Goals, resets and actions come from streams of `seed`.
+/// `base_clear_of_gripper`), one-block targets raised into the air with probability
+/// `air_target_p` (training's setting; 0 draws nothing). Goals, resets and actions come from
+/// streams of `seed`.
 pub fn random_policy_success(
     config: &WorldConfig,
     kind: GoalKind,
@@ -81,6 +83,7 @@ pub fn random_policy_success(
     seed: u64,
     steps: u32,
     base: goals::BaseDraw,
+    air_target_p: f64,
 ) -> Result<Vec<ClassBaseline>, BaselineError> {
     let layout = GoalLayout::new(config.n_blocks)?;
     let classes: Vec<(String, Vec<Vec<f32>>)> = match kind {
@@ -98,7 +101,7 @@ pub fn random_policy_success(
                 .into_iter()
                 .map(|k| {
                     let mut rng = Rng::derive(seed, "goals", k as u64);
-                    let g = goals::sample_continuous_class_with(
+                    let mut g = goals::sample_continuous_class_with(
                         layout,
                         k,
                         [gx, gy],
@@ -106,6 +109,9 @@ pub fn random_policy_success(
                         &mut rng,
                         goals_per_class,
                     );
+                    for goal in &mut g {
+                        goals::lift_air_target(goal, air_target_p, &mut rng);
+                    }
                     let name = goals::continuous_class_name(k).unwrap_or("").to_string();
                     (name, g)
                 })

@@ -538,6 +538,7 @@ pub fn random_policy(
         seed,
         EPISODE_STEPS,
         goals::BaseDraw::ClearOfStart,
+        0.0,
     )?
     .into_iter()
     .map(|c| (c.class, c.success_rate, c.mean_final_reward))

@@ -653,16 +653,29 @@ fn health_of(
     progress.say(&format!(
         "random-policy baseline: {BASELINE_GOALS_PER_CLASS} episodes per class"
     ));
+    // Absent while 0 (and from configurations recorded before the setting).
+    let air_target_p = config
+        .get("air_target_p")
+        .and_then(|v| v.as_f64())
+        .unwrap_or(0.0);
     let seed = crate::sim::rng::Rng::derive_seed(header.run_seed, "random-baseline", 0);
     // A baseline that cannot be simulated leaves its one rule unchecked, not the report.
-    let classes =
-        match random_policy_success(world, kind, BASELINE_GOALS_PER_CLASS, seed, steps, base) {
-            Ok(c) => c,
-            Err(e) => {
-                progress.warn(&format!("random-policy baseline not simulated: {e}"));
-                Vec::new()
-            }
-        };
+    let baseline = random_policy_success(
+        world,
+        kind,
+        BASELINE_GOALS_PER_CLASS,
+        seed,
+        steps,
+        base,
+        air_target_p,
+    );
+    let classes = match baseline {
+        Ok(c) => c,
+        Err(e) => {
+            progress.warn(&format!("random-policy baseline not simulated: {e}"));
+            Vec::new()
+        }
+    };
     let alpha = config.get("alpha").and_then(|v| v.as_f64()).unwrap_or(0.2);
     let ctx = HealthContext {
         n_blocks: world.n_blocks,

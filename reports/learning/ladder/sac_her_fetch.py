@@ -1,5 +1,5 @@
-"""SAC + HER on MuJoCo FetchPush-v4 (gymnasium-robotics), one worker, one thread: the reference
-point for the block-world ladder in this directory.
+"""SAC + HER on MuJoCo FetchPush-v4 or FetchPickAndPlace-v4 (gymnasium-robotics), one worker,
+one thread: the reference point for the block-world ladder in this directory.
 
 The hyperparameters are the ladder runs' (`c2-flat.toml`): Flat networks 2 x 256 on [observation, g - ag], batch 256, lr
 1e-3, gamma 0.98, alpha 0.2 fixed, polyak 0.95 every 2 updates, HER future with p = 0.8,
@@ -8,6 +8,8 @@ updates per epoch, 20 deterministic evaluation episodes per epoch. The reward is
 convention (1 when the block is within 5 cm of its target, else 0).
 
     python sac_her_fetch.py --minutes 25 --seed 0 > fetchpush-sac-her.csv
+    python sac_her_fetch.py --env FetchPickAndPlace-v4 --air-max-m 0.2 --minutes 60 --seed 0 \
+        > fetchpickandplace-sac-her-0.csv
 
 Prints one CSV row per epoch: epoch, success rate, mean final distance (m), wall seconds.
 """
@@ -74,14 +76,41 @@ def reward(ag, g):
     return (np.linalg.norm(ag - g, axis=-1) < 0.05).astype(np.float32)
 
 
+def limit_air_targets(fetch, air_max_m):
+    """FetchPickAndPlace's goal draw with its air targets raised by U(0, air_max_m) instead of
+    U(0, 0.45): the draws of gymnasium-robotics 1.4.2's `_sample_goal`, the bound changed."""
+    assert fetch.has_object and fetch.target_in_the_air
+
+    def sample_goal():
+        goal = fetch.initial_gripper_xpos[:3] + fetch.np_random.uniform(
+            -fetch.target_range, fetch.target_range, size=3
+        )
+        goal += fetch.target_offset
+        goal[2] = fetch.height_offset
+        if fetch.np_random.uniform() < 0.5:
+            goal[2] += fetch.np_random.uniform(0, air_max_m)
+        return goal.copy()
+
+    fetch._sample_goal = sample_goal
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--minutes", type=float, default=25)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--env", default="FetchPush-v4", help="FetchPush-v4 or FetchPickAndPlace-v4")
+    p.add_argument(
+        "--air-max-m",
+        type=float,
+        default=None,
+        help="FetchPickAndPlace: raise air targets by U(0, this) m instead of the env's 0.45",
+    )
     args = p.parse_args()
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
-    env = gym.make("FetchPush-v4")
+    env = gym.make(args.env)
+    if args.air_max_m is not None:
+        limit_air_targets(env.unwrapped, args.air_max_m)
     T = env.spec.max_episode_steps
     o, _ = env.reset(seed=args.seed)
     od, gd = o["observation"].shape[0], 3

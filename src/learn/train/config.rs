@@ -126,6 +126,14 @@ pub struct TrainConfig {
     /// written into a run's recorded configuration while 0, so runs without it keep their bytes.
     #[serde(skip_serializing_if = "is_zero")]
     pub semantic_stacked_reset_p: f64,
+    /// Continuous goals on one block: probability that a goal's target is raised into the air
+    /// by up to 0.2 m (`goals::AIR_TARGET_MAX_LIFT_M`), training, self-evaluation and
+    /// evaluation goals alike: FetchPickAndPlace's task, a rung of the learning ladder that
+    /// asks whether a block can be grasped and carried (FetchPickAndPlace: 0.5). Not the
+    /// paper's (0, the default); the goal class stays "no stack". Not written into a run's
+    /// recorded configuration while 0, so runs without it keep their bytes.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub air_target_p: f64,
     /// Write a checkpoint every this many epochs (0: only at the end).
     pub checkpoint_every_epochs: u32,
     /// Probability that a training step takes a uniform random action in [-1, 1]^4 instead of
@@ -231,6 +239,7 @@ impl Default for TrainConfig {
             self_eval_p: 0.1,
             biased_reset_p: 0.2,
             semantic_stacked_reset_p: 0.0,
+            air_target_p: 0.0,
             checkpoint_every_epochs: 1,
             random_action_p: 0.0,
             fingers_closed: false,
@@ -389,6 +398,7 @@ impl TrainConfig {
             ("self_eval_p", self.self_eval_p),
             ("biased_reset_p", self.biased_reset_p),
             ("semantic_stacked_reset_p", self.semantic_stacked_reset_p),
+            ("air_target_p", self.air_target_p),
             ("random_action_p", self.random_action_p),
         ] {
             if !(0.0..=1.0).contains(&p) {
@@ -400,6 +410,14 @@ impl TrainConfig {
                 "semantic_stacked_reset_p",
                 self.semantic_stacked_reset_p.to_string(),
                 "0 with continuous goals (their biased reset is biased_reset_p)",
+            );
+        }
+        if self.air_target_p > 0.0 && (self.goal_kind != GoalKind::Continuous || self.n_blocks != 1)
+        {
+            return bad(
+                "air_target_p",
+                self.air_target_p.to_string(),
+                "0 unless goals are continuous and n_blocks is 1 (air targets lift one block)",
             );
         }
         if self.cycles_per_epoch == 0 {
@@ -534,6 +552,25 @@ mod tests {
         }
         let zero_alpha = TrainConfig::from_toml("alpha = 0.0\ntune_alpha = false", "t").unwrap();
         assert_eq!(zero_alpha.alpha, 0.0, "no entropy term: allowed");
+    }
+
+    #[test]
+    fn air_targets_are_refused_unless_goals_are_continuous_on_one_block() {
+        let one_block = "goal_kind = \"continuous\"\narch = \"flat\"\nn_blocks = 1\n";
+        let c = TrainConfig::from_toml(&format!("{one_block}air_target_p = 0.5"), "t").unwrap();
+        assert_eq!(c.air_target_p, 0.5);
+        assert!(c.to_toml().contains("air_target_p = 0.5"));
+        assert!(!TrainConfig::default().to_toml().contains("air_target_p"));
+        for text in [
+            "goal_kind = \"continuous\"\nn_blocks = 2\nair_target_p = 0.5".to_string(),
+            "goal_kind = \"semantic\"\nn_blocks = 2\nair_target_p = 0.5".to_string(),
+            format!("{one_block}air_target_p = 1.5"),
+        ] {
+            match TrainConfig::from_toml(&text, "t.toml") {
+                Err(ConfigError::Invalid { field, .. }) => assert_eq!(field, "air_target_p"),
+                other => panic!("{text}: {other:?}"),
+            }
+        }
     }
 
     #[test]

@@ -498,7 +498,9 @@ impl Trainer {
                 };
                 let [gx, gy, _] = self.world.gripper_start_m;
                 let base_draw = goals::BaseDraw::from_setting(self.config.base_clear_of_gripper);
-                let goal = goals::sample_continuous_goal_with(layout, k, [gx, gy], base_draw, rng);
+                let mut goal =
+                    goals::sample_continuous_goal_with(layout, k, [gx, gy], base_draw, rng);
+                goals::lift_air_target(&mut goal, self.config.air_target_p, rng);
                 let max_height = layout.n_blocks.min(5);
                 // A stack needs two blocks: one block never draws (the draws of n >= 2 stand).
                 let reset =
@@ -1030,7 +1032,7 @@ impl Trainer {
                 for k in goals::continuous_classes_for(self.config.n_blocks) {
                     let mut rng =
                         Rng::derive(self.seed, "eval-goals", u64::from(epoch) * 64 + k as u64);
-                    let g = goals::sample_continuous_class_with(
+                    let mut g = goals::sample_continuous_class_with(
                         self.layout,
                         k,
                         [gx, gy],
@@ -1038,6 +1040,10 @@ impl Trainer {
                         &mut rng,
                         per_class,
                     );
+                    // After the class's draws, so that a run without air targets keeps them.
+                    for goal in &mut g {
+                        goals::lift_air_target(goal, self.config.air_target_p, &mut rng);
+                    }
                     let name = goals::continuous_class_name(k).unwrap_or("").to_string();
                     classes.push((k, name, g));
                 }
@@ -2384,6 +2390,57 @@ pub(crate) mod tests {
             .episodes
             .iter()
             .all(|ep| ["semantic", CONTINUED].contains(&ep.start.reset_kind.as_str())));
+    }
+
+    #[test]
+    fn air_targets_lift_every_goal_of_a_one_block_run_and_replay() {
+        let config = |p: f64| TrainConfig {
+            goal_kind: GoalKind::Continuous,
+            n_blocks: 1,
+            curriculum: false,
+            air_target_p: p,
+            cycles_per_epoch: 3,
+            trace_train_every: 1,
+            eval_goals_per_class: 4,
+            ..tiny("flat")
+        };
+        let traced = |p: f64| {
+            let mut trainer = Trainer::new(config(p), 3).unwrap();
+            let mut writer = TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
+            writer.write_header(&trainer.header("test")).unwrap();
+            trainer.epoch(0, &mut writer, |_| {}).unwrap();
+            writer.finish().unwrap().into_inner()
+        };
+        let table_z = goals::TABLE_BLOCK_Z_M;
+        let trace = read_trace(&traced(1.0)).unwrap();
+        assert!(trace.header.config_json.contains("\"air_target_p\":1.0"));
+        let world = world_config(&trace.header).unwrap();
+        let (mut train, mut eval) = (0, 0);
+        for (ep, v) in trace
+            .episodes
+            .iter()
+            .zip(replay_in_order(&world, &trace.episodes))
+        {
+            assert!(v.verified(), "{:?}", v.divergence);
+            let z = ep.start.desired_goal[2];
+            assert!(
+                z > table_z && z < table_z + goals::AIR_TARGET_MAX_LIFT_M + 1e-6,
+                "{z}"
+            );
+            if ep.start.phase == pb::Phase::Train as i32 {
+                train += 1;
+            } else {
+                eval += 1;
+            }
+        }
+        assert!(train >= 3 && eval >= 4, "{train} {eval}");
+        // At 0 the goals stay on the table and the setting is not recorded.
+        let plain = read_trace(&traced(0.0)).unwrap();
+        assert!(!plain.header.config_json.contains("air_target_p"));
+        assert!(plain
+            .episodes
+            .iter()
+            .all(|ep| (ep.start.desired_goal[2] - table_z).abs() < 1e-6));
     }
 
     #[test]

@@ -247,6 +247,27 @@ pub fn random_slots(layout: GoalLayout, rng: &mut Rng) -> Vec<usize> {
     slots
 }
 
+/// Largest lift of an air target above its table height (m): FetchPickAndPlace draws up to
+/// 0.45 m; here the hand's workspace ends 0.325 m above a resting block's centre, and 0.2 m
+/// keeps every target within reach and no higher than the top of a stack of 5.
+pub const AIR_TARGET_MAX_LIFT_M: f32 = 0.2;
+
+/// FetchPickAndPlace's air targets for a one-block continuous goal (`goal` = its 3
+/// coordinates): with probability `air_target_p` the target is raised by
+/// `U(0, AIR_TARGET_MAX_LIFT_M)`, its xy kept. At `air_target_p == 0` nothing is drawn from
+/// `rng`, so runs without the setting keep their draws (docs/departures.md#air-targets).
+///
+/// Panics when `air_target_p > 0` and `goal` is not one block's 3 coordinates (the training
+/// configuration allows the setting only with one block).
+pub fn lift_air_target(goal: &mut [f32], air_target_p: f64, rng: &mut Rng) {
+    if air_target_p > 0.0 {
+        assert_eq!(goal.len(), 3, "air targets are for one-block goals");
+        if rng.bernoulli(air_target_p) {
+            goal[2] += rng.range_f32(0.0, AIR_TARGET_MAX_LIFT_M);
+        }
+    }
+}
+
 /// [`sample_continuous_goal`] with the class checked: [`GoalError::ContinuousClass`] unless
 /// `class_k < continuous_class_count(layout)`.
 pub fn try_sample_continuous_goal(

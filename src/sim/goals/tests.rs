@@ -1065,3 +1065,36 @@ fn lifted_stacked_tells_a_block_in_the_air_from_one_on_another() {
         }
     );
 }
+
+#[test]
+fn air_targets_rise_by_at_most_their_bound_and_draw_nothing_at_zero() {
+    let l = GoalLayout::new(1).unwrap();
+    let start = [1.34, 0.75];
+    let mut rng = Rng::new(9);
+    let table = sample_continuous_goal(l, 0, start, &mut rng);
+    // At 0 no draw is made: the stream goes on as without the setting.
+    let (mut a, mut b) = (Rng::new(4), Rng::new(4));
+    let mut g = table.clone();
+    lift_air_target(&mut g, 0.0, &mut a);
+    assert_eq!(g, table);
+    assert_eq!(a.next_u64(), b.next_u64());
+    // At 1 every target rises, xy kept, within the bound.
+    let mut raised = 0;
+    for _ in 0..200 {
+        let mut g = table.clone();
+        lift_air_target(&mut g, 1.0, &mut rng);
+        assert_eq!(g[..2], table[..2]);
+        let lift = g[2] - table[2];
+        assert!((0.0..AIR_TARGET_MAX_LIFT_M).contains(&lift), "{lift}");
+        raised += usize::from(lift > 0.05);
+    }
+    // U(0, 0.2): three in four targets more than 5 cm up, out of reach of a pushed block.
+    assert!((120..180).contains(&raised), "{raised}");
+    let mut half = 0;
+    for _ in 0..400 {
+        let mut g = table.clone();
+        lift_air_target(&mut g, 0.5, &mut rng);
+        half += usize::from(g[2] > table[2]);
+    }
+    assert!((160..240).contains(&half), "{half}");
+}
