@@ -15,6 +15,9 @@ pub enum BaselineError {
     World(#[from] WorldError),
     #[error("{0}")]
     Goal(#[from] GoalError),
+    /// Air targets lift one block's target; the recorded configuration has more blocks.
+    #[error("air_target_p {air_target_p} needs one block, the run has {n_blocks}")]
+    AirTargetsNeedOneBlock { air_target_p: f64, n_blocks: usize },
 }
 
 /// One class of the baseline.
@@ -85,8 +88,53 @@ pub fn random_policy_success(
     base: goals::BaseDraw,
     air_target_p: f64,
 ) -> Result<Vec<ClassBaseline>, BaselineError> {
+    let classes = baseline_goals(config, kind, goals_per_class, seed, base, air_target_p)?;
+    let mut out = Vec::new();
+    let mut episode_id = 0u64;
+    for (class_name, class_goals) in classes {
+        let mut successes = 0usize;
+        let mut reward = 0.0f64;
+        let episodes = class_goals.len();
+        for goal in class_goals {
+            let (sink, outcome) =
+                random_action_episode(config, seed, episode_id, kind, &class_name, goal, steps)?;
+            successes += usize::from(outcome.success_last_step);
+            reward += sink
+                .steps
+                .last()
+                .and_then(|s| s.reward)
+                .map_or(0.0, f64::from);
+            episode_id += 1;
+        }
+        let n = episodes.max(1) as f64;
+        out.push(ClassBaseline {
+            class: class_name,
+            success_rate: successes as f64 / n,
+            mean_final_reward: reward / n,
+            episodes,
+        });
+    }
+    Ok(out)
+}
+
+/// The baseline's goals, per class (its name and goals), drawn as [`random_policy_success`]
+/// says.
+pub fn baseline_goals(
+    config: &WorldConfig,
+    kind: GoalKind,
+    goals_per_class: usize,
+    seed: u64,
+    base: goals::BaseDraw,
+    air_target_p: f64,
+) -> Result<Vec<(String, Vec<Vec<f32>>)>, BaselineError> {
+    if air_target_p > 0.0 && (kind != GoalKind::Continuous || config.n_blocks != 1) {
+        return Err(BaselineError::AirTargetsNeedOneBlock {
+            air_target_p,
+            n_blocks: config.n_blocks,
+        });
+    }
     let layout = GoalLayout::new(config.n_blocks)?;
-    let classes: Vec<(String, Vec<Vec<f32>>)> = match kind {
+    let classes = match kind {
         GoalKind::Semantic => goals::classes_for(config.n_blocks)
             .into_iter()
             .map(|class| {
@@ -118,35 +166,66 @@ pub fn random_policy_success(
                 .collect()
         }
     };
-    let mut out = Vec::new();
-    let mut episode_id = 0u64;
-    for (class_name, class_goals) in classes {
-        let mut successes = 0usize;
-        let mut reward = 0.0f64;
-        let episodes = class_goals.len();
-        for goal in class_goals {
-            let (sink, outcome) =
-                random_action_episode(config, seed, episode_id, kind, &class_name, goal, steps)?;
-            successes += usize::from(outcome.success_last_step);
-            reward += sink
-                .steps
-                .last()
-                .and_then(|s| s.reward)
-                .map_or(0.0, f64::from);
-            episode_id += 1;
-        }
-        let n = episodes.max(1) as f64;
-        out.push(ClassBaseline {
-            class: class_name,
-            success_rate: successes as f64 / n,
-            mean_final_reward: reward / n,
-            episodes,
-        });
-    }
-    Ok(out)
+    Ok(classes)
 }
 
 /// The mean of the classes' success rates (as a run's global success rate is).
 pub fn global_success(classes: &[ClassBaseline]) -> f64 {
     classes.iter().map(|c| c.success_rate).sum::<f64>() / classes.len().max(1) as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn one_block() -> WorldConfig {
+        WorldConfig {
+            n_blocks: 1,
+            ..WorldConfig::default()
+        }
+    }
+
+    #[test]
+    fn the_baseline_draws_the_runs_air_targets_and_refuses_them_on_more_blocks() {
+        let draw = |p: f64| {
+            baseline_goals(
+                &one_block(),
+                GoalKind::Continuous,
+                40,
+                7,
+                goals::BaseDraw::Anywhere,
+                p,
+            )
+            .unwrap()
+        };
+        let (table, air) = (draw(0.0), draw(1.0));
+        assert_eq!(table.len(), 1);
+        let rest = goals::TABLE_BLOCK_Z_M;
+        assert!(table[0].1.iter().all(|g| (g[2] - rest).abs() < 1e-6));
+        assert!(air[0]
+            .1
+            .iter()
+            .all(|g| g[2] > rest && g[2] < rest + goals::AIR_TARGET_MAX_LIFT_M));
+        // The same table draws underneath: the lift draws come after a class's goals.
+        for (t, a) in table[0].1.iter().zip(&air[0].1) {
+            assert_eq!(t[..2], a[..2]);
+        }
+        let three = WorldConfig {
+            n_blocks: 3,
+            ..WorldConfig::default()
+        };
+        let refused = random_policy_success(
+            &three,
+            GoalKind::Continuous,
+            1,
+            7,
+            10,
+            goals::BaseDraw::Anywhere,
+            0.5,
+        );
+        assert!(matches!(
+            refused,
+            Err(BaselineError::AirTargetsNeedOneBlock { n_blocks: 3, .. })
+        ));
+    }
 }

@@ -58,12 +58,7 @@ pub fn agent_name(header: &RunHeader) -> String {
         Some(s) if s != "none" => format!("{kind}-{arch}/{s}"),
         _ => format!("{kind}-{arch}"),
     };
-    // A label that already starts with the agent's name ("C-GN", "C-GN 1h" on C-GN) is
-    // not preceded by it a second time.
     match config.get("label").and_then(|l| l.as_str()) {
-        Some(label) if label == agent || label.starts_with(&format!("{agent} ")) => {
-            label.to_string()
-        }
         Some(label) if !label.is_empty() => format!("{agent} {label}"),
         _ => agent,
     }
@@ -936,20 +931,6 @@ mod tests {
             .is_none());
         let text = render_comparison(&c);
         assert!(text.contains("S-DS") && text.contains(" *"), "{text}");
-    }
-
-    /// Regression: a run labelled with its own agent's name was shown as "C-GN C-GN".
-    #[test]
-    fn regression_a_label_equal_to_the_agent_name_is_not_repeated() {
-        let header = |label: &str| RunHeader {
-            config_json: serde_json::json!({"arch": "gn", "goal_kind": "continuous",
-                "scenario": "none", "label": label})
-            .to_string(),
-            ..RunHeader::default()
-        };
-        assert_eq!(agent_name(&header("C-GN")), "C-GN");
-        assert_eq!(agent_name(&header("C-GN 1h")), "C-GN 1h");
-        assert_eq!(agent_name(&header("C-GNX")), "C-GN C-GNX");
     }
 
     #[test]

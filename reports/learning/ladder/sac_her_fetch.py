@@ -11,7 +11,10 @@ convention (1 when the block is within 5 cm of its target, else 0).
     python sac_her_fetch.py --env FetchPickAndPlace-v4 --air-max-m 0.2 --minutes 60 --seed 0 \
         > fetchpickandplace-sac-her-0.csv
 
-Prints one CSV row per epoch: epoch, success rate, mean final distance (m), wall seconds.
+Prints one CSV row per epoch: epoch, success rate, mean final distance (m), wall seconds, then
+the evaluation split as `pick_probe.py` splits this world's: targets on the table and their
+success, targets more than 5 cm up and theirs, and the share of episodes that carried the object
+(2 cm or more up for 10 or more steps).
 """
 
 import argparse
@@ -145,7 +148,11 @@ def main():
 
     updates = 0
     t0 = time.time()
-    print("epoch,success_rate,final_distance_m,wall_s", flush=True)
+    print(
+        "epoch,success_rate,final_distance_m,wall_s,table_targets,table_success,"
+        "air_targets,air_success,carried",
+        flush=True,
+    )
     epoch = 0
     while time.time() - t0 < args.minutes * 60:
         for _ in range(50):
@@ -196,13 +203,27 @@ def main():
                         for t_, q_ in ((t1, q1), (t2, q2)):
                             for pt, pq in zip(t_.parameters(), q_.parameters()):
                                 pt.mul_(0.95).add_(0.05 * pq)
-        succ, dist = [], []
+        succ, dist, table, air, carried = [], [], [], [], []
+        rest_z = env.unwrapped.height_offset
         for _ in range(20):
             obs, ag, g, _ = episode(True)
             d = np.linalg.norm(ag[-1] - g)
             succ.append(d < 0.05)
             dist.append(d)
-        print(f"{epoch},{np.mean(succ):.3f},{np.mean(dist):.4f},{time.time() - t0:.0f}", flush=True)
+            # As pick_probe.py splits this world's runs: a target on the table, or raised by
+            # more than 5 cm; carried = the object 2 cm or more up for 10 or more steps.
+            lift = g[2] - rest_z
+            if lift < 1e-6:
+                table.append(d < 0.05)
+            elif lift > 0.05:
+                air.append(d < 0.05)
+            carried.append(np.sum(ag[1:, 2] >= rest_z + 0.02) >= 10)
+        rate = lambda v: f"{np.mean(v):.3f}" if v else "nan"
+        print(
+            f"{epoch},{np.mean(succ):.3f},{np.mean(dist):.4f},{time.time() - t0:.0f},"
+            f"{len(table)},{rate(table)},{len(air)},{rate(air)},{np.mean(carried):.3f}",
+            flush=True,
+        )
         epoch += 1
 
 

@@ -141,8 +141,9 @@ impl FailureKind {
                  grasped before it went off (pushed off)"
             }
             FailureKind::NeverGrasped => {
-                "the goal puts a block on another, and no block was ever held between closed pads \
-                 and lifted more than 1 cm above its rest height"
+                "the goal puts a block off the table (on another, or a target in the air), and \
+                 no block was ever held between closed pads and lifted more than 1 cm above its \
+                 rest height"
             }
             FailureKind::ReachedThenUndone => "the goal held at some step but not at the last",
             FailureKind::OnePredicateShort => {
