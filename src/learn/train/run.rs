@@ -1716,6 +1716,15 @@ pub(crate) mod tests {
         }
     }
 
+    /// The trace of one epoch of `config` from `seed`.
+    fn one_epoch_traced(config: TrainConfig, seed: u64) -> Vec<u8> {
+        let mut trainer = Trainer::new(config, seed).unwrap();
+        let mut writer = TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
+        writer.write_header(&trainer.header("test")).unwrap();
+        trainer.epoch(0, &mut writer, |_| {}).unwrap();
+        writer.finish().unwrap().into_inner()
+    }
+
     fn run(config: TrainConfig, seed: u64) -> Vec<u8> {
         let mut trainer = Trainer::new(config, seed).unwrap();
         let mut writer = TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
@@ -2404,13 +2413,7 @@ pub(crate) mod tests {
             eval_goals_per_class: 4,
             ..tiny("flat")
         };
-        let traced = |p: f64| {
-            let mut trainer = Trainer::new(config(p), 3).unwrap();
-            let mut writer = TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
-            writer.write_header(&trainer.header("test")).unwrap();
-            trainer.epoch(0, &mut writer, |_| {}).unwrap();
-            writer.finish().unwrap().into_inner()
-        };
+        let traced = |p: f64| one_epoch_traced(config(p), 3);
         let table_z = goals::TABLE_BLOCK_Z_M;
         let trace = read_trace(&traced(1.0)).unwrap();
         assert!(trace.header.config_json.contains("\"air_target_p\":1.0"));
@@ -2451,13 +2454,7 @@ pub(crate) mod tests {
             trace_train_every: 1,
             ..tiny("rn")
         };
-        let traced = |p: f64| {
-            let mut trainer = Trainer::new(config(p), 5).unwrap();
-            let mut writer = TraceWriter::new(std::io::Cursor::new(Vec::new())).unwrap();
-            writer.write_header(&trainer.header("test")).unwrap();
-            trainer.epoch(0, &mut writer, |_| {}).unwrap();
-            writer.finish().unwrap().into_inner()
-        };
+        let traced = |p: f64| one_epoch_traced(config(p), 5);
         let trace = read_trace(&traced(1.0)).unwrap();
         assert!(trace
             .header
