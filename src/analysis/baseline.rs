@@ -127,7 +127,7 @@ pub fn baseline_goals(
     base: goals::BaseDraw,
     air_target_p: f64,
 ) -> Result<Vec<(String, Vec<Vec<f32>>)>, BaselineError> {
-    if air_target_p > 0.0 && (kind != GoalKind::Continuous || config.n_blocks != 1) {
+    if air_target_p > 0.0 && !goals::air_targets_allowed(kind, config.n_blocks) {
         return Err(BaselineError::AirTargetsNeedOneBlock {
             air_target_p,
             n_blocks: config.n_blocks,

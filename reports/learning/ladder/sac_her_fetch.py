@@ -8,7 +8,7 @@ updates per epoch, 20 deterministic evaluation episodes per epoch. The reward is
 convention (1 when the block is within 5 cm of its target, else 0).
 
     python sac_her_fetch.py --minutes 25 --seed 0 > fetchpush-sac-her.csv
-    python sac_her_fetch.py --env FetchPickAndPlace-v4 --air-max-m 0.2 --minutes 60 --seed 0 \
+    python sac_her_fetch.py --env FetchPickAndPlace-v4 --air-max-m 0.2 --minutes 50 --seed 0 \
         > fetchpickandplace-sac-her-0.csv
 
 Prints one CSV row per epoch: epoch, success rate, mean final distance (m), wall seconds, then

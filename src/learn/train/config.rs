@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::learn::agent::{Arch, Dims, EdgeFeatures, InWiring, Pooling, SacConfig};
 use crate::learn::nn::AdamConfig;
-use crate::sim::goals::{GoalKind, TransferScenario};
+use crate::sim::goals::{air_targets_allowed, GoalKind, TransferScenario};
 use crate::sim::world::HandCommand;
 
 /// How the episodes of one training cycle start (docs/learning.md#training-cycle).
@@ -412,8 +412,7 @@ impl TrainConfig {
                 "0 with continuous goals (their biased reset is biased_reset_p)",
             );
         }
-        if self.air_target_p > 0.0 && (self.goal_kind != GoalKind::Continuous || self.n_blocks != 1)
-        {
+        if self.air_target_p > 0.0 && !air_targets_allowed(self.goal_kind, self.n_blocks) {
             return bad(
                 "air_target_p",
                 self.air_target_p.to_string(),

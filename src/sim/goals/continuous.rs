@@ -5,7 +5,7 @@
 //! (a stack of `k + 1` with the identity assignment and 0.06 m table spacing), the world's
 //! biased reset (a stack of 2..5 with a random assignment) and the plain table reset (height 1).
 
-use super::{GoalError, GoalLayout, BLOCK_HALF_M, TABLE_BLOCK_Z_M};
+use super::{GoalError, GoalKind, GoalLayout, BLOCK_HALF_M, TABLE_BLOCK_Z_M};
 use crate::sim::rng::Rng;
 
 /// Half-width of the square around the gripper start xy in which bases and table blocks are
@@ -251,6 +251,12 @@ pub fn random_slots(layout: GoalLayout, rng: &mut Rng) -> Vec<usize> {
 /// 0.45 m; here the hand's workspace ends 0.325 m above a resting block's centre, and 0.2 m
 /// keeps every target within reach and no higher than the top of a stack of 5.
 pub const AIR_TARGET_MAX_LIFT_M: f32 = 0.2;
+
+/// Whether air targets can be drawn for goals of `kind` over `n_blocks` blocks: continuous
+/// goals on one block only (the training configuration and the report's baseline both ask).
+pub fn air_targets_allowed(kind: GoalKind, n_blocks: usize) -> bool {
+    kind == GoalKind::Continuous && n_blocks == 1
+}
 
 /// FetchPickAndPlace's air targets for a one-block continuous goal (`goal` = its 3
 /// coordinates): with probability `air_target_p` the target is raised by

@@ -43,13 +43,14 @@ mod tests;
 
 pub use classes::{classes_for, classify_semantic, enumerate_class, sample_class, SemanticClass};
 pub use continuous::{
-    class_order, continuous_class_count, continuous_class_name, continuous_classes_for,
-    lift_air_target, random_slots, sample_continuous_class, sample_continuous_class_with,
-    sample_continuous_goal, sample_continuous_goal_with, sample_table_xy, stack_positions,
-    stack_positions_with, table_positions, try_sample_continuous_goal,
-    try_sample_continuous_goal_with, BaseDraw, AIR_TARGET_MAX_LIFT_M, BASE_CLEAR_ABOVE_BLOCKS,
-    BASE_CLEAR_OF_START_XY_M, CONTINUOUS_CLASS_NAMES, MAX_CONTINUOUS_CLASS, MAX_PLACEMENT_TRIES,
-    PLACEMENT_HALF_RANGE_M, RESET_MIN_XY_M, STACK_STEP_M, TARGET_MIN_XY_M,
+    air_targets_allowed, class_order, continuous_class_count, continuous_class_name,
+    continuous_classes_for, lift_air_target, random_slots, sample_continuous_class,
+    sample_continuous_class_with, sample_continuous_goal, sample_continuous_goal_with,
+    sample_table_xy, stack_positions, stack_positions_with, table_positions,
+    try_sample_continuous_goal, try_sample_continuous_goal_with, BaseDraw, AIR_TARGET_MAX_LIFT_M,
+    BASE_CLEAR_ABOVE_BLOCKS, BASE_CLEAR_OF_START_XY_M, CONTINUOUS_CLASS_NAMES,
+    MAX_CONTINUOUS_CLASS, MAX_PLACEMENT_TRIES, PLACEMENT_HALF_RANGE_M, RESET_MIN_XY_M,
+    STACK_STEP_M, TARGET_MIN_XY_M,
 };
 pub use transfer::{
     has_pyramid_pattern, has_stack3_pattern, is_held_out, paper_test_classes,
